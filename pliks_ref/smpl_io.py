@@ -104,6 +104,10 @@ def _latin1_encode(text: Any, encoding: str = "utf-8") -> bytes:
     return text.encode("latin1")
 
 
+# Inert data constructors that chumpy / scipy states contain; none can run code.
+_SAFE_BUILTINS = {"object": object, "set": set, "frozenset": frozenset, "complex": complex, "bytearray": bytearray,
+                  "slice": slice}
+
 _NUMPY_ALLOWED = {
     ("numpy", "ndarray"), ("numpy", "dtype"),
     ("numpy.core.multiarray", "_reconstruct"), ("numpy._core.multiarray", "_reconstruct"),
@@ -115,7 +119,8 @@ class RestrictedUnpickler(pickle.Unpickler):
     """Unpickler that rebuilds only numpy / scipy.sparse / chumpy-array data and refuses anything else.
 
     Allowed: ``numpy.ndarray``, ``numpy.dtype``, numpy's ``_reconstruct`` and ``scalar``,
-    ``copyreg._reconstructor`` (only for the placeholders below), ``chumpy.*`` classes (as inert
+    ``copyreg._reconstructor`` (only for the placeholders below), inert builtins (``set``,
+    ``frozenset``, ``complex``, ``bytearray``, ``slice``, ``object``), ``_codecs.encode`` (str -> latin-1 bytes only), ``chumpy.*`` classes (as inert
     placeholders whose ``x`` array is read back), and ``scipy.sparse`` csc/csr/coo matrices (as
     placeholders converted to dense numpy). Any other global (``os.system``, ``builtins.eval``,
     ``subprocess.Popen``, ...) raises :class:`UnsafePickleError` naming it, before it is called.
@@ -129,8 +134,8 @@ class RestrictedUnpickler(pickle.Unpickler):
             return getattr(mod, name)
         if module in ("copyreg", "copy_reg") and name == "_reconstructor":
             return _reconstructor
-        if module in ("__builtin__", "builtins") and name == "object":
-            return object
+        if module in ("__builtin__", "builtins") and name in _SAFE_BUILTINS:
+            return _SAFE_BUILTINS[name]
         if module == "_codecs" and name == "encode":
             return _latin1_encode
         if module == "chumpy" or module.startswith("chumpy."):

@@ -1,0 +1,27 @@
+import numpy as np
+import pytest
+import torch
+
+from pliks_ref import BodyModel, DEFAULT_MODEL_PATH
+from pliks_ref.testing import toy_model_arrays
+
+
+@pytest.fixture(scope="session")
+def toy_arrays():
+    """Toy SMPL-format arrays, rounded to float32 (as SMPL/smplx store them), weights renormalised in float64."""
+    d = {k: (v.astype(np.float32).astype(np.float64) if v.dtype.kind == "f" else v)
+         for k, v in toy_model_arrays().items()}
+    d["weights"] = d["weights"] / d["weights"].sum(1, keepdims=True)
+    return d
+
+
+@pytest.fixture(scope="session")
+def toy64(toy_arrays):
+    return BodyModel(toy_arrays, dtype=torch.float64)
+
+
+@pytest.fixture(scope="session")
+def open_model64():
+    if not DEFAULT_MODEL_PATH.exists():
+        pytest.skip("embedded open model not built")
+    return BodyModel.load(dtype=torch.float64)
