@@ -1,0 +1,121 @@
+r"""Evaluation metrics of 3D human pose and shape estimation, each with its convention stated.
+
+All inputs are in metres and all errors are returned in **millimetres**. Shapes: ``pred`` and
+``gt`` are ``[B, J, 3]`` (joints) or ``[B, N, 3]`` (vertices). Functions return per-sample values
+``[B]``; average them over a data set yourself (so that sets of different sizes combine exactly).
+
+* **MPJPE** (mean per-joint position error): mean Euclidean joint distance after aligning the
+  root (``root_relative=True``: subtract each skeleton's root joint, the usual protocol) or in the
+  camera frame (``root_relative=False``: absolute).
+* **PA-MPJPE**: MPJPE after the similarity Procrustes alignment (rotation, uniform scale,
+  translation; with the reflection fix) of ``pred`` onto ``gt``.
+* **PVE** (per-vertex error, a.k.a. MPVPE / V2V): mean vertex distance, root-aligned with the
+  given root joints or absolute.
+* **MRPE** (mean root position error): distance of the absolute root positions, and its
+  ``x, y, z`` parts (absolute differences per axis).
+* **PCK@τ** (τ = 150 mm): fraction of root-relative joints within τ; **AUC**: mean PCK over
+  thresholds 0, 5, ..., 150 mm (31 thresholds, as for MPI-INF-3DHP).
+"""
+from __future__ import annotations
+
+import torch
+
+__all__ = ["procrustes_align", "procrustes_align_naive", "mpjpe", "pa_mpjpe", "pve", "mrpe", "pck", "auc"]
+
+
+def _check_pair(pred: torch.Tensor, gt: torch.Tensor) -> None:
+    if pred.shape != gt.shape or pred.dim() != 3 or pred.shape[-1] != 3:
+        raise ValueError(f"pred and gt must both have shape [B, J, 3]; got {list(pred.shape)} and {list(gt.shape)}")
+
+
+def _root_align(x: torch.Tensor, root: int | torch.Tensor | None) -> torch.Tensor:
+    if root is None:
+        return x
+    if isinstance(root, int):
+        return x - x[:, root:root + 1]
+    return x - root[:, None, :]
+
+
+def procrustes_align(pred: torch.Tensor, gt: torch.Tensor) -> torch.Tensor:
+    r"""Similarity Procrustes (Umeyama): the :math:`s, R, t` minimising :math:`\sum_i \|s R p_i + t - g_i\|^2`, applied to ``pred``.
+
+    .. math::
+        \Sigma = \tfrac{1}{n}\sum_i (g_i - \bar g)(p_i - \bar p)^\top = U S V^\top, \quad
+        R = U D V^\top,\ D = \mathrm{diag}(1, 1, \det(UV^\top)), \quad
+        s = \frac{\mathrm{tr}(SD)}{\tfrac{1}{n}\sum_i\|p_i - \bar p\|^2}, \quad t = \bar g - sR\bar p
+
+    Args:
+        pred: ``[B, J, 3]`` points to align.
+        gt: ``[B, J, 3]`` target points.
+
+    Returns:
+        ``[B, J, 3]`` aligned ``pred``.
+    """
+    _check_pair(pred, gt)
+    mp, mg = pred.mean(1, keepdim=True), gt.mean(1, keepdim=True)
+    p, g = pred - mp, gt - mg
+    cov = g.transpose(1, 2) @ p / pred.shape[1]  # [B, 3, 3]
+    U, S, Vh = torch.linalg.svd(cov)
+    d = torch.ones_like(S)
+    d[:, 2] = torch.sign(torch.linalg.det(U @ Vh))
+    R = U @ torch.diag_embed(d) @ Vh  # [B, 3, 3]
+    var = (p * p).sum((1, 2)) / pred.shape[1]
+    s = (S * d).sum(1) / var  # [B]
+    return s[:, None, None] * (p @ R.transpose(1, 2)) + mg
+
+
+def procrustes_align_naive(pred: torch.Tensor, gt: torch.Tensor) -> torch.Tensor:
+    """Per-sample numpy twin of :func:`procrustes_align` (float64), the readable reference."""
+    import numpy as np
+
+    out = []
+    for P, G in zip(pred.detach().double().cpu().numpy(), gt.detach().double().cpu().numpy()):
+        mp, mg = P.mean(0), G.mean(0)
+        U, S, Vt = np.linalg.svd((G - mg).T @ (P - mp))
+        D = np.diag([1.0, 1.0, np.sign(np.linalg.det(U @ Vt))])
+        R = U @ D @ Vt
+        s = np.trace(np.diag(S) @ D) / ((P - mp) ** 2).sum()
+        out.append(s * (P - mp) @ R.T + mg)
+    return torch.as_tensor(np.stack(out), dtype=pred.dtype)
+
+
+def mpjpe(pred: torch.Tensor, gt: torch.Tensor, root: int | None = 0) -> torch.Tensor:
+    """Mean per-joint position error in mm, ``[B]``; ``root`` = joint index to align (None: absolute)."""
+    _check_pair(pred, gt)
+    return (_root_align(pred, root) - _root_align(gt, root)).norm(dim=-1).mean(-1) * 1000
+
+
+def pa_mpjpe(pred: torch.Tensor, gt: torch.Tensor) -> torch.Tensor:
+    """Procrustes-aligned MPJPE in mm, ``[B]`` (similarity transform with reflection fix)."""
+    return (procrustes_align(pred, gt) - gt).norm(dim=-1).mean(-1) * 1000
+
+
+def pve(pred_verts: torch.Tensor, gt_verts: torch.Tensor, pred_root: torch.Tensor | None = None,
+        gt_root: torch.Tensor | None = None) -> torch.Tensor:
+    """Per-vertex error in mm, ``[B]``: absolute, or root-aligned when both ``[B, 3]`` roots are given."""
+    _check_pair(pred_verts, gt_verts)
+    if (pred_root is None) != (gt_root is None):
+        raise ValueError("give both pred_root and gt_root, or neither")
+    return (_root_align(pred_verts, pred_root) - _root_align(gt_verts, gt_root)).norm(dim=-1).mean(-1) * 1000
+
+
+def mrpe(pred_root: torch.Tensor, gt_root: torch.Tensor) -> dict[str, torch.Tensor]:
+    """Mean root position error in mm: ``{"mrpe": [B], "x": [B], "y": [B], "z": [B]}`` (roots ``[B, 3]``, camera frame)."""
+    if pred_root.shape != gt_root.shape or pred_root.dim() != 2 or pred_root.shape[-1] != 3:
+        raise ValueError(f"pred_root and gt_root must be [B, 3]; got {list(pred_root.shape)}, {list(gt_root.shape)}")
+    d = (pred_root - gt_root) * 1000
+    return {"mrpe": d.norm(dim=-1), "x": d[:, 0].abs(), "y": d[:, 1].abs(), "z": d[:, 2].abs()}
+
+
+def pck(pred: torch.Tensor, gt: torch.Tensor, threshold_mm: float = 150.0, root: int | None = 0) -> torch.Tensor:
+    """Fraction of (root-relative) joints within ``threshold_mm``, ``[B]``."""
+    _check_pair(pred, gt)
+    dist = (_root_align(pred, root) - _root_align(gt, root)).norm(dim=-1) * 1000
+    return (dist <= threshold_mm).to(pred.dtype).mean(-1)
+
+
+def auc(pred: torch.Tensor, gt: torch.Tensor, max_mm: float = 150.0, step_mm: float = 5.0,
+        root: int | None = 0) -> torch.Tensor:
+    """Area under the PCK curve, thresholds 0, step, ..., max mm (mean PCK), ``[B]``."""
+    n = int(round(max_mm / step_mm)) + 1
+    return torch.stack([pck(pred, gt, i * step_mm, root) for i in range(n)]).mean(0)

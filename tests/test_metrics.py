@@ -1,0 +1,83 @@
+import math
+
+import numpy as np
+import pytest
+import torch
+from scipy.spatial.transform import Rotation
+
+from pliks_ref.metrics import auc, mpjpe, mrpe, pa_mpjpe, pck, procrustes_align, procrustes_align_naive, pve
+
+
+def _pts(B=4, J=14, seed=0):
+    return torch.randn(B, J, 3, generator=torch.Generator().manual_seed(seed), dtype=torch.float64) * 0.3
+
+
+def test_mpjpe_hand_computed():
+    gt = torch.zeros(1, 2, 3, dtype=torch.float64)
+    pred = gt.clone()
+    pred[0, 1] = torch.tensor([0.003, 0.004, 0.0])  # 5 mm on one of two joints
+    assert mpjpe(pred, gt, root=None).item() == pytest.approx(2.5)
+    assert mpjpe(pred, gt, root=0).item() == pytest.approx(2.5)
+    shifted = gt + torch.tensor([0.1, 0.0, 0.0], dtype=torch.float64)
+    assert mpjpe(shifted, gt, root=0).item() == pytest.approx(0.0)
+    assert mpjpe(shifted, gt, root=None).item() == pytest.approx(100.0)
+
+
+@pytest.mark.parametrize("dtype", [torch.float32, torch.float64])
+def test_pa_mpjpe_removes_similarity(dtype):
+    gt = _pts().to(dtype)
+    R = torch.as_tensor(Rotation.random(4, random_state=1).as_matrix(), dtype=dtype)
+    pred = 1.7 * gt @ R.transpose(1, 2) + torch.tensor([0.2, -1.0, 3.0], dtype=dtype)
+    assert pa_mpjpe(pred, gt).max().item() < (1e-3 if dtype == torch.float32 else 1e-9)
+    assert mpjpe(pred, gt).min().item() > 10
+
+
+def test_procrustes_matches_naive_twin_and_fixes_reflection():
+    gt, pred = _pts(seed=2), _pts(seed=3)
+    torch.testing.assert_close(procrustes_align(pred, gt), procrustes_align_naive(pred, gt), atol=1e-12, rtol=0)
+    mirrored = gt * torch.tensor([-1.0, 1.0, 1.0], dtype=torch.float64)
+    aligned = procrustes_align(mirrored, gt)
+    R_fit = torch.linalg.lstsq(mirrored[0] - mirrored[0].mean(0), aligned[0] - aligned[0].mean(0)).solution
+    assert torch.linalg.det(R_fit).item() > 0, "the alignment must be a proper rotation, never a reflection"
+    assert pa_mpjpe(mirrored, gt).min().item() > 1.0
+
+
+def test_procrustes_is_optimal():
+    """No small perturbation of the fitted similarity lowers the squared error."""
+    gt, pred = _pts(B=1, seed=4), _pts(B=1, seed=5)
+    best = ((procrustes_align(pred, gt) - gt) ** 2).sum().item()
+    for s in range(20):
+        g = torch.Generator().manual_seed(s)
+        dR = torch.as_tensor(Rotation.from_rotvec(0.01 * torch.randn(3, generator=g).numpy()).as_matrix())
+        al = procrustes_align(pred, gt)
+        c = al.mean(1, keepdim=True)
+        alt = (1 + 0.01 * torch.randn(1, generator=g).item()) * (al - c) @ dR.T + c
+        assert ((alt - gt) ** 2).sum().item() >= best - 1e-12
+
+
+def test_pve_root_alignment_and_errors():
+    v = _pts(B=2, J=50)
+    root = torch.tensor([[0.5, 0.0, 0.0], [0.0, 0.1, 0.0]], dtype=torch.float64)
+    assert pve(v + root[:, None], v, root, torch.zeros_like(root)).max().item() < 1e-9
+    assert pve(v + root[:, None], v)[0].item() == pytest.approx(500.0)
+    with pytest.raises(ValueError, match="both"):
+        pve(v, v, root, None)
+    with pytest.raises(ValueError, match=r"\[B, J, 3\]"):
+        mpjpe(v, v[:, :3])
+
+
+def test_mrpe_parts():
+    out = mrpe(torch.tensor([[0.03, -0.04, 1.0]]), torch.tensor([[0.0, 0.0, 1.12]]))
+    assert out["mrpe"].item() == pytest.approx(math.sqrt(30 ** 2 + 40 ** 2 + 120 ** 2), rel=1e-5)
+    assert (out["x"].item(), out["y"].item()) == (pytest.approx(30, rel=1e-5), pytest.approx(40, rel=1e-5))
+    assert out["z"].item() == pytest.approx(120, rel=1e-4)
+
+
+def test_pck_and_auc_hand_computed():
+    gt = torch.zeros(1, 4, 3, dtype=torch.float64)
+    pred = gt.clone()
+    pred[0, 1, 0], pred[0, 2, 0], pred[0, 3, 0] = 0.05, 0.1, 0.2  # 50, 100, 200 mm; joint 0 is the root
+    assert pck(pred, gt, 150.0).item() == pytest.approx(0.75)
+    assert pck(pred, gt, 75.0).item() == pytest.approx(0.5)
+    # AUC over thresholds 0..150 step 5: root always in; 50 mm in from t=50 (21 of 31), 100 mm from t=100 (11 of 31)
+    assert auc(pred, gt).item() == pytest.approx((31 + 21 + 11 + 0) / (4 * 31))
