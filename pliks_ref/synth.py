@@ -1,0 +1,197 @@
+r"""Seeded synthetic test scenes: bodies under full-image perspective cameras, with crops.
+
+A scene places a posed, shaped body in front of a pinhole camera (OpenCV frame: x right, y down,
+z forward), somewhere in the image (off-centre by default), at a given depth, and keeps
+everything an experiment needs as ground truth: the parameters, the mesh and joints in the
+camera frame, the per-joint world rotations, the full-image intrinsics ``K``, the person's
+bounding box and the crop intrinsics :math:`\hat K` (paper Sec. 3.2), and the exact 2D vertex
+projections in both the full image and the crop.
+
+Presets (``make_scenes(..., preset=...)``):
+
+* ``"narrow"`` — 3DPW-like: 1920x1080 portrait/landscape video frames, horizontal FOV ≈ 50°,
+  subject near the centre, depth 2–6 m;
+* ``"wide"`` — MPI-INF-3DHP-like: horizontal FOV 66–90°, 2048x2048, depth 2.5–6 m;
+* ``"agora"`` — AGORA-like: 1280x720 frames, FOV 60–90°, people off-centre, depth 2–8 m.
+
+The body's model frame (Y up, +Z forward) is turned to face the camera by :math:`R_x(\pi)`
+(model up → image up, model forward → towards the camera), then by the sampled root rotation.
+"""
+from __future__ import annotations
+
+import copy
+import math
+from dataclasses import dataclass, fields
+
+import torch
+
+from .camera import crop_intrinsics, intrinsics_from_fov, project
+from .poses import named_poses, sample_poses
+from .rotations import axis_angle_to_matrix, matrix_to_axis_angle
+
+__all__ = ["Scenes", "PRESETS", "make_scenes", "face_camera"]
+
+PRESETS = {
+    "narrow": dict(image_size=(1920, 1080), fov_deg=(48.0, 52.0), depth=(2.0, 6.0), centre_spread=0.15),
+    "wide": dict(image_size=(2048, 2048), fov_deg=(66.0, 90.0), depth=(2.5, 6.0), centre_spread=0.5),
+    "agora": dict(image_size=(1280, 720), fov_deg=(60.0, 90.0), depth=(2.0, 8.0), centre_spread=0.8),
+}
+
+
+@dataclass
+class Scenes:
+    """A batch of synthetic scenes (all tensors share dtype; B scenes).
+
+    Attributes:
+        betas: ``[B, nb]``; pose: ``[B, 24, 3]`` relative axis-angle (root = camera-frame orientation);
+        transl: ``[B, 3]``; verts: ``[B, N, 3]`` and joints ``[B, 24, 3]`` in the camera frame (metres);
+        R_world: ``[B, 24, 3, 3]`` per-joint world (camera-frame) rotations; t_joint: ``[B, 24, 3]``
+        per-joint translations of the skinning transforms;
+        K: ``[B, 3, 3]`` full-image intrinsics; image_size: (W, H);
+        bbox_center: ``[B, 2]``, bbox_size: ``[B]`` (square box, pixels, full image);
+        K_crop: ``[B, 3, 3]`` crop intrinsics for ``crop_size``; uv: ``[B, N, 2]`` projections in the
+        crop; uv_full: ``[B, N, 2]`` in the full image; crop_size: int.
+    """
+
+    betas: torch.Tensor
+    pose: torch.Tensor
+    transl: torch.Tensor
+    verts: torch.Tensor
+    joints: torch.Tensor
+    R_world: torch.Tensor
+    t_joint: torch.Tensor
+    K: torch.Tensor
+    bbox_center: torch.Tensor
+    bbox_size: torch.Tensor
+    K_crop: torch.Tensor
+    uv: torch.Tensor
+    uv_full: torch.Tensor
+    image_size: tuple[int, int]
+    crop_size: int
+
+    def __len__(self) -> int:
+        return self.betas.shape[0]
+
+    def subset(self, idx) -> "Scenes":
+        """Scenes ``idx`` (a slice or index tensor) as a new :class:`Scenes`."""
+        vals = {f.name: getattr(self, f.name) for f in fields(self)}
+        return Scenes(**{k: (v[idx] if isinstance(v, torch.Tensor) else v) for k, v in vals.items()})
+
+
+def face_camera(pose: torch.Tensor) -> torch.Tensor:
+    r"""Turn model-frame poses to face an OpenCV camera: root :math:`\leftarrow R_x(\pi)\,R_{root}`.
+
+    Args:
+        pose: ``[B, 24, 3]`` axis-angle poses (model frame, Y up).
+
+    Returns:
+        ``[B, 24, 3]`` with the root rotation composed with :math:`R_x(\pi)` (y down, facing -z).
+    """
+    flip = torch.diag(torch.tensor([1.0, -1.0, -1.0], dtype=torch.float64))
+    out = pose.clone().double()
+    out[:, 0] = matrix_to_axis_angle(flip @ axis_angle_to_matrix(out[:, 0]))
+    return out.to(pose.dtype)
+
+
+def make_scenes(model, n: int, seed: int = 0, preset: str = "agora", poses: torch.Tensor | str = "sampler",
+                spread: float = 0.5, betas: torch.Tensor | None = None, beta_std: float = 1.0,
+                crop_size: int = 224, bbox_scale: float = 1.2, image_size: tuple[int, int] | None = None,
+                fov_deg: tuple[float, float] | None = None, depth: tuple[float, float] | None = None,
+                centre_spread: float | None = None, pose_blendshapes: bool = False) -> Scenes:
+    r"""Generate ``n`` seeded scenes of ``model`` (see the module docstring for the presets).
+
+    Each scene: betas :math:`\sim \mathcal{N}(0, \sigma^2 I)` (or given), a pose (the joint-limited
+    sampler with an upright random heading, the named poses cycled, or a given ``[n, 24, 3]``
+    tensor), a camera with a random FOV from the preset range, the pelvis at a random depth and
+    image position (a fraction ``centre_spread`` of the half-image from the centre, re-drawn
+    until the whole body is inside the image), then a square box ``bbox_scale`` times the
+    tight box of the projected vertices and its crop intrinsics for a ``crop_size`` crop.
+
+    Args:
+        model: a :class:`~pliks_ref.BodyModel` (any dtype; scenes are computed in float64 and
+            returned in the model's dtype).
+        n: number of scenes.
+        seed: RNG seed (same seed, same scenes).
+        preset: ``"narrow"``, ``"wide"`` or ``"agora"``; explicit keyword values override it.
+        poses: ``"sampler"``, ``"named"`` or a ``[n, 24, 3]`` tensor of model-frame poses.
+        spread: sampler spread (see :func:`pliks_ref.poses.sample_poses`).
+        betas: optional ``[n, nb]`` shapes; else drawn with std ``beta_std`` (kid direction, if the
+            model has one, drawn uniform in [0, 1] only when ``beta_std > 0`` and ``model.kid``).
+        pose_blendshapes: pose the ground truth with pose correctives (False: the simplified model
+            PLIKS inverts exactly).
+
+    Returns:
+        :class:`Scenes`.
+    """
+    if preset not in PRESETS:
+        raise ValueError(f"preset must be one of {list(PRESETS)}, got {preset!r}")
+    cfg = dict(PRESETS[preset])
+    for key, val in (("image_size", image_size), ("fov_deg", fov_deg), ("depth", depth),
+                     ("centre_spread", centre_spread)):
+        if val is not None:
+            cfg[key] = val
+    W, H = cfg["image_size"]
+    g = torch.Generator().manual_seed(seed)
+    f64 = torch.float64
+    nb = model.num_betas
+    if betas is None:
+        betas = torch.randn(n, nb, generator=g, dtype=f64) * beta_std
+        if model.kid:
+            betas[:, -1] = torch.rand(n, generator=g, dtype=f64) if beta_std > 0 else 0.0
+    betas = betas.to(f64)
+    if isinstance(poses, str):
+        if poses == "sampler":
+            pose = sample_poses(n, seed=seed + 1, spread=spread, root="upright", dtype=f64)
+        elif poses == "named":
+            allp = named_poses(dtype=f64)
+            pose = allp[torch.arange(n) % allp.shape[0]]
+            heading = (torch.rand(n, generator=g, dtype=f64) * 2 - 1) * math.pi
+            Ry = axis_angle_to_matrix(torch.stack([torch.zeros_like(heading), heading, torch.zeros_like(heading)], -1))
+            pose[:, 0] = matrix_to_axis_angle(Ry @ axis_angle_to_matrix(pose[:, 0]))
+        else:
+            raise ValueError(f"poses must be 'sampler', 'named' or a [n, 24, 3] tensor, got {poses!r}")
+    else:
+        if poses.shape != (n, 24, 3):
+            raise ValueError(f"poses must have shape [{n}, 24, 3], got {list(poses.shape)}")
+        pose = poses.to(f64)
+    pose = face_camera(pose)
+    fov = torch.empty(n, dtype=f64).uniform_(math.radians(cfg["fov_deg"][0]), math.radians(cfg["fov_deg"][1]),
+                                             generator=g)
+    K = torch.stack([intrinsics_from_fov(W, H, float(a)) for a in fov])  # [n, 3, 3]
+
+    m64 = copy.deepcopy(model).double() if model.dtype != f64 else model  # never convert the caller's model
+    rest = m64(betas=betas.to(m64.dtype), pose=pose.to(m64.dtype))
+    transl = torch.zeros(n, 3, dtype=f64)
+    todo = torch.ones(n, dtype=torch.bool)
+    for _ in range(50):  # re-draw positions until the body is inside the image
+        k = int(todo.sum())
+        if k == 0:
+            break
+        z = torch.empty(k, dtype=f64).uniform_(*cfg["depth"], generator=g)
+        uv = (torch.rand(k, 2, generator=g, dtype=f64) * 2 - 1) * cfg["centre_spread"] * 0.5 \
+            * torch.tensor([W, H], dtype=f64) + torch.tensor([W / 2, H / 2], dtype=f64)
+        Kk = K[todo]
+        ray = torch.linalg.solve(Kk, torch.cat([uv, torch.ones(k, 1, dtype=f64)], -1)[..., None])[..., 0]  # [k, 3]
+        root = ray / ray[:, 2:3] * z[:, None]
+        transl[todo] = root - rest.joints[todo, 0]
+        v = rest.verts[todo] + transl[todo, None]
+        p = project(v, Kk)
+        ok = (v[..., 2] > 0.1).all(-1) & (p[..., 0] >= 0).all(-1) & (p[..., 0] <= W).all(-1) \
+            & (p[..., 1] >= 0).all(-1) & (p[..., 1] <= H).all(-1)
+        idx = todo.nonzero()[:, 0]
+        todo[idx[ok]] = False
+    if todo.any():
+        raise RuntimeError(f"could not place {int(todo.sum())} bodies inside the {W}x{H} image; "
+                           f"widen 'depth' or reduce 'centre_spread'")
+    out = m64(betas=betas.to(m64.dtype), pose=pose.to(m64.dtype), transl=transl, pose_blendshapes=pose_blendshapes)
+    uv_full = project(out.verts, K)
+    lo, hi = uv_full.amin(1), uv_full.amax(1)
+    center = (lo + hi) / 2
+    size = (hi - lo).amax(-1) * bbox_scale
+    K_crop = crop_intrinsics(K, center, size, crop_size)
+    uv = project(out.verts, K_crop)
+    dt = model.dtype
+    return Scenes(betas=betas.to(dt), pose=pose.to(dt), transl=transl.to(dt), verts=out.verts.to(dt),
+                  joints=out.joints.to(dt), R_world=out.T[..., :3, :3].to(dt), t_joint=out.T[..., :3, 3].to(dt),
+                  K=K.to(dt), bbox_center=center.to(dt), bbox_size=size.to(dt), K_crop=K_crop.to(dt), uv=uv.to(dt),
+                  uv_full=uv_full.to(dt), image_size=(W, H), crop_size=crop_size)
