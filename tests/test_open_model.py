@@ -6,6 +6,8 @@ is not run here.
 from __future__ import annotations
 
 import hashlib
+import importlib.util
+import json
 import re
 from pathlib import Path
 
@@ -17,6 +19,8 @@ import scipy.sparse.csgraph
 ROOT = Path(__file__).resolve().parents[1]
 MODEL = ROOT / "data_samples" / "open_body_model.npz"
 CARD = ROOT / "data_samples" / "MODEL_CARD.md"
+FIGURES = ROOT / "data_samples" / "model_card_figures.json"
+CARD_WRITER = ROOT / "tools" / "write_model_card.py"
 
 N, F = 6890, 13776
 JOINT_NAMES = [
@@ -46,6 +50,18 @@ def test_sha256_matches_card():
     lines = re.findall(r"^sha256: ([0-9a-f]{64})$", CARD.read_text(), flags=re.M)
     assert len(lines) == 1
     assert hashlib.sha256(MODEL.read_bytes()).hexdigest() == lines[0]
+
+
+def test_card_is_rendered_by_the_build():
+    """The card is tools/model_card_template.md filled with the build's figures (never edited by hand)."""
+    figures = json.loads(FIGURES.read_text())
+    assert figures["sha256"] == hashlib.sha256(MODEL.read_bytes()).hexdigest()
+    assert figures["file_bytes"] == MODEL.stat().st_size
+    spec = importlib.util.spec_from_file_location("write_model_card", CARD_WRITER)
+    wmc = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(wmc)
+    values = wmc.card_values(figures, figures["sha256"], figures["file_bytes"], "data_samples/open_body_model.npz")
+    assert wmc.render(wmc.TEMPLATE.read_text(), values) == CARD.read_text()
 
 
 def test_size():
@@ -188,7 +204,7 @@ def test_joints_axes_and_tpose(m):
 
 def test_metres_height(m):
     h = height(m["v_template"])
-    assert 1.55 < h < 1.95
+    assert 1.60 < h < 1.80  # the mean adult of a realistic (mixed-sex) population
     assert m["v_template"][:, 1].min() < -0.7  # feet about 0.8-1 m below the pelvis
 
 
@@ -198,17 +214,27 @@ def test_betas_unit_scale(m):
     assert np.all(np.diff(norms) <= 1e-6)  # ordered by variance
     G = sd.T @ sd
     assert np.allclose(G - np.diag(np.diag(G)), 0, atol=1e-4 * norms[0] ** 2)  # orthogonal
-    # the first component is mostly stature: beta_1 = +-1 (one standard deviation of the adult phenotypes
-    # sampled uniformly in anny's [0,1] ranges) changes the height by 5-50 cm, the tenth by far less
+    # a realistic adult population (SMPL-like): the stature component (the beta that changes the height
+    # most) moves it by 4-15 cm per unit (one SD; real adults: ~7 cm within a sex, ~9.5 cm pooled)
     v = m["v_template"].astype(np.float64)
-    dh = [abs(height(v + m["shapedirs"][:, :, k]) - height(v - m["shapedirs"][:, :, k])) / 2 for k in (0, 9)]
-    assert 0.05 < dh[0] < 0.5 and dh[1] < 0.5 * dh[0]
-    assert height(v + m["shapedirs"][:, :, 0]) > height(v)  # sign convention: +beta_1 grows the body
-    # N(0,1) betas stay human-sized
+    h0 = height(v)
+    dh = np.array([(height(v + m["shapedirs"][:, :, k]) - height(v - m["shapedirs"][:, :, k])) / 2
+                   for k in range(10)])
+    k = int(np.argmax(np.abs(dh)))
+    assert 0.04 < abs(height(v + m["shapedirs"][:, :, k]) - h0) < 0.15, dh
+    assert 0.04 < abs(height(v - m["shapedirs"][:, :, k]) - h0) < 0.15, dh
+    assert dh[k] > 0  # sign convention: +beta grows the body
+    assert np.abs(dh[9]) < 0.5 * abs(dh[k])
+    # no single beta at +-2 leaves the range of adult statures
+    for j in range(10):
+        for t in (-2.0, 2.0):
+            assert 1.35 < height(v + t * m["shapedirs"][:, :, j]) < 2.05, (j, t)
+    # beta ~ N(0, I) gives a plausible adult population
     rng = np.random.default_rng(0)
-    for _ in range(5):
-        b = np.clip(rng.normal(size=10), -2, 2)
-        assert 1.0 < height(v + m["shapedirs"] @ b) < 2.6
+    sd = m["shapedirs"].astype(np.float64)
+    hs = np.array([height(v + sd @ rng.normal(size=10)) for _ in range(200)])
+    assert 1.60 < hs.mean() < 1.80 and 0.05 < hs.std() < 0.15, (hs.mean(), hs.std())
+    assert np.all((hs > 1.30) & (hs < 2.10)), (hs.min(), hs.max())
 
 
 def test_kid_direction(m):

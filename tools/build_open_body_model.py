@@ -8,17 +8,19 @@ The output is an ``np.savez_compressed`` file with SMPL's pkl layout (see ``data
 ``joint_names`` [24], with N = 6890, F = 13776, Y up, +Z forward, +X = the model's left, metres.
 
 Pipeline (one function per step):
-    load anny -> sample phenotypes -> T-pose each with anny's own posing -> SMPL axes, pelvis at origin
+    load anny -> measure anny's stature vs its height phenotype -> sample a realistic adult population
+    (see POPULATION) -> T-pose each with anny's own posing -> SMPL axes, pelvis at origin
     -> decimate the left half of the mean mesh (seam kept on x = 0) and mirror it
     -> barycentric transfer (symmetrised) of shapes and skinning weights from the full-resolution mesh
     -> PCA (10 components, beta ~ N(0,1)) -> kid direction -> non-negative joint regressor
-    -> property checks -> save -> fidelity figures (held-out shapes, posed meshes, joints).
+    -> property checks -> save -> fidelity figures (held-out shapes, posed meshes, joints, population)
+    -> figures JSON (--card-figures) -> model card (--card, from tools/model_card_template.md).
 
 Deterministic: every random draw comes from ``numpy.random.default_rng(--seed)``; torch runs in float64 on CPU.
 
 Usage:
     python tools/build_open_body_model.py --out data_samples/open_body_model.npz \
-        --card-figures data_samples/model_card_figures.json
+        --card-figures data_samples/model_card_figures.json [--card data_samples/MODEL_CARD.md]
 """
 from __future__ import annotations
 
@@ -27,6 +29,7 @@ import hashlib
 import json
 import os
 import platform
+import sys
 import time
 from pathlib import Path
 
@@ -35,10 +38,13 @@ import scipy.optimize
 import scipy.sparse
 from scipy.spatial import cKDTree
 
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from write_model_card import write_model_card  # noqa: E402  (tools/write_model_card.py)
+
 # ----------------------------------------------------------------------------------------------
 # Constants: SMPL skeleton and the anny-bone -> SMPL-joint merge
 # ----------------------------------------------------------------------------------------------
-MODEL_VERSION = "open-smpl-anny-0.6.2-v1"
+MODEL_VERSION = "open-smpl-anny-0.6.2-v2"
 ANNY_VERSION = "0.6.2"
 TOPOLOGY = "anny-noeyes-notongue"
 N_VERTS = 6890
@@ -161,14 +167,133 @@ def load_anny():
 
 
 # ----------------------------------------------------------------------------------------------
-# Step 2: phenotype sampling
+# Step 2: phenotype sampling (a realistic adult population)
 # ----------------------------------------------------------------------------------------------
-def sample_adult_phenotypes(rng: np.random.Generator, n: int) -> np.ndarray:
-    """Sample ``n`` adult phenotypes [n,6] (order PHENO_LABELS): age uniform in 18..80 years, the five
-    others uniform in [0,1]."""
-    p = rng.uniform(0.0, 1.0, size=(n, 6))
-    p[:, 1] = years_to_anny_age(rng.uniform(18.0, 80.0, size=n))
-    return p
+# anny's gender phenotype: 0 = male, 1 = female (its targets are interpolated male -> female).
+# Stature of the sampled adults: normal within each sex, truncated at +-STATURE_TRUNC_SD, with these means
+# and within-sex SD (adult populations: men ~1.76 m, women ~1.63 m, SD ~7 cm; pooled SD ~9.5 cm).
+POPULATION = dict(
+    female_fraction=0.5,
+    gender_beta=(1.0, 10.0),           # men: gender ~ Beta(1, 10) (mean 0.09); women: 1 - Beta(1, 10)
+    stature_mean_m={"male": 1.76, "female": 1.63},
+    stature_sd_m=0.07,
+    stature_trunc_sd=2.5,
+    muscle_beta=(2.0, 2.0),
+    weight_beta=(2.0, 2.0),
+    proportions_beta=(2.5, 2.5),
+    age_years=(18.0, 80.0),            # uniform
+)
+CALIB_GENDERS = np.array([0.0, 0.5, 1.0])
+CALIB_HEIGHTS = np.linspace(0.0, 1.0, 5)
+CALIB_AGE_YEARS = 40.0
+
+
+def stature(X: np.ndarray) -> np.ndarray:
+    """Standing height (m) of T-posed meshes X [S,V,3] in SMPL axes (Y extent)."""
+    return X[..., 1].max(-1) - X[..., 1].min(-1)
+
+
+def calibrate_stature(model, info) -> dict:
+    """Measure anny's stature (T-pose, metres) against its ``height`` phenotype.
+
+    T-poses a grid of CALIB_GENDERS x CALIB_HEIGHTS at age CALIB_AGE_YEARS, muscle / weight / proportions
+    0.5, and fits stature = a(g) + k(g) * height per gender anchor (least squares; anny interpolates its
+    targets linearly, so the fit is near exact). Between anchors a and k are interpolated linearly in g.
+
+    Returns dict with ``genders``, ``heights``, ``stature_m`` [G,H], ``a_m`` [G], ``k_m`` [G] and the fit's
+    ``max_residual_mm``.
+    """
+    g, h = np.meshgrid(CALIB_GENDERS, CALIB_HEIGHTS, indexing="ij")
+    ph = np.stack([g.ravel(), np.full(g.size, years_to_anny_age(CALIB_AGE_YEARS)), np.full(g.size, 0.5),
+                   np.full(g.size, 0.5), h.ravel(), np.full(g.size, 0.5)], 1)
+    X, _, _ = tposed_smpl(model, info, ph)
+    st = stature(X).reshape(g.shape)
+    A = np.stack([np.ones_like(CALIB_HEIGHTS), CALIB_HEIGHTS], 1)
+    coef = np.linalg.lstsq(A, st.T, rcond=None)[0]  # [2,G]
+    res = st - (coef[0][:, None] + coef[1][:, None] * CALIB_HEIGHTS[None])
+    out = dict(genders=CALIB_GENDERS.tolist(), heights=CALIB_HEIGHTS.tolist(), age_years=CALIB_AGE_YEARS,
+               stature_m=st.tolist(), a_m=coef[0].tolist(), k_m=coef[1].tolist(),
+               max_residual_mm=float(np.abs(res).max() * 1e3))
+    log(f"stature calibration: a(g) = {np.round(coef[0], 4)} m, k(g) = {np.round(coef[1], 4)} m per unit "
+        f"height, max residual {out['max_residual_mm']:.2f} mm")
+    return out
+
+
+def measure_build(model, calib: dict) -> dict:
+    """Effect of muscle, weight and age on girth and stature with anny's own anthropometry
+    (``anny.anthropometry.Anthropometry`` on the rest mesh: height, waist circumference, BMI = volume x
+    980 kg/m^3 / height^2), for a man (gender 0) and a woman (gender 1) at the population mean statures.
+
+    Returns dict with ``muscle`` and ``weight`` grids (0, 0.5, 1), per sex ``bmi`` / ``waist_m`` /
+    ``height_m`` [muscle, weight] at age CALIB_AGE_YEARS, proportions 0.5, and ``age_height_m`` at
+    18 / 80 years (all else 0.5).
+    """
+    import torch
+    from anny.anthropometry import Anthropometry
+
+    anth = Anthropometry(model)
+    grid = [0.0, 0.5, 1.0]
+
+    def measure(ph: np.ndarray) -> dict:
+        p = torch.as_tensor(ph, dtype=torch.float64)
+        with torch.no_grad():
+            z = torch.zeros(p.shape[0], 0, dtype=torch.float64)
+            rv = model.get_rest_model(model._get_phenotype_blendshape_coefficients(p, z, z))["rest_vertices"]
+            return {k: v.numpy() for k, v in anth(rv).items()}
+
+    out = dict(muscle=grid, weight=grid, age_years=CALIB_AGE_YEARS)
+    for sex, g in (("male", 0.0), ("female", 1.0)):
+        hx = float(height_phenotype_for(np.array(POPULATION["stature_mean_m"][sex]), np.array(g), calib))
+        ph = np.array([[g, years_to_anny_age(CALIB_AGE_YEARS), mu, w, hx, 0.5] for mu in grid for w in grid])
+        r = measure(ph)
+        ages = np.array([[g, years_to_anny_age(y), 0.5, 0.5, hx, 0.5] for y in POPULATION["age_years"]])
+        out[sex] = dict(height_phenotype=hx,
+                        bmi=r["bmi"].reshape(3, 3).tolist(), waist_m=r["waist_circumference"].reshape(3, 3).tolist(),
+                        height_m=r["height"].reshape(3, 3).tolist(),
+                        age_height_m=measure(ages)["height"].tolist())
+    return out
+
+
+def height_phenotype_for(stature_m: np.ndarray, gender: np.ndarray, calib: dict) -> np.ndarray:
+    """anny ``height`` phenotype giving ``stature_m`` at ``gender`` (inverse of calibrate_stature's fit)."""
+    a = np.interp(gender, calib["genders"], calib["a_m"])
+    k = np.interp(gender, calib["genders"], calib["k_m"])
+    return (stature_m - a) / k
+
+
+def _truncated_normal(rng: np.random.Generator, n: int, trunc: float) -> np.ndarray:
+    """n standard normal draws truncated to [-trunc, trunc] (rejection, deterministic for a given rng)."""
+    z = rng.normal(size=n)
+    bad = np.abs(z) > trunc
+    while bad.any():
+        z[bad] = rng.normal(size=int(bad.sum()))
+        bad = np.abs(z) > trunc
+    return z
+
+
+def sample_adult_phenotypes(rng: np.random.Generator, n: int, calib: dict) -> tuple[np.ndarray, np.ndarray]:
+    """Sample ``n`` adults of a realistic population (see POPULATION).
+
+    Sex: female with probability 0.5; gender phenotype Beta(1, 10) for men (near 0), 1 - Beta(1, 10) for
+    women (near 1). Target stature ~ N(mean_sex, 7 cm) truncated at +-2.5 SD, converted to anny's ``height``
+    phenotype with the measured calibration; muscle, weight ~ Beta(2, 2), proportions ~ Beta(2.5, 2.5);
+    age uniform in 18..80 years.
+
+    Returns: (phenotypes [n,6] in PHENO_LABELS order, female [n] bool).
+    """
+    P = POPULATION
+    female = rng.random(n) < P["female_fraction"]
+    gb = rng.beta(*P["gender_beta"], size=n)
+    gender = np.where(female, 1.0 - gb, gb)
+    mu = np.where(female, P["stature_mean_m"]["female"], P["stature_mean_m"]["male"])
+    target = mu + P["stature_sd_m"] * _truncated_normal(rng, n, P["stature_trunc_sd"])
+    height = height_phenotype_for(target, gender, calib)
+    assert height.min() >= 0.0 and height.max() <= 1.0, (height.min(), height.max())
+    age = years_to_anny_age(rng.uniform(*P["age_years"], size=n))
+    muscle = rng.beta(*P["muscle_beta"], size=n)
+    weight = rng.beta(*P["weight_beta"], size=n)
+    proportions = rng.beta(*P["proportions_beta"], size=n)
+    return np.stack([gender, age, muscle, weight, height, proportions], 1), female
 
 
 def kid_phenotype() -> np.ndarray:
@@ -681,7 +806,14 @@ def check_model(m: dict, dec: dict, stats: dict) -> None:
     assert J[7, 1] < J[4, 1] < J[1, 1], "legs down"
     assert J[10, 2] > J[7, 2], "toes forward (+Z)"
     h = m["v_template"][:, 1].max() - m["v_template"][:, 1].min()
-    assert 1.55 < h < 1.95, h
+    assert 1.60 < h < 1.80, h  # mean adult of a realistic mixed-sex population
+    # realistic shape space: the stature component moves the height by 4-15 cm per unit beta, no single
+    # beta at +-2 leaves 1.35-2.05 m
+    v, sd = m["v_template"].astype(np.float64), m["shapedirs"].astype(np.float64)
+    hb = np.array([[stature((v + t * sd[:, :, k])[None])[0] for t in (-2.0, -1.0, 1.0, 2.0)]
+                   for k in range(N_BETAS)])
+    dh = np.abs(hb[:, 2] - hb[:, 1]) / 2
+    assert 0.04 < dh.max() < 0.15 and hb.min() > 1.35 and hb.max() < 2.05, (dh, hb.min(), hb.max())
     kid = m["v_template"] + m["kid_shapedir"]
     assert kid[:, 1].max() - kid[:, 1].min() < h - 0.3
 
@@ -757,6 +889,51 @@ def _float32_rows_summing_to_one(w: np.ndarray) -> np.ndarray:
     return w32
 
 
+def _bmi(X: np.ndarray, faces: np.ndarray) -> np.ndarray:
+    """anny's BMI estimate (anny.anthropometry: mesh volume x 980 kg/m^3 / height^2) of meshes X [S,V,3]."""
+    t = X[:, faces]
+    vol = np.abs(np.einsum("sij,sij->s", t[:, :, 0], np.cross(t[:, :, 1], t[:, :, 2]))) / 6.0
+    return vol * 980.0 / stature(X) ** 2
+
+
+def _dist(x: np.ndarray) -> dict:
+    return dict(mean=float(x.mean()), sd=float(x.std(ddof=1)), p5=float(np.percentile(x, 5)),
+                p50=float(np.percentile(x, 50)), p95=float(np.percentile(x, 95)),
+                min=float(x.min()), max=float(x.max()))
+
+
+def population_figures(info: dict, Xf_train: np.ndarray, fem_train: np.ndarray, ph_train: np.ndarray,
+                       Xf_test: np.ndarray, fem_test: np.ndarray, b_test: np.ndarray, calib: dict) -> dict:
+    """Stature and BMI of the sampled adults (full-resolution T-posed anny meshes) and which beta tracks
+    stature (correlation of held-out betas with held-out statures)."""
+    faces = info["faces"]
+    h_tr, h_te = stature(Xf_train), stature(Xf_test)
+    bmi = np.concatenate([_bmi(Xf_train[i:i + 200], faces) for i in range(0, len(Xf_train), 200)])
+    corr = [float(np.corrcoef(b_test[:, k], h_te)[0, 1]) for k in range(b_test.shape[1])]
+    P = POPULATION
+    return dict(
+        sampling=dict(P, stature_mean_m=dict(P["stature_mean_m"])),
+        stature_calibration=calib,
+        train_stature_m=dict(pooled=_dist(h_tr), male=_dist(h_tr[~fem_train]), female=_dist(h_tr[fem_train])),
+        heldout_stature_m=dict(pooled=_dist(h_te), male=_dist(h_te[~fem_test]), female=_dist(h_te[fem_test])),
+        train_bmi=dict(pooled=_dist(bmi), male=_dist(bmi[~fem_train]), female=_dist(bmi[fem_train])),
+        train_female_fraction=float(fem_train.mean()),
+        train_phenotype_mean={k: float(x) for k, x in zip(PHENO_LABELS, ph_train.mean(0))},
+        train_phenotype_sd={k: float(x) for k, x in zip(PHENO_LABELS, ph_train.std(0, ddof=1))},
+        heldout_beta_stature_corr=[round(c, 4) for c in corr],
+        stature_component=int(np.argmax(np.abs(corr))),
+    )
+
+
+def beta_height_figures(m: dict) -> dict:
+    """Height (m) of the saved (float32) model at each single beta in {-2, -1, 0, +1, +2}."""
+    v = m["v_template"].astype(np.float64)
+    sd = m["shapedirs"].astype(np.float64)
+    steps = [-2.0, -1.0, 0.0, 1.0, 2.0]
+    per = [[float(stature((v + t * sd[:, :, k])[None])[0]) for t in steps] for k in range(sd.shape[2])]
+    return dict(steps=steps, height_m=per, mean_m=float(stature(v[None])[0]))
+
+
 def save_model(path: Path, m: dict) -> str:
     """np.savez_compressed the model; returns its sha256."""
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -768,6 +945,8 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--out", type=Path, default=Path("data_samples/open_body_model.npz"))
     ap.add_argument("--card-figures", type=Path, default=Path("data_samples/model_card_figures.json"))
+    ap.add_argument("--card", type=Path, default=Path("data_samples/MODEL_CARD.md"),
+                    help="model card written from tools/model_card_template.md and the figures")
     ap.add_argument("--seed", type=int, default=20230618)
     ap.add_argument("--n-train", type=int, default=2000)
     ap.add_argument("--n-test", type=int, default=300)
@@ -778,8 +957,10 @@ def main() -> None:
     rng = np.random.default_rng(args.seed)
 
     anny_model, info = load_anny()
-    ph_train = sample_adult_phenotypes(rng, args.n_train)
-    ph_test = sample_adult_phenotypes(rng, args.n_test)
+    calib = calibrate_stature(anny_model, info)
+    calib["build_effects"] = measure_build(anny_model, calib)
+    ph_train, fem_train = sample_adult_phenotypes(rng, args.n_train, calib)
+    ph_test, fem_test = sample_adult_phenotypes(rng, args.n_test, calib)
     poses = sample_poses(rng, args.n_poses)
 
     log("T-posing training samples")
@@ -852,6 +1033,8 @@ def main() -> None:
     rec = pca["mean"] + np.einsum("nkc,sc->snk", pca["dirs"], b_test)
     e = np.linalg.norm(rec - X_test, axis=2) * 1e3
     b_train = project_betas(X_train, pca["mean"], pca["dirs"])
+    population = population_figures(info, Xf_train, fem_train, ph_train, Xf_test, fem_test, b_test, calib)
+    beta_heights = beta_height_figures(m)
     reg = regressor_fidelity(m["J_regressor"].astype(np.float64), X_test, J_test)
     log("fidelity: posed")
     ps = posed_fidelity(anny_model, info, trans, m, ph_test[: args.n_poses],
@@ -875,6 +1058,8 @@ def main() -> None:
         joint_regressor_nnz_per_row=[int(x) for x in (m["J_regressor"] > 0).sum(1)],
         posed=ps,
         symmetrised_transfer_vs_plain_mean_mm=float(transfer_err.mean()),
+        population=population,
+        beta_heights=beta_heights,
         mean_template_height_m=float(v32[:, 1].max() - v32[:, 1].min()),
         kid_template_height_m=float(kidv[:, 1].max() - kidv[:, 1].min()),
         kid_age_years=KID_AGE_YEARS,
@@ -887,6 +1072,8 @@ def main() -> None:
     args.card_figures.parent.mkdir(parents=True, exist_ok=True)
     args.card_figures.write_text(json.dumps(figures, indent=2) + "\n")
     log(json.dumps(figures, indent=2))
+    write_model_card(figures, args.out, args.card)
+    log(f"wrote {args.card}")
     log(f"done in {time.time() - t0:.0f} s")
 
 
