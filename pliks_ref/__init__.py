@@ -2,11 +2,18 @@
 
 PLIKS reconstructs a 3D body mesh from one image: a network predicts pixel-aligned vertices
 (u, v, d) and confidences w; ARE gives each of the 24 body segments an initial world rotation
-(weighted Kabsch); PLIKS linearises the remaining rotation per joint and solves the perspective
-projection of a simplified SMPL as a linear least-squares system.
+(weighted Kabsch, :func:`estimate_rotations`); PLIKS linearises the remaining rotation per joint
+and solves the perspective projection of a simplified SMPL as a linear least-squares system
+(:func:`solve`).
+
+Modules: ``rotations``, ``lbs`` (SMPL forward model), ``body_model``, ``smpl_io``, ``skeleton``,
+``poses``, ``camera``, ``are``, ``pliks`` (+ ``pliks_naive``), ``metrics``, ``synth``, ``viz``.
 """
-from .body_model import BodyModel, BodyOutput, DEFAULT_MODEL_PATH
+from .are import estimate_rotations, kabsch, relative_to_world, world_to_relative
+from .body_model import DEFAULT_MODEL_PATH, BodyModel, BodyOutput
+from .pliks import PliksResult, build_system, solve
 from .skeleton import JOINT_NAMES, PARENTS
 
 __version__ = "0.1.0"
-__all__ = ["BodyModel", "BodyOutput", "DEFAULT_MODEL_PATH", "JOINT_NAMES", "PARENTS", "__version__"]
+__all__ = ["BodyModel", "BodyOutput", "DEFAULT_MODEL_PATH", "JOINT_NAMES", "PARENTS", "estimate_rotations", "kabsch",
+           "world_to_relative", "relative_to_world", "solve", "build_system", "PliksResult", "__version__"]

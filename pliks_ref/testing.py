@@ -25,7 +25,7 @@ TOY_JOINTS = np.array([
 
 
 def toy_model_arrays(verts_per_joint: int = 24, num_betas: int = 10, pose_correctives: bool = True,
-                     seed: int = 0) -> dict[str, np.ndarray]:
+                     seed: int = 0, kid: bool = False) -> dict[str, np.ndarray]:
     """Build a toy SMPL-format model as a dict of numpy arrays (the keys of an SMPL ``.pkl``).
 
     Args:
@@ -33,6 +33,7 @@ def toy_model_arrays(verts_per_joint: int = 24, num_betas: int = 10, pose_correc
         num_betas: shape components.
         pose_correctives: random non-zero ``posedirs`` (else zeros).
         seed: RNG seed.
+        kid: also return a ``kid_shapedir [N, 3]`` (an extra, generic shape direction).
 
     Returns:
         dict with ``v_template [N,3]``, ``shapedirs [N,3,num_betas]``, ``posedirs [N,3,207]``,
@@ -78,12 +79,19 @@ def toy_model_arrays(verts_per_joint: int = 24, num_betas: int = 10, pose_correc
         nn = np.argsort(dist)[:8]
         J_reg[k, nn] = 1.0 / (dist[nn] + 1e-3)
         J_reg[k] /= J_reg[k].sum()
-    # smooth linear shape fields: S_l(x) = A_l [x; 1]
+    # smooth shape fields S_l(x) = A_l [x; 1] + C_l (x * x). The quadratic part matters: affine fields
+    # alone contain rigid motions of every segment (4 of 10 combinations), which makes the PLIKS
+    # system rank deficient; SMPL's shape space has no such null space.
     A = rng.normal(0, 0.03, (num_betas, 3, 4))
     xh = np.concatenate([v_template, np.ones((N, 1))], 1)  # [N, 4]
-    shapedirs = np.einsum("lij,nj->nil", A, xh)  # [N, 3, L]
+    rng_q = np.random.default_rng(seed + 1)
+    C = rng_q.normal(0, 0.05, (num_betas, 3, 3))
+    shapedirs = np.einsum("lij,nj->nil", A, xh) + np.einsum("lij,nj->nil", C, v_template ** 2)  # [N, 3, L]
     posedirs = rng.normal(0, 2e-3, (N, 3, 207)) if pose_correctives else np.zeros((N, 3, 207))
     f = np.stack([np.arange(N - 2), np.arange(1, N - 1), np.arange(2, N)], 1).astype(np.int64)
     kt = np.stack([np.array([p if p >= 0 else 4294967295 for p in PARENTS]), np.arange(24)]).astype(np.int64)
-    return {"v_template": v_template, "shapedirs": shapedirs, "posedirs": posedirs, "J_regressor": J_reg,
-            "weights": w, "kintree_table": kt, "f": f}
+    out = {"v_template": v_template, "shapedirs": shapedirs, "posedirs": posedirs, "J_regressor": J_reg,
+           "weights": w, "kintree_table": kt, "f": f}
+    if kid:
+        out["kid_shapedir"] = np.einsum("ij,nj->ni", rng_q.normal(0, 0.05, (3, 3)), v_template ** 2) + 0.1 * v_template
+    return out

@@ -1,0 +1,525 @@
+r"""PLIKS, the Pseudo-Linear Inverse Kinematic Solver (paper Sec. 3.2, Eqs. 6-9).
+
+Given image points :math:`u_i = (u_i, v_i)` of (a subset of) the body's vertices, confidences
+:math:`w_i`, intrinsics :math:`\hat K` and initial world rotations :math:`\tilde R_j` (from ARE),
+solve for a rotation correction :math:`\omega_j`, a shape (increment) :math:`\delta\beta` and a
+free translation :math:`t_j` per joint from the **linear model**
+
+.. math::
+    X_i = \sum_j \mathcal W_{ij}\big[(I + [\omega_j]_\times)\tilde R_j \tilde x_i + t_j\big]
+          + \sum_j \mathcal W_{ij} \tilde R_j \mathbf B_i\, \delta\beta,
+    \qquad \tilde x_i = \bar x_i + \mathbf B_i \beta_{lin}
+
+(``linear_model="blended"``, the official code; ``"segment"`` uses only vertex i's own segment
+k, i.e. the weights replaced by one-hot segment weights: the paper's Eq. 8 read literally).
+Each vertex gives two DLT rows (Eq. 9), linear in the unknowns
+:math:`x = [\omega_{0..23}\ (72),\ \delta\beta\ (n_\beta),\ t_{0..23}\ (72)]`:
+
+.. math::
+    w_i\,(\hat K_{0} - u_i e_3)^\top X_i = 0, \qquad w_i\,(\hat K_{1} - v_i e_3)^\top X_i = 0
+
+(for :math:`\hat K = [[f_x, s, c_x], [0, f_y, c_y], [0, 0, 1]]` these are
+:math:`f_x X + s Y + (c_x - u) Z = 0` and :math:`f_y Y + (c_y - v) Z = 0`; the general form
+also covers rotated crops). A row's residual is :math:`w_i Z_i (\hat u_i - u_i)`: depth times
+the reprojection error in pixels.
+
+Optional regularisation rows (all off by default; the least-squares objective gains
+:math:`\omega\,\|\cdot\|^2`, i.e. **rows are** :math:`\sqrt{\omega}\,(\cdot)`; to mimic code
+that appends rows :math:`\omega(\cdot)`, pass :math:`\omega^2`):
+
+* shape: :math:`\sqrt{\omega_\beta}\,(\beta_{lin} + \delta\beta - \beta_{prior})` (paper's :math:`\omega_\beta\|\beta\|`);
+* pose (stabilisation, appendix): :math:`\sqrt{\omega_\theta}\,\omega` (pulls each pass's correction to 0);
+* depth (appendix, translation constraint): :math:`\sqrt{\omega_t}\,(z_{root} - z_{prior})`, with
+  :math:`z_{root}` the posed root joint's depth (``depth_target="joint"``, default; compare with
+  another fit's ``joints[:, 0, 2]``) or the root's skinning translation :math:`t_{0,z}`
+  (``"t"``, the appendix literally).
+
+Scale of the weights: the image rows are in metres x pixels (:math:`w Z` times a pixel error) and
+there are 2n of them, so a regulariser's strength depends on n, the depth and the focal length
+of :math:`\hat K` (a crop's K has a much smaller f than the full image's).
+
+Singular systems: every joint needs weighted vertices (its :math:`\omega_j, t_j` have no other
+equation), and the shape space must not contain rigid motions of the segments (true for SMPL; the
+stock toy model's affine shape fields do, use ``w_beta > 0`` there). :func:`solve_least_squares`
+raises a ``ValueError`` naming the batch elements instead of returning garbage.
+
+Measured (open body model, float64, 16 bodies, wide-FOV 1280x720 cameras, subject 2-8 m and off
+centre, world rotations each perturbed 15°, exact uv; mean vertex error in mm after passes 1..5):
+``linearize="current"``: 84 / 1.1 / 7.7e-4 / 2.3e-9 / 3.5e-12; ``"template"`` (the paper): 84 /
+5.3 / 0.55 / 0.099 / 0.022; ``linear_model="segment"``: ~980 on every pass (the one-hot linear
+model cannot fit blended skinning, and the algebraic DLT error then prefers a smaller, nearer
+body: shape and depth absorb the misfit).
+
+Derived in notebook 03 (the linear model, blended vs segment) and notebook 04 (the system A x = b).
+"""
+from __future__ import annotations
+
+from contextlib import contextmanager
+from dataclasses import dataclass
+
+import torch
+
+from .are import world_to_relative
+from .camera import check_intrinsics
+from .lbs import blend_shapes, lbs
+from .rotations import axis_angle_to_matrix, matrix_to_axis_angle, skew
+
+__all__ = ["PliksResult", "num_unknowns", "unpack", "build_system", "linear_model_verts",
+           "solve_least_squares", "solve"]
+
+J = 24
+
+
+@dataclass
+class PliksResult:
+    """Result of :func:`solve` (all in the input dtype).
+
+    Attributes:
+        pose: ``[B, 24, 3]`` relative axis-angle rotations (SMPL's ``pose``).
+        R_world: ``[B, 24, 3, 3]`` solved world rotations.
+        betas: ``[B, nb]`` solved shape.
+        transl: ``[B, 3]`` global translation (SMPL's ``transl``).
+        verts: ``[B, N, 3]`` all vertices of the model posed with ``(betas, pose, transl)``
+            without pose blend shapes.
+        joints: ``[B, 24, 3]`` posed joints of that model.
+        t: ``[B, 24, 3]`` the solver's free per-joint translations (last pass).
+        residuals: ``[B, iters]`` after each pass, the w-weighted RMS reprojection error in
+            pixels of the *true* (posed) model on the input vertices,
+            :math:`\\sqrt{\\sum_i w_i \\|\\hat u_i - u_i\\|^2 / \\sum_i w_i}`.
+    """
+
+    pose: torch.Tensor
+    R_world: torch.Tensor
+    betas: torch.Tensor
+    transl: torch.Tensor
+    verts: torch.Tensor
+    joints: torch.Tensor
+    t: torch.Tensor
+    residuals: torch.Tensor
+
+
+def num_unknowns(num_betas: int) -> int:
+    """Number of unknowns ``P = 72 + num_betas + 72`` (154 for SMPL's 10 betas, 155 for kid's 11)."""
+    return 6 * J + num_betas
+
+
+def unpack(x: torch.Tensor, num_betas: int) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """Split a solution ``x [B, P]`` into ``(omega [B, 24, 3], dbeta [B, nb], t [B, 24, 3])``."""
+    B = x.shape[0]
+    return x[:, :3 * J].reshape(B, J, 3), x[:, 3 * J:3 * J + num_betas], x[:, 3 * J + num_betas:].reshape(B, J, 3)
+
+
+def _model_arrays(model, vertex_ids, linear_model: str, dtype):
+    """Template, shape dirs and (blend or one-hot) weights of the used vertices, in ``dtype``."""
+    if linear_model not in ("blended", "segment"):
+        raise ValueError(f"linear_model must be 'blended' or 'segment', got {linear_model!r}")
+    idx = slice(None) if vertex_ids is None else vertex_ids
+    tmpl = model.v_template[idx].to(dtype)  # [n, 3]
+    sd = model.shapedirs[idx].to(dtype)  # [n, 3, nb]
+    if linear_model == "blended":
+        W = model.weights[idx].to(dtype)  # [n, 24]
+    else:
+        W = torch.nn.functional.one_hot(model.segments[idx], J).to(dtype)  # [n, 24]
+    return tmpl, sd, W
+
+
+def _root_rest_joint(model, betas: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """Rest root joint ``j0 = J_0 (x_bar + B beta)`` ``[B, 3]`` and its shape Jacobian ``J_0 B`` ``[3, nb]``."""
+    dtype = betas.dtype
+    Jr0 = model.J_regressor[0].to(dtype)  # [N]
+    j0_tmpl = Jr0 @ model.v_template.to(dtype)  # [3]
+    j0_B = torch.einsum("n,ncl->cl", Jr0, model.shapedirs.to(dtype))  # [3, nb]
+    return j0_tmpl + betas @ j0_B.T, j0_B
+
+
+def build_system(model, uv: torch.Tensor, K: torch.Tensor, R_world: torch.Tensor, betas: torch.Tensor | None = None,
+                 w: torch.Tensor | None = None, vertex_ids: torch.Tensor | None = None, linear_model: str = "blended",
+                 w_beta=0.0, beta_prior: torch.Tensor | None = None, w_pose=0.0,
+                 depth_prior: torch.Tensor | None = None, w_depth=0.0,
+                 depth_target: str = "joint") -> tuple[torch.Tensor, torch.Tensor]:
+    r"""The PLIKS linear system :math:`A x = b` (paper Eqs. 8-9) around ``(R_world, betas)``.
+
+    .. math::
+        A_{2i+r} = w_i\, q_{ir}^\top M_i, \quad b_{2i+r} = -w_i\, q_{ir}^\top c_i, \qquad
+        q_{i0} = \hat K_0 - u_i e_3,\ q_{i1} = \hat K_1 - v_i e_3
+
+    with :math:`X_i = c_i + M_i x` the linear model (module docstring):
+    :math:`c_i = \sum_j \mathcal W_{ij}\tilde R_j \tilde x_i`, and for the blocks of
+    :math:`q^\top M_i`: :math:`\omega_j \mapsto \mathcal W_{ij}\,(\tilde R_j \tilde x_i)\times q`
+    (since :math:`q^\top [\omega]_\times p = \omega^\top (p \times q)`),
+    :math:`\delta\beta \mapsto q^\top \sum_j \mathcal W_{ij}\tilde R_j \mathbf B_i`,
+    :math:`t_j \mapsto \mathcal W_{ij}\, q`. Regularisation rows (module docstring) follow the
+    ``2n`` image rows, in the order shape, pose, depth, and only those with a weight > 0.
+
+    Inputs are not validated here (:func:`solve` does it); everything is computed in the dtype of ``uv``.
+
+    Args:
+        model: :class:`~pliks_ref.body_model.BodyModel`.
+        uv: ``[B, n, 2]`` image points of the used vertices (pixels of the image ``K`` maps to).
+        K: ``[B, 3, 3]`` intrinsics, last row ``[0, 0, 1]``.
+        R_world: ``[B, 24, 3, 3]`` world rotations to linearise around.
+        betas: ``[B, nb]`` shape to linearise around, :math:`\beta_{lin}` (default zeros).
+        w: ``[B, n]`` confidences (default ones).
+        vertex_ids: optional ``[n]`` vertex indices (default all ``N``).
+        linear_model: ``"blended"`` or ``"segment"``.
+        w_beta, beta_prior: shape regulariser weight and ``[B, nb]`` prior (default zeros).
+        w_pose: pose regulariser weight.
+        depth_prior, w_depth: ``[B]`` root depth target (metres) and its weight.
+        depth_target: ``"joint"`` (posed root joint z) or ``"t"`` (:math:`t_{0,z}`).
+
+    Returns:
+        ``(A [B, 2n + R, P], b [B, 2n + R])``, ``P = 144 + nb``.
+    """
+    dtype = uv.dtype
+    B, n = uv.shape[:2]
+    tmpl, sd, W = _model_arrays(model, vertex_ids, linear_model, dtype)
+    nb = sd.shape[-1]
+    R = R_world.to(dtype)
+    K = K.to(dtype)
+    bl = torch.zeros(B, nb, dtype=dtype, device=uv.device) if betas is None else betas.to(dtype)
+    x = tmpl + blend_shapes(bl, sd)  # [B, n, 3] linearisation shape x~
+    e3 = torch.tensor([0.0, 0.0, 1.0], dtype=dtype, device=uv.device)
+    q = K[:, None, :2, :] - uv[..., None] * e3  # [B, n, 2, 3]: rows K_r - u_r e3
+    if w is not None:
+        q = q * w[:, :, None, None].to(dtype)  # every row is linear in q: weighting q weights the row
+    Rb = torch.einsum("nj,bjac->bnac", W, R)  # [B, n, 3, 3]: blended rotation sum_j W_ij R_j
+    c = (Rb @ x[..., None])[..., 0]  # [B, n, 3]
+    # omega and t blocks only where W_ij != 0 (SMPL: ~1.9 joints per vertex, not 24)
+    vi, jj = W.nonzero(as_tuple=True)  # [nnz] vertex and joint of each non-zero weight
+    Wnz = W[vi, jj][None, :, None, None]  # [1, nnz, 1, 1]
+    p = (R[:, jj] @ x[:, vi, :, None])[..., 0]  # [B, nnz, 3]: p_ij = R_j x_i
+    qnz = q[:, vi]  # [B, nnz, 2, 3]
+    om_nz = Wnz * torch.linalg.cross(p[:, :, None].expand_as(qnz), qnz, dim=-1)  # [B, nnz, 2, 3]: W_ij p_ij x q
+    t_nz = Wnz * qnz  # [B, nnz, 2, 3]: W_ij q
+    vi, jj = vi.to(uv.device), jj.to(uv.device)
+    # A[b, n, r, :] = [omega block (3 j + axis) | dbeta | t block], written in place (autograd-safe)
+    A = torch.zeros(B, n, 2, 6 * J + nb, dtype=dtype, device=uv.device)
+    cols = 3 * jj[:, None] + torch.arange(3, device=uv.device)  # [nnz, 3]
+    A[:, vi[:, None], :, cols] = om_nz.permute(1, 3, 0, 2)  # indexed dims first: [nnz, 3, B, 2]
+    A[:, vi[:, None], :, cols + 3 * J + nb] = t_nz.permute(1, 3, 0, 2)
+    A[..., 3 * J:3 * J + nb] = q @ (Rb @ sd)  # [B, n, 2, nb]: q^T (sum_j W_ij R_j) B_i
+    b = -(q * c[:, :, None, :]).sum(-1)  # [B, n, 2]
+    A, b = A.reshape(B, 2 * n, -1), b.reshape(B, 2 * n)  # [B, 2n, P], [B, 2n]
+    P = A.shape[-1]
+    rows_A, rows_b = [A], [b]
+
+    def sq(weight):  # sqrt of a float / 0-d / [B] weight, as [B, 1]
+        return torch.as_tensor(weight, dtype=dtype, device=uv.device).sqrt().reshape(-1, 1).expand(B, 1)
+
+    if _positive(w_beta):
+        Ab = torch.zeros(B, nb, P, dtype=dtype, device=uv.device)
+        Ab[:, :, 3 * J:3 * J + nb] = torch.eye(nb, dtype=dtype, device=uv.device)
+        prior = torch.zeros_like(bl) if beta_prior is None else beta_prior.to(dtype)
+        rows_A.append(sq(w_beta)[..., None] * Ab)
+        rows_b.append(sq(w_beta) * (prior - bl))
+    if _positive(w_pose):
+        Ap = torch.zeros(B, 3 * J, P, dtype=dtype, device=uv.device)
+        Ap[:, :, :3 * J] = torch.eye(3 * J, dtype=dtype, device=uv.device)
+        rows_A.append(sq(w_pose)[..., None] * Ap)
+        rows_b.append(torch.zeros(B, 3 * J, dtype=dtype, device=uv.device))
+    if _positive(w_depth):
+        Ad = torch.zeros(B, 1, P, dtype=dtype, device=uv.device)
+        Ad[:, 0, 3 * J + nb + 2] = 1.0  # t_0z
+        rhs = depth_prior.to(dtype)[:, None]  # [B, 1]
+        if depth_target == "joint":  # z of (I + [w0]x) R0 j0 + R0 (J0 B) dbeta + t0
+            j0, j0_B = _root_rest_joint(model, bl)
+            p0 = (R[:, 0] @ j0[..., None])[..., 0]  # [B, 3]
+            Ad[:, 0, 0:3] = torch.linalg.cross(p0, e3.expand(B, 3), dim=-1)
+            Ad[:, 0, 3 * J:3 * J + nb] = R[:, 0, 2] @ j0_B  # [B, nb]
+            rhs = rhs - p0[:, 2:]
+        rows_A.append(sq(w_depth)[..., None] * Ad)
+        rows_b.append(sq(w_depth) * rhs)
+    if len(rows_A) == 1:  # no regulariser: avoid copying A
+        return A, b
+    return torch.cat(rows_A, dim=1), torch.cat(rows_b, dim=1)
+
+
+def _positive(weight) -> bool:
+    t = torch.as_tensor(weight)
+    return bool((t > 0).any())
+
+
+def linear_model_verts(model, R_world: torch.Tensor, betas: torch.Tensor | None, x: torch.Tensor,
+                       vertex_ids: torch.Tensor | None = None, linear_model: str = "blended") -> torch.Tensor:
+    r"""Vertices :math:`X_i = c_i + M_i x` of the linear model for a solution ``x`` (module docstring).
+
+    Args:
+        model: body model.
+        R_world: ``[B, 24, 3, 3]`` linearisation rotations :math:`\tilde R`.
+        betas: ``[B, nb]`` linearisation shape :math:`\beta_{lin}` (None: zeros).
+        x: ``[B, P]`` solution ``[omega, dbeta, t]``.
+        vertex_ids, linear_model: as in :func:`build_system`.
+
+    Returns:
+        ``[B, n, 3]`` vertices.
+    """
+    dtype = x.dtype
+    tmpl, sd, W = _model_arrays(model, vertex_ids, linear_model, dtype)
+    omega, dbeta, t = unpack(x, sd.shape[-1])
+    xs = tmpl + (0 if betas is None else blend_shapes(betas.to(dtype), sd))  # [B, n, 3]
+    Rlin = (torch.eye(3, dtype=dtype, device=x.device) + skew(omega)) @ R_world.to(dtype)  # [B, 24, 3, 3]
+    # X[b, n] = sum_j W[n, j] (Rlin[b, j] xs[b, n] + t[b, j] + R[b, j] B[n] dbeta[b])
+    rot = torch.einsum("nj,bjac,bnc->bna", W, Rlin, xs)
+    shp = torch.einsum("nj,bjac,ncl,bl->bna", W, R_world.to(dtype), sd, dbeta)
+    return rot + shp + W @ t  # [B, n, 3]
+
+
+@contextmanager
+def _few_threads(A: torch.Tensor):
+    """One intra-op thread for the small batched P x P factorisations on CPU.
+
+    Measured here (torch 2.13 + MKL, 2 cores): ``cholesky_ex`` of ``[64, 154, 154]`` takes 0.48 s
+    with 2 threads and 0.009 s with 1 (thread oversubscription in the batched LAPACK path).
+    """
+    n = torch.get_num_threads()
+    if A.device.type != "cpu" or n == 1:
+        yield
+        return
+    torch.set_num_threads(1)
+    try:
+        yield
+    finally:
+        torch.set_num_threads(n)
+
+
+def _singular(bad: list[int]) -> ValueError:
+    return ValueError(f"linear system is rank deficient for batch elements {bad} (some unknowns have no or "
+                      f"dependent equations: e.g. a joint without weighted vertices, or all-zero w); give those "
+                      f"joints' vertices weight, or add w_pose / w_beta")
+
+
+def solve_least_squares(A: torch.Tensor, b: torch.Tensor, method: str = "cholesky") -> torch.Tensor:
+    r"""Batched linear least squares :math:`x = \arg\min \|A x - b\|^2 = A^+ b`, differentiable.
+
+    Columns are scaled to unit norm (Jacobi preconditioning: :math:`x = D y`,
+    :math:`D = \mathrm{diag}(1/\|A_{:,c}\|)`), then:
+
+    * ``"cholesky"``: normal equations :math:`D A^\top A D\, y = D A^\top b` by Cholesky (fast;
+      squares the condition number, so one step of iterative refinement
+      :math:`x \leftarrow x + D N_D^{-1} D A^\top (b - A x)` follows, reusing the factor);
+    * ``"lstsq"``: ``torch.linalg.lstsq`` with driver ``"gels"`` (QR; full rank only);
+    * ``"qr"``: explicit reduced QR of :math:`AD` and a triangular solve.
+
+    Args:
+        A: ``[B, M, P]`` with ``M >= P``.
+        b: ``[B, M]``.
+        method: ``"cholesky"``, ``"lstsq"`` or ``"qr"``.
+
+    Returns:
+        ``[B, P]``.
+
+    Raises:
+        ValueError: if the system is rank deficient for some batch element (names them).
+    """
+    if method not in ("cholesky", "lstsq", "qr"):
+        raise ValueError(f"method must be 'cholesky', 'lstsq' or 'qr', got {method!r}")
+    if method == "cholesky":
+        N = A.transpose(-1, -2) @ A  # [B, P, P]
+        d2 = torch.diagonal(N, dim1=-2, dim2=-1)  # [B, P] squared column norms
+        if (d2 <= 0).any():
+            raise _singular((d2 <= 0).any(-1).nonzero().flatten().tolist())
+        d = d2.sqrt()
+        Ns = N / (d[:, :, None] * d[:, None, :])  # D N D, unit diagonal
+        with _few_threads(A):
+            L, info = torch.linalg.cholesky_ex(Ns)
+        if (info != 0).any():
+            raise _singular((info != 0).nonzero().flatten().tolist())
+        with _few_threads(A):
+            x = torch.cholesky_solve((A.transpose(-1, -2) @ b[..., None]) / d[..., None], L) / d[..., None]
+        r = b[..., None] - A @ x  # [B, M, 1]; one step of iterative refinement
+        with _few_threads(A):
+            x = x + torch.cholesky_solve((A.transpose(-1, -2) @ r) / d[..., None], L) / d[..., None]
+        y, D = x[..., 0], None
+    else:
+        norms = torch.linalg.vector_norm(A, dim=1)  # [B, P]
+        if (norms <= 0).any():
+            raise _singular((norms <= 0).any(-1).nonzero().flatten().tolist())
+        D = 1.0 / norms
+        As = A * D[:, None, :]
+        if method == "lstsq":
+            y = torch.linalg.lstsq(As, b[..., None], driver="gels").solution[..., 0]
+        else:
+            Q, Rq = torch.linalg.qr(As, mode="reduced")  # [B, M, P], [B, P, P]
+            y = torch.linalg.solve_triangular(Rq, Q.transpose(-1, -2) @ b[..., None], upper=True)[..., 0]
+    if not torch.isfinite(y).all():
+        raise _singular((~torch.isfinite(y)).any(-1).nonzero().flatten().tolist())
+    return y if D is None else y * D
+
+
+def _check(name: str, x, shape: tuple, what: str) -> None:
+    if not isinstance(x, torch.Tensor):
+        raise TypeError(f"{name} must be a torch.Tensor, got {type(x).__name__}")
+    if tuple(x.shape) != tuple(shape):
+        raise ValueError(f"{name} must have shape [{', '.join(map(str, shape))}] ({what}), got {list(x.shape)}")
+    if not x.is_floating_point():
+        raise TypeError(f"{name} must be a floating-point tensor, got {x.dtype}")
+    if not torch.isfinite(x).all():
+        raise ValueError(f"{name} contains NaN or inf")
+
+
+def _check_weight(name: str, weight, B: int) -> None:
+    t = torch.as_tensor(weight)
+    if t.dim() > 1 or (t.dim() == 1 and t.shape[0] != B) or not torch.isfinite(t).all() or (t < 0).any():
+        raise ValueError(f"{name} must be a finite float >= 0 or a [B={B}] tensor of them, got {weight!r}")
+
+
+def _validate(model, uv, K, R_init, w, betas_init, beta_prior, depth_prior, w_beta, w_pose, w_depth, iters, method,
+              vertex_ids, linearize, linear_model, depth_target):
+    if not isinstance(uv, torch.Tensor) or uv.dim() != 3 or uv.shape[-1] != 2:
+        raise ValueError(f"uv must have shape [B, n, 2], got {list(getattr(uv, 'shape', [])) or type(uv).__name__}")
+    B, n = uv.shape[:2]
+    N, nb = model.num_verts, model.num_betas
+    if vertex_ids is not None:
+        if not isinstance(vertex_ids, torch.Tensor) or vertex_ids.dim() != 1 or vertex_ids.is_floating_point():
+            raise ValueError("vertex_ids must be a 1-D integer tensor of vertex indices")
+        if vertex_ids.numel() and (vertex_ids.min() < 0 or vertex_ids.max() >= N):
+            raise ValueError(f"vertex_ids must be in [0, {N})")
+        if vertex_ids.unique().numel() != vertex_ids.numel():
+            raise ValueError("vertex_ids must not repeat a vertex")
+    n_exp = N if vertex_ids is None else vertex_ids.numel()
+    _check("uv", uv, (B, n_exp, 2), "B, n = number of model vertices or of vertex_ids, 2")
+    _check("K", K, (B, 3, 3), "B, 3, 3")
+    check_intrinsics(K)
+    _check("R_init", R_init, (B, J, 3, 3), "B, 24, 3, 3 world rotations")
+    if w is not None:
+        _check("w", w, (B, n), "B, n")
+        if (w < 0).any():
+            raise ValueError("w must be >= 0")
+        dead = (w.sum(-1) <= 0).nonzero().flatten().tolist()
+        if dead:
+            raise ValueError(f"w is all zero for batch elements {dead}: nothing constrains the per-joint "
+                             f"translations t (regularisers only act on beta, omega and the root depth)")
+    for name, x in (("betas_init", betas_init), ("beta_prior", beta_prior)):
+        if x is not None:
+            _check(name, x, (B, nb), f"B, num_betas={nb}")
+    for name, x in (("w_beta", w_beta), ("w_pose", w_pose), ("w_depth", w_depth)):
+        _check_weight(name, x, B)
+    if _positive(w_depth):
+        if depth_prior is None:
+            raise ValueError("w_depth > 0 needs depth_prior, a [B] tensor of root depths (metres)")
+        _check("depth_prior", depth_prior, (B,), "B root depths in metres")
+    if not isinstance(iters, int) or iters < 1:
+        raise ValueError(f"iters must be an int >= 1, got {iters!r}")
+    if method not in ("cholesky", "lstsq", "qr"):
+        raise ValueError(f"method must be 'cholesky', 'lstsq' or 'qr', got {method!r}")
+    if linearize not in ("current", "template"):
+        raise ValueError(f"linearize must be 'current' or 'template', got {linearize!r}")
+    if linear_model not in ("blended", "segment"):
+        raise ValueError(f"linear_model must be 'blended' or 'segment', got {linear_model!r}")
+    if depth_target not in ("joint", "t"):
+        raise ValueError(f"depth_target must be 'joint' or 't', got {depth_target!r}")
+    rows = 2 * n + (nb if _positive(w_beta) else 0) + (3 * J if _positive(w_pose) else 0) + int(_positive(w_depth))
+    if rows < num_unknowns(nb):
+        raise ValueError(f"{n} vertices give {rows} equations for {num_unknowns(nb)} unknowns; use more vertices "
+                         f"or regularisers")
+
+
+def _pose_model(model, R_world, betas, t0, dtype):
+    """Posed model (no pose blend shapes) from world rotations, betas and the root's skinning translation.
+
+    ``transl = t_0 - (j_0 - R_0 j_0)`` (the root's skinning transform is ``[R_0, j_0 - R_0 j_0 + transl]``).
+    """
+    j0, _ = _root_rest_joint(model, betas)  # [B, 3]
+    transl = t0 - (j0 - (R_world[:, 0] @ j0[..., None])[..., 0])  # [B, 3]
+    R_rel = world_to_relative(R_world, model.parents)  # [B, 24, 3, 3]
+    out = lbs(betas, R_rel, model.v_template.to(dtype), model.shapedirs.to(dtype), None, model.J_regressor.to(dtype),
+              model.parents, model.weights.to(dtype), transl)
+    return out, R_rel, transl
+
+
+def solve(model, uv: torch.Tensor, K: torch.Tensor, R_init: torch.Tensor, w: torch.Tensor | None = None,
+          betas_init: torch.Tensor | None = None, w_beta=0.0, beta_prior: torch.Tensor | None = None, w_pose=0.0,
+          depth_prior: torch.Tensor | None = None, w_depth=0.0, iters: int = 1, method: str = "cholesky",
+          vertex_ids: torch.Tensor | None = None, linearize: str = "current", linear_model: str = "blended",
+          depth_target: str = "joint", solve_dtype: torch.dtype = torch.float64,
+          check_front: bool = True) -> PliksResult:
+    r"""PLIKS: pose, shape and translation from 2D vertices by (iterated) linear least squares (Eqs. 8-9).
+
+    .. math::
+        \min_{\omega, \delta\beta, t}\ \sum_i w_i^2 \big\|(\hat K_{0:2} - u_i e_3^\top) X_i(\omega, \delta\beta, t)\big\|^2
+        + \omega_\beta \|\beta - \beta_{prior}\|^2 + \omega_\theta \|\omega\|^2 + \omega_t (z_{root} - z_{prior})^2
+
+    Each pass builds :func:`build_system` around the current estimate, solves it, and updates
+    :math:`\tilde R_j \leftarrow \mathrm{Rodrigues}(\omega_j)\tilde R_j` (the exact rotation, not
+    :math:`I + [\omega]_\times`) and :math:`\beta \leftarrow \beta_{lin} + \delta\beta`.
+
+    ``linearize="current"`` (default) linearises every pass around the *current* shape
+    (:math:`\beta_{lin}` = the last pass's :math:`\beta`; the first pass uses ``betas_init``, else
+    zeros): the rotation correction acts on :math:`\bar x + \mathbf B\beta`, and the passes converge
+    quadratically. ``"template"`` keeps :math:`\beta_{lin}` = ``betas_init`` (zeros: the
+    template, as in the paper and the official code) on every pass and re-solves the full
+    :math:`\beta`; it drops the first-order term :math:`[\omega]_\times \tilde R \mathbf B\beta`
+    and converges only linearly.
+
+    The global translation follows from the root: :math:`transl = t_0 - (j_0 - R_0 j_0)`, with
+    :math:`j_0` the rest-pose root joint of the solved shape (the paper's Sec. 3.2).
+
+    Bad input raises ``ValueError`` naming the argument: shapes that disagree, NaN/inf, K
+    without last row ``[0, 0, 1]``, negative or (per batch element) all-zero ``w`` (always an
+    error: no regulariser constrains the 72 per-joint translations), fewer equations than
+    unknowns, a rank-deficient system, and (``check_front``) a solution with a used vertex at
+    :math:`z \le 0` (behind the camera: inconsistent ``uv``/``K``/``R_init``).
+
+    Args:
+        model: :class:`~pliks_ref.body_model.BodyModel` (``num_betas`` = nb; kid models work as is).
+        uv: ``[B, n, 2]`` pixels of the used vertices in the image of ``K``.
+        K: ``[B, 3, 3]`` (or one ``[3, 3]``) intrinsics of that image (the crop's :math:`\hat K`,
+            see :mod:`pliks_ref.camera`).
+        R_init: ``[B, 24, 3, 3]`` initial world rotations (ARE's :func:`~pliks_ref.are.estimate_rotations`).
+        w: ``[B, n]`` per-vertex confidences >= 0 (default ones); rows are multiplied by ``w``.
+        betas_init: ``[B, nb]`` initial shape :math:`\tilde\beta` (default zeros).
+        w_beta, beta_prior: shape regulariser (float or ``[B]``) and ``[B, nb]`` prior (default zeros).
+        w_pose: pose (stabilisation) regulariser on each pass's :math:`\omega` (float or ``[B]``).
+        depth_prior, w_depth: ``[B]`` root depth target (metres) and its weight; see ``depth_target``.
+        iters: number of passes (1 = the paper).
+        method: ``"cholesky"``, ``"lstsq"`` or ``"qr"`` (:func:`solve_least_squares`).
+        vertex_ids: optional ``[n]`` indices of the vertices in ``uv`` (default all ``N``).
+        linearize: ``"current"`` or ``"template"`` (above).
+        linear_model: ``"blended"`` (default) or ``"segment"`` (module docstring).
+        depth_target: ``"joint"`` (posed root joint depth, default) or ``"t"`` (:math:`t_{0,z}`).
+        solve_dtype: dtype of the system and its solution (default float64, even for float32
+            inputs: float32 least squares silently loses accuracy); outputs are cast back.
+        check_front: raise if the solved body has a used vertex at ``z <= 0``.
+
+    Returns:
+        :class:`PliksResult` in the dtype of ``uv``.
+    """
+    if isinstance(K, torch.Tensor) and K.shape == (3, 3) and isinstance(uv, torch.Tensor) and uv.dim() == 3:
+        K = K.expand(uv.shape[0], 3, 3)  # one camera for the whole batch
+    _validate(model, uv, K, R_init, w, betas_init, beta_prior, depth_prior, w_beta, w_pose, w_depth, iters, method,
+              vertex_ids, linearize, linear_model, depth_target)
+    out_dtype, dt = uv.dtype, solve_dtype
+    B, n = uv.shape[:2]
+    nb = model.num_betas
+    uv_, K_, R = uv.to(dt), K.to(dt), R_init.to(dt)
+    w_ = None if w is None else w.to(dt)
+    beta0 = torch.zeros(B, nb, dtype=dt, device=uv.device) if betas_init is None else betas_init.to(dt)
+    bprior = None if beta_prior is None else beta_prior.to(dt)
+    dprior = None if depth_prior is None else depth_prior.to(dt)
+    idx = slice(None) if vertex_ids is None else vertex_ids
+    wsum = None if w_ is None else w_.sum(-1)
+    betas, residuals = beta0, []
+    for _ in range(iters):
+        b_lin = betas if linearize == "current" else beta0
+        A, b = build_system(model, uv_, K_, R, b_lin, w_, vertex_ids, linear_model, w_beta, bprior, w_pose,
+                            dprior, w_depth, depth_target)
+        x = solve_least_squares(A, b, method)  # [B, P]
+        omega, dbeta, t = unpack(x, nb)
+        R = axis_angle_to_matrix(omega) @ R  # exact rotation update
+        betas = b_lin + dbeta
+        out, R_rel, transl = _pose_model(model, R, betas, t[:, 0], dt)
+        Xv = out.verts[:, idx]  # [B, n, 3]
+        z = Xv[..., 2]
+        if check_front and (z <= 0).any():
+            bad = (z <= 0).any(-1).nonzero().flatten().tolist()
+            raise ValueError(f"the solved body has vertices behind the camera (z <= 0) for batch elements {bad}: "
+                             f"uv, K and R_init are inconsistent (check K's pixel frame and R_init's convention)")
+        uv_hat = (K_[:, None, :2] @ Xv[..., None])[..., 0] / z.abs().clamp_min(1e-12)[..., None]  # [B, n, 2]
+        err2 = ((uv_hat - uv_) ** 2).sum(-1)  # [B, n]
+        ms = err2.mean(-1) if w_ is None else (w_ * err2).sum(-1) / wsum
+        rms = ms.clamp_min(1e-300).sqrt()  # no inf gradient at an exact fit
+        residuals.append(rms)
+    cast = lambda x: x.to(out_dtype)  # noqa: E731
+    return PliksResult(pose=cast(matrix_to_axis_angle(R_rel)), R_world=cast(R), betas=cast(betas),
+                       transl=cast(transl), verts=cast(out.verts), joints=cast(out.joints), t=cast(t),
+                       residuals=cast(torch.stack(residuals, dim=-1)))
