@@ -40,7 +40,7 @@ the official 2 is a free improvement to try; it is left as an option, not the de
 default blend weighting stays the one the paper's network was trained with
 (``tests/test_are.py::test_are_choices_measurement`` checks the ordering of the two choices).
 
-Derived in notebook 03 (ARE and PLIKS).
+Derived in ``notebooks/02_are_kabsch.ipynb`` (Kabsch, the weighting choices, ARE's accuracy).
 """
 from __future__ import annotations
 
@@ -107,13 +107,16 @@ def kabsch(X: torch.Tensor, Y: torch.Tensor, w: torch.Tensor | None = None, weig
 
 def kabsch_naive(X: torch.Tensor, Y: torch.Tensor, w: torch.Tensor | None = None,
                  weighted_centroid: bool = True) -> torch.Tensor:
-    """Loop twin of :func:`kabsch`: one set at a time, explicit sums and one SVD per set."""
+    """Loop twin of :func:`kabsch`: one set at a time, explicit sums and one SVD per set (identity for an all-zero ``w``)."""
     batch = X.shape[:-2]
     Xf, Yf = X.reshape(-1, *X.shape[-2:]), Y.reshape(-1, *Y.shape[-2:])
     wf = torch.ones(Xf.shape[:-1], dtype=X.dtype) if w is None else w.reshape(-1, X.shape[-2])
     out = []
     for x, y, ww in zip(Xf, Yf, wf):
         n = x.shape[0]
+        if ww.sum() == 0:  # no weighted point: kabsch's documented fallback
+            out.append(torch.eye(3, dtype=X.dtype))
+            continue
         if weighted_centroid:
             xm = sum(ww[i] * x[i] for i in range(n)) / ww.sum()
             ym = sum(ww[i] * y[i] for i in range(n)) / ww.sum()

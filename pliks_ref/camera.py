@@ -18,7 +18,7 @@ triangular K' times a rotation about the optical axis), i.e. a rotated crop is t
 camera rolled about its z axis. :func:`project` and PLIKS' DLT rows use the general form, so
 either :math:`\hat K` or ``(K', rotate the points by R_z)`` gives the same pixels.
 
-Derived in notebook 02 (camera and crops).
+Derived in ``notebooks/02_are_kabsch.ipynb`` §7 (crop intrinsics, rotated crops, Eq. 3).
 """
 from __future__ import annotations
 

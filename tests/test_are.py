@@ -220,3 +220,13 @@ def test_are_choices_measurement(open_model64):
             err[wc, p] = (rotation_angle(R, out.T[..., :3, :3]).mean() * 180 / torch.pi).item()
     assert err[True, 2.0] == min(err.values()), err
     assert err[True, 2.0] < 3.5, err
+
+
+def test_kabsch_all_zero_weights_identity_in_both_twins():
+    g = torch.Generator().manual_seed(5)
+    X, Y = torch.randn(2, 5, 3, generator=g, dtype=torch.float64), torch.randn(2, 5, 3, generator=g, dtype=torch.float64)
+    w = torch.zeros(2, 5, dtype=torch.float64)
+    w[1] = 1.0
+    fast, slow = kabsch(X, Y, w), kabsch_naive(X, Y, w)
+    torch.testing.assert_close(fast, slow)
+    torch.testing.assert_close(fast[0], torch.eye(3, dtype=torch.float64))

@@ -16,6 +16,8 @@ import pytest
 import scipy.sparse
 import scipy.sparse.csgraph
 
+from pliks_ref import skeleton
+
 ROOT = Path(__file__).resolve().parents[1]
 MODEL = ROOT / "data_samples" / "open_body_model.npz"
 CARD = ROOT / "data_samples" / "MODEL_CARD.md"
@@ -23,15 +25,8 @@ FIGURES = ROOT / "data_samples" / "model_card_figures.json"
 CARD_WRITER = ROOT / "tools" / "write_model_card.py"
 
 N, F = 6890, 13776
-JOINT_NAMES = [
-    "pelvis", "left_hip", "right_hip", "spine1", "left_knee", "right_knee", "spine2",
-    "left_ankle", "right_ankle", "spine3", "left_foot", "right_foot", "neck", "left_collar",
-    "right_collar", "head", "left_shoulder", "right_shoulder", "left_elbow", "right_elbow",
-    "left_wrist", "right_wrist", "left_hand", "right_hand",
-]
-PARENTS = [-1, 0, 0, 0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 9, 9, 12, 13, 14, 16, 17, 18, 19, 20, 21]
-SWAP = [JOINT_NAMES.index(n.replace("left_", "@").replace("right_", "left_").replace("@", "right_"))
-        for n in JOINT_NAMES]
+JOINT_NAMES, PARENTS = list(skeleton.JOINT_NAMES), list(skeleton.PARENTS)
+SWAP = list(skeleton.MIRROR_JOINTS)
 J = {n: i for i, n in enumerate(JOINT_NAMES)}
 FLIP = np.array([-1.0, 1.0, 1.0], np.float32)
 

@@ -41,6 +41,9 @@ from scipy.spatial import cKDTree
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from write_model_card import write_model_card  # noqa: E402  (tools/write_model_card.py)
 
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+from pliks_ref import skeleton as _skeleton  # noqa: E402
+
 # ----------------------------------------------------------------------------------------------
 # Constants: SMPL skeleton and the anny-bone -> SMPL-joint merge
 # ----------------------------------------------------------------------------------------------
@@ -51,16 +54,9 @@ N_VERTS = 6890
 N_FACES = 13776
 N_BETAS = 10
 
-JOINT_NAMES = [
-    "pelvis", "left_hip", "right_hip", "spine1", "left_knee", "right_knee", "spine2",
-    "left_ankle", "right_ankle", "spine3", "left_foot", "right_foot", "neck", "left_collar",
-    "right_collar", "head", "left_shoulder", "right_shoulder", "left_elbow", "right_elbow",
-    "left_wrist", "right_wrist", "left_hand", "right_hand",
-]
-PARENTS = [-1, 0, 0, 0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 9, 9, 12, 13, 14, 16, 17, 18, 19, 20, 21]
-# joint j <-> JOINT_SWAP[j] under the left/right mirror
-JOINT_SWAP = [JOINT_NAMES.index(n.replace("left_", "@").replace("right_", "left_").replace("@", "right_"))
-              for n in JOINT_NAMES]
+# SMPL's skeleton: one source of truth in the package (pliks_ref/skeleton.py: numpy/torch only)
+JOINT_NAMES, PARENTS = list(_skeleton.JOINT_NAMES), list(_skeleton.PARENTS)
+JOINT_SWAP = list(_skeleton.MIRROR_JOINTS)  # joint j <-> JOINT_SWAP[j] under the left/right mirror
 
 _TOES = [f"toe{t}-{k}" for t in range(1, 6) for k in range(1, 4) if not (t == 1 and k == 3)]
 _HAND = ["finger1-2", "finger1-3"] + [f"finger{t}-{k}" for t in range(2, 6) for k in range(1, 4)]
