@@ -1,0 +1,22 @@
+"""The paper's experiments on synthetic ground truth (see ``docs/results/experiments.md``).
+
+Each module has ``run(n=..., seed=...) -> dict`` (``rows`` of numbers, ``config``, a ``markdown``
+table) and ``plot(result)``; the CLI (``python -m pliks_ref.experiments NAME``) and notebook 05
+call the same functions (the notebook with small ``n``).
+
+* :mod:`.table2` – paper Table 2: ARE alone vs PLIKS 1/2/3 passes on GT projections.
+* :mod:`.regulariser` – appendix table: shape regulariser ω_β under vertex noise.
+* :mod:`.focal` – appendix figure: assumed vs true focal length, narrow and wide FOV.
+* :mod:`.constraints` – appendix: dynamic (kid) shape and the translation (depth) constraint.
+* :mod:`.baselines` – iterative 2D fits (Adam, L-BFGS; :mod:`pliks_ref.baselines`) and smplfitter vs PLIKS.
+"""
+NAMES = ("table2", "regulariser", "focal", "constraints", "baselines")
+
+
+def get(name: str):
+    """The experiment module called ``name`` (one of :data:`NAMES`)."""
+    import importlib
+
+    if name not in NAMES:
+        raise ValueError(f"unknown experiment {name!r}; choose one of {', '.join(NAMES)} or 'all'")
+    return importlib.import_module(f"{__name__}.{name}")

@@ -1,0 +1,47 @@
+"""``python -m pliks_ref.experiments NAME [--n N] [--seed S] [--out DIR]`` (NAME: an experiment or ``all``).
+
+Writes ``DIR/NAME.json`` (all numbers), ``DIR/NAME.md`` (the table, with the machine and load)
+and ``DIR/NAME.png`` (the figure), and prints the table.
+"""
+from __future__ import annotations
+
+import argparse
+import shlex
+import sys
+import time
+
+from . import NAMES, get
+from .common import write_outputs
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = sys.argv[1:] if argv is None else argv
+    p = argparse.ArgumentParser(prog="python -m pliks_ref.experiments", description=__doc__)
+    p.add_argument("name", choices=NAMES + ("all",))
+    p.add_argument("--n", type=int, default=None, help="scenes per set (default: the experiment's)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--out", default="docs/results/experiments")
+    p.add_argument("--no-plot", action="store_true")
+    args = p.parse_args(argv)
+    for name in NAMES if args.name == "all" else (args.name,):
+        mod = get(name)
+        kw = {"seed": args.seed} | ({} if args.n is None else {"n": args.n})
+        t0 = time.perf_counter()
+        res = mod.run(**kw)
+        wall = time.perf_counter() - t0
+        cmd = "python -m pliks_ref.experiments " + " ".join(shlex.quote(a) for a in ([name] + argv[1:]))
+        res["command"], res["wall_s"] = cmd, wall
+        res["markdown"] = f"Command: `{cmd}` ({wall:.0f} s wall)\n\n" + res["markdown"]
+        fig = None
+        if not args.no_plot:
+            import matplotlib
+
+            matplotlib.use("Agg")
+            fig = mod.plot(res)
+        out = write_outputs(name, res, args.out, fig)
+        print(res["markdown"], f"\n[written to {out}/{name}.*]\n", flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
