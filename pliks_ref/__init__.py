@@ -7,7 +7,8 @@ and solves the perspective projection of a simplified SMPL as a linear least-squ
 (:func:`solve`).
 
 Modules: ``rotations``, ``lbs`` (SMPL forward model), ``body_model``, ``smpl_io``, ``skeleton``,
-``poses``, ``camera``, ``are``, ``pliks`` (+ ``pliks_naive``), ``metrics``, ``synth``, ``viz``.
+``poses``, ``camera``, ``are``, ``pliks`` (+ ``pliks_naive``, ``structured``), ``metrics``, ``synth``,
+``baselines``, ``experiments``, ``viz``, ``demo``.
 """
 from .are import estimate_rotations, kabsch, relative_to_world, world_to_relative
 from .body_model import DEFAULT_MODEL_PATH, BodyModel, BodyOutput

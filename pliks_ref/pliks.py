@@ -50,7 +50,9 @@ centre, world rotations each perturbed 15°, exact uv; mean vertex error in mm a
 model cannot fit blended skinning, and the algebraic DLT error then prefers a smaller, nearer
 body: shape and depth absorb the misfit).
 
-Derived in notebook 03 (the linear model, blended vs segment) and notebook 04 (the system A x = b).
+Derived in ``notebooks/03_linearised_rotation.ipynb`` (the linear model, blended vs segment, convergence) and
+``notebooks/04_dlt_system.ipynb`` (the system A x = b, its structure and regularisers); the structured
+assembly that never builds A is :mod:`pliks_ref.structured`.
 """
 from __future__ import annotations
 
@@ -256,7 +258,8 @@ def linear_model_verts(model, R_world: torch.Tensor, betas: torch.Tensor | None,
     dtype = x.dtype
     tmpl, sd, W = _model_arrays(model, vertex_ids, linear_model, dtype)
     omega, dbeta, t = unpack(x, sd.shape[-1])
-    xs = tmpl + (0 if betas is None else blend_shapes(betas.to(dtype), sd))  # [B, n, 3]
+    B = x.shape[0]
+    xs = tmpl.expand(B, *tmpl.shape) if betas is None else tmpl + blend_shapes(betas.to(dtype), sd)  # [B, n, 3]
     Rlin = (torch.eye(3, dtype=dtype, device=x.device) + skew(omega)) @ R_world.to(dtype)  # [B, 24, 3, 3]
     # X[b, n] = sum_j W[n, j] (Rlin[b, j] xs[b, n] + t[b, j] + R[b, j] B[n] dbeta[b])
     rot = torch.einsum("nj,bjac,bnc->bna", W, Rlin, xs)
@@ -284,8 +287,9 @@ def _few_threads(A: torch.Tensor):
 
 def _singular(bad: list[int]) -> ValueError:
     return ValueError(f"linear system is rank deficient for batch elements {bad} (some unknowns have no or "
-                      f"dependent equations: e.g. a joint without weighted vertices, or all-zero w); give those "
-                      f"joints' vertices weight, or add w_pose / w_beta")
+                      f"dependent equations: e.g. a joint none of whose weighted vertices has confidence > 0, or "
+                      f"all-zero w); give those joints' vertices weight (w_pose / w_beta only constrain rotations "
+                      f"and shape, never a joint's free translation)")
 
 
 def solve_least_squares(A: torch.Tensor, b: torch.Tensor, method: str = "cholesky") -> torch.Tensor:
@@ -400,8 +404,8 @@ def _validate(model, uv, K, R_init, w, betas_init, beta_prior, depth_prior, w_be
         _check("depth_prior", depth_prior, (B,), "B root depths in metres")
     if not isinstance(iters, int) or iters < 1:
         raise ValueError(f"iters must be an int >= 1, got {iters!r}")
-    if method not in ("cholesky", "lstsq", "qr"):
-        raise ValueError(f"method must be 'cholesky', 'lstsq' or 'qr', got {method!r}")
+    if method not in ("structured", "cholesky", "lstsq", "qr"):
+        raise ValueError(f"method must be 'structured', 'cholesky', 'lstsq' or 'qr', got {method!r}")
     if linearize not in ("current", "template"):
         raise ValueError(f"linearize must be 'current' or 'template', got {linearize!r}")
     if linear_model not in ("blended", "segment"):
@@ -429,7 +433,7 @@ def _pose_model(model, R_world, betas, t0, dtype):
 
 def solve(model, uv: torch.Tensor, K: torch.Tensor, R_init: torch.Tensor, w: torch.Tensor | None = None,
           betas_init: torch.Tensor | None = None, w_beta=0.0, beta_prior: torch.Tensor | None = None, w_pose=0.0,
-          depth_prior: torch.Tensor | None = None, w_depth=0.0, iters: int = 1, method: str = "cholesky",
+          depth_prior: torch.Tensor | None = None, w_depth=0.0, iters: int = 1, method: str = "structured",
           vertex_ids: torch.Tensor | None = None, linearize: str = "current", linear_model: str = "blended",
           depth_target: str = "joint", solve_dtype: torch.dtype = torch.float64,
           check_front: bool = True) -> PliksResult:
@@ -472,7 +476,8 @@ def solve(model, uv: torch.Tensor, K: torch.Tensor, R_init: torch.Tensor, w: tor
         w_pose: pose (stabilisation) regulariser on each pass's :math:`\omega` (float or ``[B]``).
         depth_prior, w_depth: ``[B]`` root depth target (metres) and its weight; see ``depth_target``.
         iters: number of passes (1 = the paper).
-        method: ``"cholesky"``, ``"lstsq"`` or ``"qr"`` (:func:`solve_least_squares`).
+        method: ``"structured"`` (default: :math:`A^\top A` from per-vertex blocks, :mod:`pliks_ref.structured`),
+            or a dense :math:`A` and ``"cholesky"``, ``"lstsq"``, ``"qr"`` (:func:`solve_least_squares`).
         vertex_ids: optional ``[n]`` indices of the vertices in ``uv`` (default all ``N``).
         linearize: ``"current"`` or ``"template"`` (above).
         linear_model: ``"blended"`` (default) or ``"segment"`` (module docstring).
@@ -488,6 +493,10 @@ def solve(model, uv: torch.Tensor, K: torch.Tensor, R_init: torch.Tensor, w: tor
         K = K.expand(uv.shape[0], 3, 3)  # one camera for the whole batch
     _validate(model, uv, K, R_init, w, betas_init, beta_prior, depth_prior, w_beta, w_pose, w_depth, iters, method,
               vertex_ids, linearize, linear_model, depth_target)
+    if method == "structured":  # A never built (pliks_ref/structured.py); the dense loop below is the reference
+        from .structured import solve_structured
+        return solve_structured(model, uv, K, R_init, w, betas_init, w_beta, beta_prior, w_pose, depth_prior, w_depth,
+                                iters, vertex_ids, linearize, linear_model, depth_target, solve_dtype, check_front)
     out_dtype, dt = uv.dtype, solve_dtype
     B, n = uv.shape[:2]
     nb = model.num_betas

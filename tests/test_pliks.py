@@ -332,3 +332,10 @@ def test_open_model_are_then_pliks(open_model64):
     R0 = estimate_rotations(m, s["out"].verts)  # exact 3D vertices, unknown shape
     mpjpe = [_mm(solve(m, s["uv"], s["K"], R0, iters=i).joints, s["out"].joints) for i in (2, 3)]
     assert mpjpe[0] <= 2.0 and mpjpe[1] <= 0.01, mpjpe
+
+
+def test_linear_model_verts_accepts_no_betas(toy):
+    R = random_rotations((2, 24), generator=torch.Generator().manual_seed(9))
+    x = torch.zeros(2, num_unknowns(toy.num_betas), dtype=torch.float64)
+    zero = torch.zeros(2, toy.num_betas, dtype=torch.float64)
+    torch.testing.assert_close(linear_model_verts(toy, R, None, x), linear_model_verts(toy, R, zero, x))

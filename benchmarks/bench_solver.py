@@ -1,0 +1,197 @@
+"""Benchmark the PLIKS solvers: dense lstsq, dense normal equations (Cholesky) and structured; one table.
+
+Each row is one run in a fresh subprocess (so that its peak memory is its own): the open body
+model in float64, seeded ``make_scenes`` bodies ("agora" preset, crop intrinsics), exact uv,
+``R_init`` = the true world rotations each perturbed by 10 degrees, ARE excluded.
+
+* ``solve`` fits/s: the whole :func:`pliks_ref.solve` call (validation, assembly, factorisation,
+  refinement, rotation update, posing the full 6,890-vertex mesh, residuals), best of the repeats;
+* ``system`` fits/s: assembly + solve only (dense: ``build_system`` + ``solve_least_squares``;
+  structured: ``structured.solve_normal_equations``), one pass (1-pass rows only);
+* peak MB: the growth of the process's peak RSS (``VmHWM``) over its RSS before the timed calls (CPU), or
+  ``torch.cuda.max_memory_allocated`` (GPU).
+
+Each timing repeats the call until 1 s has passed (at least once, at most 20 times) and keeps
+the best; every row warms up (batch 1) first, which also compiles / loads the numba kernels.
+
+Usage::
+
+    python benchmarks/bench_solver.py                 # the full table (~10-20 min on 2 cores)
+    python benchmarks/bench_solver.py --quick         # batch 1 and 64, full mesh only
+    python benchmarks/bench_solver.py --out docs/results/solver_benchmark.md
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import subprocess
+import sys
+import tempfile
+import time
+
+import torch
+
+METHODS = {"lstsq": ("lstsq", None), "cholesky": ("cholesky", None), "structured": ("structured", None),
+           "structured (pure torch)": ("structured", False)}
+DENSE_LIMIT_GB = 4.0  # skip dense runs whose A alone would exceed this
+
+
+def _status_mb(field: str) -> float:
+    """``VmRSS`` / ``VmHWM`` (peak RSS of this address space: unlike ``ru_maxrss``, not inherited over exec)."""
+    with open("/proc/self/status") as f:
+        return next(int(ln.split()[1]) for ln in f if ln.startswith(field + ":")) / 1024
+
+
+def child(cfg: dict) -> dict:
+    """Run one configuration and return its timings (called in a subprocess)."""
+    from pliks_ref import BodyModel, solve
+    from pliks_ref import structured as st
+    from pliks_ref.pliks import build_system, solve_least_squares
+
+    torch.set_grad_enabled(False)
+    dev = torch.device(cfg["device"])
+    method, fused = METHODS[cfg["method"]]
+    if fused is False:
+        st.FUSED = False
+    model = BodyModel.load(dtype=torch.float64, device=dev)
+    data = torch.load(cfg["data"])
+    B, ids = cfg["batch"], data["ids"] if cfg["subset"] else None
+    uv = data["uv"][:B] if ids is None else data["uv"][:B, ids]
+    uv, K, R = uv.to(dev), data["K"][:B].to(dev), data["R"][:B].to(dev)
+    ids = None if ids is None else ids.to(dev)
+
+    def run_solve():
+        return solve(model, uv, K, R, iters=cfg["passes"], method=method, vertex_ids=ids)
+
+    def run_system():
+        if method == "structured":
+            return st.solve_normal_equations(model, uv, K, R, vertex_ids=ids)
+        A, b = build_system(model, uv, K, R, vertex_ids=ids)
+        return solve_least_squares(A, b, method)
+
+    sync = torch.cuda.synchronize if dev.type == "cuda" else (lambda: None)
+    solve(model, uv[:1], K[:1], R[:1], method=method, vertex_ids=ids)  # warm-up: JIT, caches
+    sync()
+    if dev.type == "cuda":
+        torch.cuda.reset_peak_memory_stats()
+    with open("/proc/self/clear_refs", "w") as f:
+        f.write("5")  # reset VmHWM to the current RSS
+    rss0 = _status_mb("VmRSS")
+    out = {}
+    for name, fn in (("solve", run_solve), ("system", run_system)) if cfg["passes"] == 1 else (("solve", run_solve),):
+        times, t_all = [], time.perf_counter()
+        while not times or (time.perf_counter() - t_all < cfg["min_time"] and len(times) < 20):
+            t0 = time.perf_counter()
+            fn()
+            sync()
+            times.append(time.perf_counter() - t0)
+        out[name] = B / min(times)
+        out[name + "_median"] = B / sorted(times)[len(times) // 2]
+        if name == "solve":
+            out["peak_mb"] = (torch.cuda.max_memory_allocated() / 2**20 if dev.type == "cuda"
+                              else _status_mb("VmHWM") - rss0)
+    out["load"] = os.getloadavg()[0]
+    return out
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--batches", type=int, nargs="+", default=[1, 64, 1024])
+    ap.add_argument("--passes", type=int, nargs="+", default=[1, 3])
+    ap.add_argument("--methods", nargs="+", default=list(METHODS), choices=list(METHODS))
+    ap.add_argument("--subset", type=int, default=900, help="vertices of the subset rows (0: none)")
+    ap.add_argument("--min-time", type=float, default=1.0, help="repeat each timing for at least this long (s)")
+    ap.add_argument("--quick", action="store_true", help="batch 1 and 64, full mesh, 1 pass")
+    ap.add_argument("--out", help="also write the markdown table (with the machine) to this file")
+    ap.add_argument("--child", help=argparse.SUPPRESS)
+    a = ap.parse_args()
+    if a.child:
+        print(json.dumps(child(json.loads(a.child))))
+        return
+    if a.quick:
+        a.batches, a.passes, a.subset = [1, 64], [1], 0
+    from pliks_ref import BodyModel
+    from pliks_ref.rotations import random_rotations
+    from pliks_ref.synth import make_scenes
+
+    model = BodyModel.load(dtype=torch.float64)
+    Bmax = max(a.batches)
+    s = make_scenes(model, Bmax, seed=0)
+    g = torch.Generator().manual_seed(1)
+    R = random_rotations((Bmax, 24), 10 * torch.pi / 180, generator=g, dtype=torch.float64) @ s.R_world
+    ids = torch.randperm(model.num_verts, generator=g)[:a.subset].sort().values if a.subset else None
+    tmp = tempfile.NamedTemporaryFile(suffix=".pt", delete=False)
+    torch.save({"uv": s.uv, "K": s.K_crop, "R": R, "ids": ids}, tmp.name)
+    devices = ["cpu"] + (["cuda"] if torch.cuda.is_available() else [])
+    rows = []
+    for dev in devices:
+        for n_sub in ([0, a.subset] if a.subset else [0]):
+            n = n_sub or model.num_verts
+            for passes in a.passes:
+                for B in a.batches:
+                    res = {}
+                    for m in a.methods:
+                        if dev == "cuda" and m == "structured (pure torch)":
+                            continue  # on CUDA "structured" is the pure-torch path already
+                        if m in ("lstsq", "cholesky") and B * 2 * n * 154 * 8 / 2**30 > DENSE_LIMIT_GB:
+                            res[m] = None
+                            continue
+                        cfg = dict(device=dev, method=m, batch=B, subset=bool(n_sub), passes=passes, data=tmp.name,
+                                   min_time=a.min_time)
+                        p = subprocess.run([sys.executable, __file__, "--child", json.dumps(cfg)], capture_output=True,
+                                           text=True)
+                        if p.returncode:
+                            print(p.stderr[-2000:], file=sys.stderr)
+                            res[m] = None
+                            continue
+                        res[m] = json.loads(p.stdout.strip().splitlines()[-1])
+                        print(f"  {dev} n={n} passes={passes} B={B} {m}: {res[m]}", file=sys.stderr, flush=True)
+                    rows.append((dev, n, passes, B, res))
+    os.unlink(tmp.name)
+    table = _table(rows, a.methods)
+    print(table)
+    if a.out:
+        with open(a.out, "w") as f:
+            f.write(_machine() + "\n\nCommand: `" + " ".join(["python"] + sys.argv) + "`\n\n" + table + "\n")
+
+
+def _fmt(r, key):
+    return "-" if r is None or key not in r else f"{r[key]:,.1f}" if r[key] < 100 else f"{r[key]:,.0f}"
+
+
+def _table(rows, methods) -> str:
+    head = ("| device | n | passes | batch | method | solve fits/s | × lstsq | × cholesky | system fits/s | "
+            "peak MB | load |")
+    out = [head, "|" + "---|" * (head.count("|") - 1)]
+    for dev, n, passes, B, res in rows:
+        for m in methods:
+            if m not in res:
+                continue
+            r = res[m]
+            ratio = lambda ref: ("-" if r is None or res.get(ref) is None  # noqa: E731
+                                 else f"{r['solve'] / res[ref]['solve']:.1f}")
+            peak = "-" if r is None else f"{r['peak_mb']:,.0f}"
+            load = "-" if r is None else f"{r['load']:.1f}"
+            name = m if r is not None else m + " (not run: A > %g GB)" % DENSE_LIMIT_GB
+            out.append(f"| {dev} | {n} | {passes} | {B} | {name} | {_fmt(r, 'solve')} | {ratio('lstsq')} | "
+                       f"{ratio('cholesky')} | {_fmt(r, 'system')} | {peak} | {load} |")
+    return "\n".join(out)
+
+
+def _machine() -> str:
+    cpu = next((ln.split(":", 1)[1].strip() for ln in open("/proc/cpuinfo") if ln.startswith("model name")), "?")
+    try:
+        import numba
+        nb = f"numba {numba.__version__}"
+    except ImportError:
+        nb = "no numba (pure-torch structured path)"
+    return (f"Machine: {cpu} (AVX-512), {os.cpu_count()} cores ({torch.get_num_threads()} torch threads), "
+            f"{os.sysconf('SC_PAGE_SIZE') * os.sysconf('SC_PHYS_PAGES') / 2**30:.0f} GB RAM, Python "
+            f"{platform.python_version()}, torch {torch.__version__}, {nb}, float64. "
+            f"Load average when the table was written: {os.getloadavg()[0]:.1f}.")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,483 @@
+r"""Structured PLIKS: the normal equations :math:`A^\top A\,x = A^\top b` without ever building ``A``.
+
+Each vertex's two DLT rows (module :mod:`pliks_ref.pliks`) touch only the :math:`\omega_j, t_j` of
+its few skinning joints (SMPL: 1.9 on average) and :math:`\delta\beta`. With
+:math:`q_{ir}` the weighted rows :math:`w_i(\hat K_r - u_{ir} e_3)`, :math:`h_i = [\tilde x_i; 1]`
+and :math:`\varphi_{ir} = q_{ir} \otimes h_i \in \mathbb R^{12}`, the row entries are
+
+.. math::
+    (\omega_j, t_j):\ \mathcal W_{ij}\, T_j \varphi_{ir}, \qquad \delta\beta:\ q_{ir}^\top G_i, \qquad
+    b_{ir} = -q_{ir}^\top c_i, \qquad G_i = \textstyle\sum_j \mathcal W_{ij}\tilde R_j \mathbf B_i,\
+    c_i = \textstyle\sum_j \mathcal W_{ij}\tilde R_j \tilde x_i
+
+where the 6x12 map :math:`T_j` depends on :math:`\tilde R_j` only: :math:`T_j[a, (c, e)] =
+\sum_b \epsilon_{abc} \tilde R_{j,be}` (:math:`e < 3`; :math:`(R x)\times q`) for the :math:`\omega`
+rows and :math:`\delta_{ac}[e = 3]` for the :math:`t` rows. So :math:`A^\top A = \sum_i M_i^\top Q_i M_i`
+(:math:`M_i` the vertex's 3xP block, :math:`Q_i = \sum_r q_{ir} q_{ir}^\top`) reduces to
+per-vertex **moments**, summed over vertices with the (constant) skinning weights:
+
+.. math::
+    S_{jl} = \sum_i \mathcal W_{ij}\mathcal W_{il}\, Q_i \otimes h_i h_i^\top,\quad
+    V_j = \sum_i \mathcal W_{ij}\, (Q_i G_i) \otimes h_i,\quad
+    U_j = \sum_i \mathcal W_{ij}\, (Q_i c_i) \otimes h_i,\quad
+    \beta\beta = \sum_i G_i^\top Q_i G_i,\quad u_\beta = \sum_i G_i^\top Q_i c_i
+
+and then :math:`N_{(\omega t)_j,(\omega t)_l} = T_j S_{jl} T_l^\top`, :math:`N_{(\omega t)_j,\beta} =
+T_j V_j`, :math:`N_{\beta\beta} = \beta\beta`, :math:`A^\top b = -[T_j U_j;\ u_\beta]` (only the
+joint pairs that share a vertex: 90 on SMPL). The regulariser rows are appended as in
+:func:`~pliks_ref.pliks.build_system` (they are few). Per fit that is ~6.6 M multiply-adds
+instead of ~330 MFLOP for the dense :math:`A^\top A`.
+
+Two implementations of the moments, same numbers: a pure-torch one (sparse matmuls over the
+vertices, chunked over the batch; differentiable, CPU and CUDA) and a fused numba kernel (one
+loop over the vertices per batch element, everything in cache; CPU, no autograd), used when numba
+is importable, the tensors are on the CPU and no gradient is needed (``PLIKS_FUSED=0`` or
+``structured.FUSED = False`` turns it off). :func:`solve_structured` is
+:func:`~pliks_ref.pliks.solve`'s ``method="structured"`` (the default).
+"""
+from __future__ import annotations
+
+import os
+import weakref
+from dataclasses import dataclass, fields
+
+import numpy as np
+import torch
+
+from .are import world_to_relative
+from .lbs import blend_shapes, rigid_transforms, vertices_to_joints
+from .pliks import (J, PliksResult, _few_threads, _model_arrays, _positive, _root_rest_joint, _singular, build_system,
+                    unpack)
+from .rotations import axis_angle_to_matrix, matrix_to_axis_angle
+
+__all__ = ["normal_equations", "solve_normal_equations", "solve_structured", "FUSED"]
+
+FUSED = os.environ.get("PLIKS_FUSED", "1") != "0"  # use the numba kernels when possible
+VB_BUDGET = 1 << 16  # pure-torch path: batch x vertices per chunk (~2.4 kB of temporaries each)
+BATCH_CHUNK = 256  # solve_structured: bodies per chunk (bounds N, L and the posed meshes)
+_I3 = torch.tensor([[0, 1, 2], [1, 3, 4], [2, 4, 5]])  # 3x3 symmetric -> 6 unique
+_I4 = torch.tensor([[0, 1, 2, 3], [1, 4, 5, 6], [2, 5, 7, 8], [3, 6, 8, 9]])  # 4x4 -> 10 unique
+_U3 = torch.triu_indices(3, 3)
+_U4 = torch.triu_indices(4, 4)
+_PLANS: "weakref.WeakKeyDictionary" = weakref.WeakKeyDictionary()
+
+
+@dataclass
+class _Plan:
+    """Skinning structure of the used vertices (cached per model, vertex subset, linear model, dtype, device).
+
+    ``W_sp [n, 24]``, ``Wt_sp [24, n]`` and ``P_sp [n_pairs, n]`` (values :math:`W_{ij}W_{il}`, joint
+    pairs ``pj <= pl``) are sparse COO; ``vptr/vj/vw`` (CSR of W's rows) and ``groups`` (vertices
+    grouped by joint set, :func:`_groups`) are numpy arrays for the numba kernels.
+    """
+
+    tmpl: torch.Tensor
+    sd: torch.Tensor
+    W_sp: torch.Tensor
+    Wt_sp: torch.Tensor
+    P_sp: torch.Tensor
+    pj: torch.Tensor
+    pl: torch.Tensor
+    vptr: np.ndarray
+    vj: np.ndarray
+    vw: np.ndarray
+    groups: tuple = ()
+    rest_joints: tuple = ()  # full plan: J_regressor @ template [24, 3], @ shape dirs [24, 3, nb], parents
+
+
+def _groups(W: np.ndarray, pairs: np.ndarray, tmpl: np.ndarray, sd: np.ndarray) -> tuple:
+    """Vertices grouped by their set of joints, for the fused ``moments`` kernel (see its docstring)."""
+    nz = W != 0
+    uniq, inv = np.unique(nz, axis=0, return_inverse=True)
+    inv = inv.reshape(-1)
+    order = np.argsort(inv, kind="stable")
+    gptr = np.concatenate([[0], np.cumsum(np.bincount(inv, minlength=len(uniq)))])
+    gjptr, gj, gpptr, gpid, gpa, gpb, woff, Wf = [0], [], [0], [], [], [], [], []
+    for g in range(len(uniq)):
+        js = np.nonzero(uniq[g])[0]
+        gj += js.tolist()
+        gjptr.append(len(gj))
+        for a in range(len(js)):
+            for a2 in range(a, len(js)):
+                gpid.append(int(np.searchsorted(pairs, js[a] * J + js[a2]))), gpa.append(a), gpb.append(a2)
+        gpptr.append(len(gpid))
+        woff.append(sum(len(v) for v in Wf))
+        Wf.append(W[order[gptr[g]:gptr[g + 1]]][:, js].T.ravel())  # [k, n_g]
+    i64 = lambda v: np.asarray(v, dtype=np.int64)  # noqa: E731
+    return (np.ascontiguousarray(tmpl[order].T), np.ascontiguousarray(sd[order].transpose(1, 2, 0)), i64(order),
+            i64(gptr), i64(gjptr), i64(gj), i64(gpptr), i64(gpid), i64(gpa), i64(gpb), i64(woff),
+            np.concatenate(Wf) if Wf else np.zeros(0))
+
+
+def _plan(model, vertex_ids, linear_model: str, dtype, weights: str = "model") -> _Plan:
+    """The cached :class:`_Plan` (``weights="full"``: all vertices, blend weights, for posing)."""
+    if weights == "full":
+        vertex_ids, linear_model = None, "blended"
+    key = (weights, None if vertex_ids is None else tuple(vertex_ids.tolist()), linear_model, dtype,
+           str(model.weights.device), model.weights.data_ptr(), model.weights._version)
+    cache = _PLANS.setdefault(model, {})
+    if key in cache:
+        return cache[key]
+    tmpl, sd, W = _model_arrays(model, vertex_ids, linear_model, dtype)
+    n, dev = W.shape[0], W.device
+    vi, jj = W.nonzero(as_tuple=True)  # row-major: sorted by vertex, then joint
+    wv = W[vi, jj]
+    t_i, t_j, t_l, t_w = [], [], [], []
+    for d in range(int(torch.bincount(vi, minlength=1).max()) if vi.numel() else 0):  # all pairs j <= l per vertex
+        a = torch.arange(vi.numel() - d, device=dev)
+        ok = vi[a] == vi[a + d]
+        a = a[ok]
+        t_i.append(vi[a]), t_j.append(jj[a]), t_l.append(jj[a + d]), t_w.append(wv[a] * wv[a + d])
+    t_i, t_j, t_l, t_w = (torch.cat(v) if v else torch.zeros(0, dtype=torch.long, device=dev) for v in
+                          (t_i, t_j, t_l, t_w))
+    order = torch.argsort(t_i, stable=True)
+    t_i, t_j, t_l, t_w = t_i[order], t_j[order], t_l[order], t_w[order].to(dtype)
+    pairs, t_p = torch.unique(t_j * J + t_l, return_inverse=True)
+    def coo(r, c, v, shape):
+        return torch.sparse_coo_tensor(torch.stack([r, c]), v, shape, check_invariants=True).coalesce()
+
+    def ptr(idx):  # CSR row pointer of sorted row indices
+        return np.concatenate([[0], np.cumsum(np.bincount(idx.cpu().numpy(), minlength=n))]).astype(np.int64)
+
+    plan = _Plan(tmpl=tmpl.contiguous(), sd=sd.contiguous(), W_sp=coo(vi, jj, wv, (n, J)),
+                 Wt_sp=coo(jj, vi, wv, (J, n)),
+                 P_sp=coo(t_p, t_i, t_w, (len(pairs), n)), pj=pairs // J, pl=pairs % J,
+                 vptr=ptr(vi), vj=jj.cpu().numpy(), vw=wv.double().cpu().numpy(),
+                 groups=_groups(W.double().cpu().numpy(), pairs.cpu().numpy(), tmpl.double().cpu().numpy(),
+                                sd.double().cpu().numpy()) if weights == "model" else (),
+                 rest_joints=() if weights == "model" else (
+                     _np(model.J_regressor.double() @ model.v_template.double()),
+                     _np(torch.einsum("kn,ncl->kcl", model.J_regressor.double(), model.shapedirs.double())),
+                     np.asarray(model.parents, dtype=np.int64)))
+    cache[key] = plan
+    return plan
+
+
+# ---------------------------------------------------------------- moments, pure torch
+def _spmm(S: torch.Tensor, X: torch.Tensor) -> torch.Tensor:
+    """Sparse ``S [m, n]`` times vertex-major ``X [n, ...]`` -> ``[m, ...]``."""
+    return torch.sparse.mm(S, X.reshape(X.shape[0], -1)).reshape(S.shape[0], *X.shape[1:])
+
+
+def _vertex_terms(plan, uv, K, R, beta, w):
+    """Per-vertex ``h [n,B,4]``, ``Q [n,B,3,3]``, blended rotation ``Rb [n,B,3,3]`` (vertex-major)."""
+    B = uv.shape[0]
+    x = plan.tmpl[:, None] + torch.einsum("ncl,bl->nbc", plan.sd, beta)  # [n, B, 3] x~_i
+    h = torch.cat([x, torch.ones_like(x[..., :1])], -1)  # [n, B, 4]
+    e3 = torch.tensor([0.0, 0.0, 1.0], dtype=uv.dtype, device=uv.device)
+    q = K[None, :, :2, :] - uv.transpose(0, 1)[..., None] * e3  # [n, B, 2, 3] rows K_r - u_r e3
+    if w is not None:
+        q = q * w.T[..., None, None]
+    Q = (q[..., :, None] * q[..., None, :]).sum(2)  # [n, B, 3, 3]: sum_r q_r q_r^T
+    Rb = _spmm(plan.W_sp, R.transpose(0, 1)).reshape(-1, B, 3, 3)  # [n, B, 3, 3] = sum_j W_ij R_j
+    return x, h, Q, Rb
+
+
+def _rhs_moments_torch(plan, Q, h, Rb, X):
+    """``U [B,24,3,4]`` and ``u_beta [B,nb]`` for vertex positions ``X [n,B,3]`` (c, or X(x) when refining)."""
+    QX = (Q * X[..., None, :]).sum(-1)  # [n, B, 3]
+    U = _spmm(plan.Wt_sp, QX[..., :, None] * h[..., None, :])  # [24, B, 3, 4]
+    # u_beta[b, l] = sum_i B_i[:, l] . (Rb_i^T Q_i X_i)
+    ub = torch.einsum("ndl,nbd->bl", plan.sd, (Rb * QX[..., :, None]).sum(-2))
+    return U.transpose(0, 1), ub
+
+
+def _moments_torch(plan, uv, K, R, beta, w):
+    """Pure-torch moments ``(S [B,np,60], V [B,24,3,4,nb], BB [B,nb,nb], U [B,24,3,4], ub [B,nb])`` (module doc)."""
+    x, h, Q, Rb = _vertex_terms(plan, uv, K, R, beta, w)
+    c = (Rb * x[..., None, :]).sum(-1)  # [n, B, 3]
+    G = torch.einsum("nbcd,ndl->nbcl", Rb, plan.sd)  # [n, B, 3, nb]
+    QG = (Q[..., :, :, None] * G[..., None, :, :]).sum(-2)  # [n, B, 3, nb]
+    F = Q[..., _U3[0], _U3[1]][..., :, None] * (h[..., _U4[0]] * h[..., _U4[1]])[..., None, :]  # [n, B, 6, 10]
+    S = _spmm(plan.P_sp, F)  # [np, B, 6, 10]
+    V = _spmm(plan.Wt_sp, QG[..., :, None, :] * h[..., None, :, None])  # [24, B, 3, 4, nb]
+    BB = torch.einsum("nbcl,nbcm->blm", G, QG)  # [B, nb, nb]
+    U, ub = _rhs_moments_torch(plan, Q, h, Rb, c)
+    return S.transpose(0, 1).reshape(uv.shape[0], -1, 60), V.transpose(0, 1), BB, U, ub
+
+
+def _linear_verts(plan, x, Rb, R, omega, dbeta, t):
+    """Linear-model vertices :math:`X_i(x)` ``[n,B,3]`` (vertex-major twin of ``linear_model_verts``)."""
+    Rlin = R + torch.einsum("bjac,bjcd->bjad", _skew(omega), R)  # [B, 24, 3, 3] (I + [w]x) R
+    T12 = torch.cat([Rlin, t[..., None]], -1)  # [B, 24, 3, 4]
+    Bl = _spmm(plan.W_sp, T12.transpose(0, 1)).reshape(-1, x.shape[1], 3, 4)  # [n, B, 3, 4]
+    sdb = torch.einsum("ncl,bl->nbc", plan.sd, dbeta)  # [n, B, 3]: B_i dbeta
+    return (Bl[..., :3] * x[..., None, :]).sum(-1) + Bl[..., 3] + (Rb * sdb[..., None, :]).sum(-1)
+
+
+def _skew(v):
+    z = torch.zeros_like(v[..., 0])
+    return torch.stack([z, -v[..., 2], v[..., 1], v[..., 2], z, -v[..., 0], -v[..., 1], v[..., 0], z],
+                       -1).reshape(*v.shape[:-1], 3, 3)
+
+
+# ---------------------------------------------------------------- moments, numba
+_KERNELS = None
+
+
+def _kernels():
+    """Compile (once; cached on disk by numba) and return the fused kernels, or None without numba."""
+    global _KERNELS
+    if _KERNELS is None:
+        try:
+            from . import _structured_numba as m
+            _KERNELS = m
+        except ImportError:
+            _KERNELS = False
+    return _KERNELS or None
+
+
+def _use_fused(*tensors) -> bool:
+    if not FUSED or any(t.device.type != "cpu" for t in tensors if t is not None):
+        return False
+    if torch.is_grad_enabled() and any(t.requires_grad for t in tensors if t is not None):
+        return False
+    return _kernels() is not None
+
+
+def _np(t):
+    return t.detach().contiguous().numpy()
+
+
+def _moments(plan, uv, K, R, beta, w, fused: bool):
+    """Moments (see :func:`_moments_torch`), fused or in batch chunks of pure torch."""
+    B, n = uv.shape[:2]
+    nb = plan.sd.shape[-1]
+    if fused:
+        z = lambda *s: torch.zeros(*s, dtype=uv.dtype)  # noqa: E731
+        out = S, VU, BB, ub = z(B, len(plan.pj), 60), z(B, J, 4, 3 * nb + 3), z(B, nb, nb), z(B, nb)
+        w_ = torch.zeros(B, 0, dtype=uv.dtype) if w is None else w  # [B, 0]: all ones
+        _kernels().moments(*plan.groups, _np(uv), _np(w_), _np(K), _np(R), _np(beta), *(o.numpy() for o in out))
+        V = VU[..., :3 * nb].reshape(B, J, 4, 3, nb).transpose(2, 3).contiguous()  # [B, 24, 3, 4, nb]
+        U = VU[..., 3 * nb:].transpose(2, 3).contiguous()  # [B, 24, 3, 4]
+        return S, V, BB, U, ub
+    bc = max(1, VB_BUDGET // max(n, 1))
+    parts = [_moments_torch(plan, uv[s:s + bc], K[s:s + bc], R[s:s + bc], beta[s:s + bc],
+                            None if w is None else w[s:s + bc]) for s in range(0, B, bc)]
+    return [torch.cat(p) for p in zip(*parts)]
+
+
+def _refine_moments(plan, uv, K, R, beta, w, x_sol, fused: bool):
+    """``(U, u_beta)`` of the linear-model vertices :math:`X_i(x)` of a solution ``x [B, P]``."""
+    B, n = uv.shape[:2]
+    nb = plan.sd.shape[-1]
+    omega, dbeta, t = unpack(x_sol, nb)
+    if fused:
+        U, ub = torch.zeros(B, J, 3, 4, dtype=uv.dtype), torch.zeros(B, nb, dtype=uv.dtype)
+        w_ = torch.zeros(B, 0, dtype=uv.dtype) if w is None else w  # [B, 0]: all ones
+        _kernels().refine(_np(plan.tmpl), _np(plan.sd), plan.vptr, plan.vj, plan.vw, _np(uv), _np(w_), _np(K),
+                          _np(R), _np(beta), _np(omega), _np(dbeta), _np(t), U.numpy(), ub.numpy())
+        return U, ub
+    bc = max(1, VB_BUDGET // max(n, 1))
+    parts = []
+    for s in range(0, B, bc):
+        sl = slice(s, s + bc)
+        x, h, Q, Rb = _vertex_terms(plan, uv[sl], K[sl], R[sl], beta[sl], None if w is None else w[sl])
+        X = _linear_verts(plan, x, Rb, R[sl], omega[sl], dbeta[sl], t[sl])
+        parts.append(_rhs_moments_torch(plan, Q, h, Rb, X))
+    return [torch.cat(p) for p in zip(*parts)]
+
+
+# ---------------------------------------------------------------- assembly from moments
+def _tmaps(R: torch.Tensor) -> torch.Tensor:
+    """``T [B, 24, 6, 3, 4]``: row entries of (omega_j, t_j) as linear maps of :math:`\\varphi = q \\otimes h`."""
+    eps = torch.zeros(3, 3, 3, dtype=R.dtype, device=R.device)
+    eps[0, 1, 2] = eps[1, 2, 0] = eps[2, 0, 1] = 1.0
+    eps[0, 2, 1] = eps[2, 1, 0] = eps[1, 0, 2] = -1.0
+    T = R.new_zeros(*R.shape[:2], 6, 3, 4)
+    T[..., :3, :, :3] = torch.einsum("abc,njbe->njace", eps, R)  # ((R x) x q)_a = eps_abc R_be x_e q_c
+    T[..., 3:, :, 3] = torch.eye(3, dtype=R.dtype, device=R.device)  # t rows: q_a (times h_3 = 1)
+    return T
+
+
+def _rhs_public(T, U, ub):
+    """``A^T b [B, P]`` in the public order ``[omega (72), dbeta, t (72)]`` from ``U`` and ``u_beta``."""
+    B = U.shape[0]
+    r = -torch.einsum("bjxce,bjce->bjx", T, U)  # [B, 24, 6]: -T_j U_j
+    return torch.cat([r[..., :3].reshape(B, 3 * J), -ub, r[..., 3:].reshape(B, 3 * J)], 1)
+
+
+_IDX144 = (_I3[:, None, :, None] * 10 + _I4[None, :, None, :]).flatten()  # (c, e, c', e') -> unique index
+
+
+def _assemble(plan, moments, R, fused: bool):
+    """``(N [B, P, P], rhs [B, P])`` (image rows only) from the moments, in the public unknown order."""
+    S, V, BB, U, ub = moments
+    B, nb = BB.shape[:2]
+    if fused:
+        N, rhs = torch.zeros(B, 6 * J + nb, 6 * J + nb, dtype=BB.dtype), torch.empty(B, 6 * J + nb, dtype=BB.dtype)
+        _kernels().assemble(S.numpy(), V.numpy(), BB.numpy(), U.numpy(), ub.numpy(), _np(R), plan.pj.numpy(),
+                            plan.pl.numpy(), _I3.numpy(), _I4.numpy(), N.numpy(), rhs.numpy())
+        return N, rhs
+    T = _tmaps(R)  # [B, 24, 6, 3, 4]
+    npair = len(plan.pj)
+    Sf = S.reshape(B * npair, 60).index_select(1, _IDX144.to(R.device)).view(B, npair, 12, 12)  # S_jl, 12 x 12
+    Tj, Tl = T.flatten(3).index_select(1, plan.pj), T.flatten(3).index_select(1, plan.pl)  # [B, np, 6, 12]
+    blk = Tj @ Sf @ Tl.transpose(-1, -2)  # [B, np, 6, 6]: T_j S_jl T_l^T
+    Njt = R.new_zeros(B, J, J, 6, 6)
+    Njt[:, plan.pj, plan.pl] = blk
+    off = plan.pj != plan.pl
+    Njt[:, plan.pl[off], plan.pj[off]] = blk[:, off].transpose(-1, -2)
+    # [B, j, l, (kind, a), (kind', a')] -> [B, kind, (j, a), kind', (l, a')]; kind 0 = omega, 1 = t
+    J4 = Njt.view(B, J, J, 2, 3, 2, 3).permute(0, 3, 1, 4, 5, 2, 6).reshape(B, 2, 3 * J, 2, 3 * J)
+    Cr = torch.einsum("bjxce,bjcel->bjxl", T, V).view(B, J, 2, 3, nb).transpose(1, 2).reshape(B, 2, 3 * J, nb)
+    N = torch.cat([torch.cat([J4[:, 0, :, 0], Cr[:, 0], J4[:, 0, :, 1]], 2),
+                   torch.cat([Cr[:, 0].transpose(1, 2), BB, Cr[:, 1].transpose(1, 2)], 2),
+                   torch.cat([J4[:, 1, :, 0], Cr[:, 1], J4[:, 1, :, 1]], 2)], 1)  # [B, P, P]
+    return N, _rhs_public(T, U, ub)
+
+
+def _reg_rows(model, uv, K, R, betas, w_beta, beta_prior, w_pose, depth_prior, w_depth, depth_target):
+    """The regulariser rows ``(A_r [B, R, P], b_r [B, R])`` of :func:`build_system` (one zero-weight vertex's)."""
+    if not (_positive(w_beta) or _positive(w_pose) or _positive(w_depth)):
+        return None, None
+    one = torch.zeros(1, dtype=torch.long, device=uv.device)
+    A, b = build_system(model, uv[:, :1], K, R, betas, torch.zeros_like(uv[:, :1, 0]), one, "blended", w_beta,
+                        beta_prior, w_pose, depth_prior, w_depth, depth_target)
+    return A[:, 2:], b[:, 2:]  # drop that vertex's two (zero) rows
+
+
+def normal_equations(model, uv, K, R_world, betas=None, w=None, vertex_ids=None, linear_model="blended", w_beta=0.0,
+                     beta_prior=None, w_pose=0.0, depth_prior=None, w_depth=0.0, depth_target="joint",
+                     fused: bool | None = None) -> tuple[torch.Tensor, torch.Tensor]:
+    r"""``(A^T A [B, P, P], A^T b [B, P])`` of :func:`~pliks_ref.pliks.build_system` (same arguments), structured.
+
+    ``fused``: None = the numba kernel when possible (module docstring), False = pure torch.
+    """
+    dtype = uv.dtype
+    B = uv.shape[0]
+    betas = torch.zeros(B, model.num_betas, dtype=dtype, device=uv.device) if betas is None else betas.to(dtype)
+    K, R = K.to(dtype), R_world.to(dtype)
+    plan = _plan(model, vertex_ids, linear_model, dtype)
+    fz = _use_fused(uv, K, R, betas, w) if fused is None else fused
+    N, rhs = _assemble(plan, _moments(plan, uv, K, R, betas, w, fz), R, fz)
+    Ar, br = _reg_rows(model, uv, K, R, betas, w_beta, beta_prior, w_pose, depth_prior, w_depth, depth_target)
+    if Ar is not None:
+        N = N + Ar.transpose(1, 2) @ Ar
+        rhs = rhs + (Ar.transpose(1, 2) @ br[..., None])[..., 0]
+    return N, rhs
+
+
+def solve_normal_equations(model, uv, K, R_world, betas=None, w=None, vertex_ids=None, linear_model="blended",
+                           w_beta=0.0, beta_prior=None, w_pose=0.0, depth_prior=None, w_depth=0.0,
+                           depth_target="joint", fused: bool | None = None) -> torch.Tensor:
+    r"""The least-squares solution ``x [B, P]`` of :func:`~pliks_ref.pliks.build_system`'s system, structured.
+
+    Same algorithm as :func:`~pliks_ref.pliks.solve_least_squares` ``"cholesky"``: Jacobi-scaled
+    Cholesky of :math:`A^\top A`, then one step of iterative refinement with the exact residual
+    :math:`A^\top(b - A x) = -\sum_i M_i^\top Q_i X_i(x)` (the linear model's vertices at ``x``;
+    no ``A`` either). Raises ``ValueError`` for rank-deficient systems (names the batch elements).
+    """
+    dtype = uv.dtype
+    B = uv.shape[0]
+    betas = torch.zeros(B, model.num_betas, dtype=dtype, device=uv.device) if betas is None else betas.to(dtype)
+    K, R = K.to(dtype), R_world.to(dtype)
+    plan = _plan(model, vertex_ids, linear_model, dtype)
+    fz = _use_fused(uv, K, R, betas, w) if fused is None else fused
+    N, rhs = _assemble(plan, _moments(plan, uv, K, R, betas, w, fz), R, fz)
+    Ar, br = _reg_rows(model, uv, K, R, betas, w_beta, beta_prior, w_pose, depth_prior, w_depth, depth_target)
+    if Ar is not None:
+        N = N + Ar.transpose(1, 2) @ Ar
+        rhs = rhs + (Ar.transpose(1, 2) @ br[..., None])[..., 0]
+    d2 = torch.diagonal(N, dim1=-2, dim2=-1)  # [B, P]
+    if (d2 <= 0).any():
+        raise _singular((d2 <= 0).any(-1).nonzero().flatten().tolist())
+    d = d2.sqrt()
+    with _few_threads(N):
+        L, info = torch.linalg.cholesky_ex(N / (d[:, :, None] * d[:, None, :]))
+    if (info != 0).any():
+        raise _singular((info != 0).nonzero().flatten().tolist())
+    with _few_threads(N):
+        x = torch.cholesky_solve((rhs / d)[..., None], L)[..., 0] / d
+    U, ub = _refine_moments(plan, uv, K, R, betas, w, x, fz)  # A^T (b - A x), image rows
+    r = _rhs_public(_tmaps(R), U, ub)
+    if Ar is not None:
+        r = r + (Ar.transpose(1, 2) @ (br - (Ar @ x[..., None])[..., 0])[..., None])[..., 0]
+    with _few_threads(N):
+        x = x + torch.cholesky_solve((r / d)[..., None], L)[..., 0] / d
+    if not torch.isfinite(x).all():
+        raise _singular((~torch.isfinite(x)).any(-1).nonzero().flatten().tolist())
+    return x
+
+
+# ---------------------------------------------------------------- the solver
+def _pose(model, R_world, betas, t0, dtype):
+    """:func:`~pliks_ref.pliks._pose_model` with sparse skinning: ``(verts [B, N, 3], joints [B, 24, 3], transl)``."""
+    j0, _ = _root_rest_joint(model, betas)  # [B, 3]
+    transl = t0 - (j0 - (R_world[:, 0] @ j0[..., None])[..., 0])  # [B, 3]
+    R_rel = world_to_relative(R_world, model.parents)  # [B, 24, 3, 3]
+    v = model.v_template.to(dtype) + blend_shapes(betas, model.shapedirs.to(dtype))  # [B, N, 3]
+    joints, T = rigid_transforms(R_rel, vertices_to_joints(model.J_regressor.to(dtype), v), model.parents, transl)
+    plan = _plan(model, None, "blended", dtype, weights="full")
+    Bl = _spmm(plan.W_sp, T[..., :3, :].transpose(0, 1))  # [N, B, 3, 4] = sum_j W_ij T_j
+    verts = ((Bl[..., :3] * v.transpose(0, 1)[..., None, :]).sum(-1) + Bl[..., 3]).transpose(0, 1)  # [B, N, 3]
+    return verts, joints, transl
+
+
+def _pose_residual(model, R_world, betas, t0, vertex_ids, uv, w, K):
+    """Fused posing + fit report ``(verts, joints, transl, rms [B], zmin [B])`` (numba ``pose_residual``)."""
+    B, dt = R_world.shape[0], R_world.dtype
+    plan = _plan(model, None, "blended", dt, weights="full")
+    verts, joints = torch.empty(B, model.num_verts, 3, dtype=dt), torch.empty(B, J, 3, dtype=dt)
+    transl, rms, zmin = torch.empty(B, 3, dtype=dt), torch.empty(B, dtype=dt), torch.empty(B, dtype=dt)
+    ids = np.arange(model.num_verts) if vertex_ids is None else vertex_ids.cpu().numpy().astype(np.int64)
+    _kernels().pose_residual(_np(plan.tmpl), _np(plan.sd), *plan.rest_joints, plan.vptr, plan.vj, plan.vw, _np(R_world),
+                             _np(betas), _np(t0), ids, _np(uv), _np(w) if w is not None else np.zeros((B, 0)), _np(K),
+                             verts.numpy(), joints.numpy(), transl.numpy(), rms.numpy(), zmin.numpy())
+    return verts, joints, transl, rms, zmin
+
+
+def solve_structured(model, uv, K, R_init, w=None, betas_init=None, w_beta=0.0, beta_prior=None, w_pose=0.0,
+                     depth_prior=None, w_depth=0.0, iters=1, vertex_ids=None, linearize="current",
+                     linear_model="blended", depth_target="joint", solve_dtype=torch.float64,
+                     check_front=True) -> PliksResult:
+    """:func:`~pliks_ref.pliks.solve` with ``method="structured"`` (inputs already validated there; same arguments).
+
+    The batch is processed in chunks of :data:`BATCH_CHUNK` bodies (bounded memory).
+    """
+    B = uv.shape[0]
+    args = (uv, K, R_init, w, betas_init, w_beta, beta_prior, w_pose, depth_prior, w_depth)
+    if B > BATCH_CHUNK:
+        cut = lambda a, s: a[s] if isinstance(a, torch.Tensor) and a.dim() >= 1 else a  # noqa: E731
+        parts = [solve_structured(model, *(cut(a, slice(s, s + BATCH_CHUNK)) for a in args), iters, vertex_ids,
+                                  linearize, linear_model, depth_target, solve_dtype, check_front)
+                 for s in range(0, B, BATCH_CHUNK)]
+        return PliksResult(**{f.name: torch.cat([getattr(p, f.name) for p in parts]) for f in fields(PliksResult)})
+    out_dtype, dt = uv.dtype, solve_dtype
+    nb = model.num_betas
+    uv_, K_, R = uv.to(dt), K.to(dt), R_init.to(dt)
+    w_ = None if w is None else w.to(dt)
+    beta0 = torch.zeros(B, nb, dtype=dt, device=uv.device) if betas_init is None else betas_init.to(dt)
+    bprior = None if beta_prior is None else beta_prior.to(dt)
+    dprior = None if depth_prior is None else depth_prior.to(dt)
+    idx = slice(None) if vertex_ids is None else vertex_ids
+    wsum = None if w_ is None else w_.sum(-1)
+    fz = _use_fused(uv, K, R_init, w, betas_init, beta_prior, depth_prior,
+                    *(x for x in (w_beta, w_pose, w_depth) if isinstance(x, torch.Tensor)))
+    betas, residuals = beta0, []
+    for _ in range(iters):
+        b_lin = betas if linearize == "current" else beta0
+        x = solve_normal_equations(model, uv_, K_, R, b_lin, w_, vertex_ids, linear_model, w_beta, bprior, w_pose,
+                                   dprior, w_depth, depth_target, fused=fz)
+        omega, dbeta, t = unpack(x, nb)
+        R = axis_angle_to_matrix(omega) @ R  # exact rotation update
+        betas = b_lin + dbeta
+        if fz:  # posing, residual and depth check in one kernel
+            verts, joints, transl, rms, zmin = _pose_residual(model, R, betas, t[:, 0], vertex_ids, uv_, w_, K_)
+        else:
+            verts, joints, transl = _pose(model, R, betas, t[:, 0], dt)
+            Xv = verts[:, idx]  # [B, n, 3]
+            uv_hat = (K_[:, None, :2] * Xv[:, :, None]).sum(-1) / Xv[..., 2:].abs().clamp_min(1e-12)  # [B, n, 2]
+            err2 = ((uv_hat - uv_) ** 2).sum(-1)  # [B, n]
+            ms = err2.mean(-1) if w_ is None else (w_ * err2).sum(-1) / wsum
+            rms, zmin = ms.clamp_min(1e-300).sqrt(), Xv[..., 2].amin(-1)
+        if check_front and (zmin <= 0).any():
+            bad = (zmin <= 0).nonzero().flatten().tolist()
+            raise ValueError(f"the solved body has vertices behind the camera (z <= 0) for batch elements {bad}: "
+                             f"uv, K and R_init are inconsistent (check K's pixel frame and R_init's convention)")
+        residuals.append(rms)
+    R_rel = world_to_relative(R, model.parents)  # [B, 24, 3, 3]
+    cast = lambda x: x.to(out_dtype)  # noqa: E731
+    return PliksResult(pose=cast(matrix_to_axis_angle(R_rel)), R_world=cast(R), betas=cast(betas),
+                       transl=cast(transl), verts=cast(verts), joints=cast(joints), t=cast(t),
+                       residuals=cast(torch.stack(residuals, dim=-1)))

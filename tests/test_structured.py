@@ -1,0 +1,192 @@
+"""Tests for pliks_ref.structured: A^T A / A^T b without A equal the dense system's, same solutions, same gradients."""
+import copy
+import math
+
+import pytest
+import torch
+
+from pliks_ref import BodyModel
+from pliks_ref import structured as st
+from pliks_ref.pliks import build_system, solve, solve_least_squares
+from pliks_ref.rotations import random_rotations
+from pliks_ref.synth import make_scenes
+from pliks_ref.testing import toy_model_arrays
+
+f64 = torch.float64
+HAS_NUMBA = st._kernels() is not None
+FUSED = [False, pytest.param(True, marks=pytest.mark.skipif(not HAS_NUMBA, reason="numba not installed"))]
+FUSED_ON = [False, True] if HAS_NUMBA else [False]
+
+
+def _toy(kid=False, verts_per_joint=24):
+    nb = 11 if kid else 10
+    return BodyModel(toy_model_arrays(verts_per_joint=verts_per_joint, num_betas=nb - int(kid), kid=kid),
+                     num_betas=nb, kid=kid, dtype=f64)
+
+
+@pytest.fixture(scope="module")
+def toy():
+    return _toy()
+
+
+def _rel(a, b):
+    return ((a - b).norm() / b.norm()).item()
+
+
+def _inputs(model, B, ids=None, seed=0, zero_w=True):
+    """Scenes, perturbed rotations, a linearisation shape and confidences (some exactly zero)."""
+    s = make_scenes(model, B, seed=seed)
+    g = torch.Generator().manual_seed(seed + 7)
+    R = random_rotations((B, 24), 10 * math.pi / 180, generator=g, dtype=f64) @ s.R_world
+    n = model.num_verts if ids is None else len(ids)
+    w = torch.rand(B, n, generator=g, dtype=f64)
+    if zero_w:
+        w[:, ::5] = 0.0
+    uv = s.uv if ids is None else s.uv[:, ids]
+    return s, uv, R, s.betas * 0.7, w
+
+
+def _regs(s, depth_target="joint"):
+    return dict(w_beta=0.3, beta_prior=s.betas * 0.5, w_pose=torch.tensor([0.2, 0.05]), depth_prior=s.transl[:, 2],
+                w_depth=0.7, depth_target=depth_target)
+
+
+def _dense(model, uv, K, R, betas, w, ids, linear_model="blended", **kw):
+    A, b = build_system(model, uv, K, R, betas, w, ids, linear_model, **kw)
+    return A.transpose(1, 2) @ A, (A.transpose(1, 2) @ b[..., None])[..., 0], A, b
+
+
+@pytest.mark.parametrize("kid", [False, True])
+@pytest.mark.parametrize("linear_model", ["blended", "segment"])
+def test_normal_equations_match_dense_toy(kid, linear_model):
+    """Toy model (11 betas with kid), vertex subset, zero confidences, every regulariser; both implementations."""
+    model = _toy(kid)
+    ids = torch.arange(0, model.num_verts, 2)
+    s, uv, R, betas, w = _inputs(model, 2, ids)
+    for depth_target in ("joint", "t"):
+        kw = _regs(s, depth_target)
+        Nd, rd, A, b = _dense(model, uv, s.K_crop, R, betas, w, ids, linear_model, **kw)
+        xd = solve_least_squares(A, b)
+        for fused in FUSED_ON:
+            N, r = st.normal_equations(model, uv, s.K_crop, R, betas, w, ids, linear_model, fused=fused, **kw)
+            assert N.shape == Nd.shape == (2, 144 + model.num_betas, 144 + model.num_betas)
+            assert _rel(N, Nd) < 1e-12 and _rel(r, rd) < 1e-12
+            x = st.solve_normal_equations(model, uv, s.K_crop, R, betas, w, ids, linear_model, fused=fused, **kw)
+            assert _rel(x, xd) < 1e-10
+
+
+@pytest.mark.parametrize("num_betas", [10, 11])
+def test_normal_equations_match_dense_open_model(num_betas):
+    """Open model: full mesh (N = 6,890, no regulariser) and a 900-vertex subset with all of them (kid: 11 betas)."""
+    model = BodyModel.load(num_betas=num_betas, dtype=f64)
+    sub = torch.randperm(model.num_verts, generator=torch.Generator().manual_seed(0))[:900].sort().values
+    for ids, regs in ((None, False), (sub, True)) if num_betas == 10 else ((sub, True),):
+        s, uv, R, betas, w = _inputs(model, 2, ids, seed=num_betas)
+        kw = _regs(s) if regs else {}
+        Nd, rd, A, b = _dense(model, uv, s.K_crop, R, betas, w, ids, **kw)
+        xd = solve_least_squares(A, b)
+        for fused in FUSED_ON:
+            N, r = st.normal_equations(model, uv, s.K_crop, R, betas, w, ids, fused=fused, **kw)
+            assert _rel(N, Nd) < 1e-12 and _rel(r, rd) < 1e-12
+            x = st.solve_normal_equations(model, uv, s.K_crop, R, betas, w, ids, fused=fused, **kw)
+            assert _rel(x, xd) < 1e-10
+
+
+def test_fused_and_torch_moments_agree(toy):
+    if not HAS_NUMBA:
+        pytest.skip("numba not installed")
+    ids = torch.arange(3, toy.num_verts, 3)
+    s, uv, R, betas, w = _inputs(toy, 3, ids)
+    plan = st._plan(toy, ids, "blended", f64)
+    for a, b in zip(st._moments(plan, uv, s.K_crop, R, betas, w, True),
+                    st._moments(plan, uv, s.K_crop, R, betas, w, False)):
+        assert _rel(a, b) < 1e-13
+    x = torch.randn(3, 154, generator=torch.Generator().manual_seed(1), dtype=f64) * 0.1
+    for a, b in zip(st._refine_moments(plan, uv, s.K_crop, R, betas, w, x, True),
+                    st._refine_moments(plan, uv, s.K_crop, R, betas, w, x, False)):
+        assert _rel(a, b) < 1e-13
+    verts, joints, transl, rms, zmin = st._pose_residual(toy, R, betas, s.t_joint[:, 0], ids, uv, w, s.K_crop)
+    for a, b in zip((verts, joints, transl), st._pose(toy, R, betas, s.t_joint[:, 0], f64)):
+        assert _rel(a, b) < 1e-13
+    X = verts[:, ids]
+    err2 = ((X[..., :2] @ s.K_crop[:, :2, :2].transpose(1, 2) + X[..., 2:] * s.K_crop[:, None, :2, 2]) / X[..., 2:]
+            - uv).square().sum(-1)
+    torch.testing.assert_close(rms, ((w * err2).sum(-1) / w.sum(-1)).sqrt(), rtol=1e-12, atol=0)
+    torch.testing.assert_close(zmin, X[..., 2].amin(-1), rtol=0, atol=0)
+
+
+@pytest.mark.parametrize("fused", FUSED)
+def test_solve_structured_equals_dense(toy, fused, monkeypatch):
+    """Every output of solve, two passes, regularisers, subset, w with zeros; also across batch chunks."""
+    monkeypatch.setattr(st, "FUSED", fused)
+    monkeypatch.setattr(st, "BATCH_CHUNK", 2)  # 3 bodies -> chunks of 2 and 1
+    monkeypatch.setattr(st, "VB_BUDGET", 300)  # pure torch: one body per chunk
+    ids = torch.arange(1, toy.num_verts, 2)
+    s, uv, R, betas, w = _inputs(toy, 3, ids)
+    kw = dict(w=w, betas_init=betas, vertex_ids=ids, iters=2, w_beta=0.3, beta_prior=s.betas * 0.5, w_pose=0.1,
+              depth_prior=s.transl[:, 2], w_depth=0.7)
+    ref = solve(toy, uv, s.K_crop, R, method="cholesky", **kw)
+    out = solve(toy, uv, s.K_crop, R, **kw)  # structured is the default
+    for name in ("pose", "R_world", "betas", "transl", "verts", "joints", "t", "residuals"):
+        assert _rel(getattr(out, name), getattr(ref, name)) < 1e-10, name
+    out32 = solve(toy, uv.float(), s.K_crop.float(), R.float(), **{**kw, "w": w.float(), "betas_init": betas.float()})
+    assert out32.verts.dtype == torch.float32 and _rel(out32.verts.double(), ref.verts) < 1e-6
+
+
+def test_open_model_solve_equals_dense():
+    model = BodyModel.load(dtype=f64)
+    s, uv, R, betas, w = _inputs(model, 2, None, zero_w=False)
+    ref = solve(model, uv, s.K_crop, R, method="cholesky")
+    out = solve(model, uv, s.K_crop, R)
+    for name in ("pose", "betas", "transl", "verts", "residuals"):
+        assert _rel(getattr(out, name), getattr(ref, name)) < 1e-10, name
+
+
+def test_gradcheck_structured():
+    """float64 gradcheck of the structured path (pure torch: autograd) on a small toy model and a subset."""
+    model = _toy(verts_per_joint=8)
+    ids = torch.arange(0, model.num_verts, 2)
+    s, uv, R, betas, w = _inputs(model, 1, ids, zero_w=False)
+    uv = uv.clone().requires_grad_(True)
+    w = (0.5 + 0.5 * w).requires_grad_(True)
+
+    def f(uv_, w_):
+        out = solve(model, uv_, s.K_crop, R, w=w_, vertex_ids=ids, w_beta=0.1, iters=2)
+        return out.verts[:, :5], out.betas, out.residuals
+
+    assert torch.autograd.gradcheck(f, (uv, w), fast_mode=True)
+    g = [torch.autograd.grad(sum(o.sum() for o in f(uv, w)), (uv, w))]
+    dense = lambda uv_, w_: solve(model, uv_, s.K_crop, R, w=w_, vertex_ids=ids, w_beta=0.1, iters=2,  # noqa: E731
+                                  method="cholesky")
+    o = dense(uv, w)
+    g.append(torch.autograd.grad(o.verts[:, :5].sum() + o.betas.sum() + o.residuals.sum(), (uv, w)))
+    for a, b in zip(*g):
+        assert _rel(a, b) < 1e-9
+
+
+def test_fused_not_used_with_grad(toy, monkeypatch):
+    calls = []
+    monkeypatch.setattr(st, "_moments_torch", lambda *a, _f=st._moments_torch: calls.append(1) or _f(*a))
+    s, uv, R, betas, w = _inputs(toy, 1)
+    solve(toy, uv.requires_grad_(True), s.K_crop, R)
+    assert calls  # autograd needs the pure-torch path
+    calls.clear()
+    with torch.no_grad():
+        solve(toy, uv, s.K_crop, R)
+    assert bool(calls) != HAS_NUMBA
+
+
+def test_rank_deficient_raises(toy):
+    s, uv, R, betas, w = _inputs(toy, 2)
+    w[1, toy.segments == 5] = 0.0  # joint 5 unseen: its omega and t have no equation
+    w[1, toy.weights[:, 5] > 0] = 0.0
+    with pytest.raises(ValueError, match=r"rank deficient for batch elements \[1\]"):
+        solve(toy, uv, s.K_crop, R, w=w)
+
+
+@pytest.mark.skipif(not torch.cuda.is_available(), reason="no CUDA device")
+def test_cuda_matches_cpu(toy):
+    s, uv, R, betas, w = _inputs(toy, 2)
+    ref = solve(toy, uv, s.K_crop, R, w=w, w_beta=0.1)
+    out = solve(copy.deepcopy(toy).cuda(), uv.cuda(), s.K_crop.cuda(), R.cuda(), w=w.cuda(), w_beta=0.1)
+    assert _rel(out.verts.cpu(), ref.verts) < 1e-10
