@@ -15,60 +15,6 @@ FM = {"contract", "reassoc"}  # FMA contraction and reassociation (vectorised su
 TILE = 64  # vertices per tile (the SIMD lanes of moments)
 
 
-@njit(parallel=True, cache=True)
-def refine(tmpl, sd, vptr, vj, vw, uv, w, K, R, beta, omega, dbeta, t, U, UB):  # pragma: no cover
-    """``U``, ``UB`` of the linear-model vertices :math:`X_i(x)` (zeroed on entry): the refinement residual."""
-    B, n, nb = uv.shape[0], tmpl.shape[0], sd.shape[2]
-    for b in prange(B):
-        x = np.empty(4)
-        Rb = np.empty((3, 3))
-        X = np.empty(3)
-        QX = np.empty(3)
-        y = np.empty(3)
-        sdb = np.empty(3)
-        for i in range(n):
-            for a in range(3):
-                s = tmpl[i, a]
-                s2 = 0.0
-                for l in range(nb):
-                    s += sd[i, a, l] * beta[b, l]
-                    s2 += sd[i, a, l] * dbeta[b, l]
-                x[a] = s
-                sdb[a] = s2
-            x[3] = 1.0
-            Rb[:, :] = 0.0
-            X[:] = 0.0
-            for e in range(vptr[i], vptr[i + 1]):  # X = sum_j W_ij ((I + [w_j]x) R_j x + t_j) + Rb B dbeta
-                j, ww = vj[e], vw[e]
-                p0 = R[b, j, 0, 0] * x[0] + R[b, j, 0, 1] * x[1] + R[b, j, 0, 2] * x[2]
-                p1 = R[b, j, 1, 0] * x[0] + R[b, j, 1, 1] * x[1] + R[b, j, 1, 2] * x[2]
-                p2 = R[b, j, 2, 0] * x[0] + R[b, j, 2, 1] * x[1] + R[b, j, 2, 2] * x[2]
-                o0, o1, o2 = omega[b, j, 0], omega[b, j, 1], omega[b, j, 2]
-                X[0] += ww * (p0 + (o1 * p2 - o2 * p1) + t[b, j, 0])
-                X[1] += ww * (p1 + (o2 * p0 - o0 * p2) + t[b, j, 1])
-                X[2] += ww * (p2 + (o0 * p1 - o1 * p0) + t[b, j, 2])
-                for a in range(3):
-                    for d in range(3):
-                        Rb[a, d] += ww * R[b, j, a, d]
-            for a in range(3):
-                X[a] += Rb[a, 0] * sdb[0] + Rb[a, 1] * sdb[1] + Rb[a, 2] * sdb[2]
-            wi = w[b, i] if w.shape[1] else 1.0
-            q00, q01, q02 = K[b, 0, 0] * wi, K[b, 0, 1] * wi, (K[b, 0, 2] - uv[b, i, 0]) * wi
-            q10, q11, q12 = K[b, 1, 0] * wi, K[b, 1, 1] * wi, (K[b, 1, 2] - uv[b, i, 1]) * wi
-            r0 = q00 * X[0] + q01 * X[1] + q02 * X[2]
-            r1 = q10 * X[0] + q11 * X[1] + q12 * X[2]
-            QX[0], QX[1], QX[2] = q00 * r0 + q10 * r1, q01 * r0 + q11 * r1, q02 * r0 + q12 * r1
-            for d in range(3):
-                y[d] = Rb[0, d] * QX[0] + Rb[1, d] * QX[1] + Rb[2, d] * QX[2]  # Rb^T Q X
-            for l in range(nb):
-                UB[b, l] += sd[i, 0, l] * y[0] + sd[i, 1, l] * y[1] + sd[i, 2, l] * y[2]
-            for e in range(vptr[i], vptr[i + 1]):
-                j, ww = vj[e], vw[e]
-                for a in range(3):
-                    for f in range(4):
-                        U[b, j, a, f] += ww * x[f] * QX[a]
-
-
 @njit(cache=True)
 def _tmaps(R, b, T):  # pragma: no cover
     """``T [24, 6, 12]`` of body ``b`` (``structured._tmaps``): omega rows eps_abc R_be, t rows delta_ac at e = 3."""
@@ -157,9 +103,10 @@ def moments(tmplT, sdT, order, gptr, gjptr, gj, gpptr, gpid, gpa, gpb, woff, Wf,
         At = np.empty((nb, 2 * T_))
         bt = np.empty(2 * T_)
         gq = np.empty((m3, T_))
-        Qu = np.empty((6, T_))
+        Mo = np.empty((4, T_))  # monomials w^2 (1, u, v, u^2 + v^2) of Q (see the end)
+        S4 = np.zeros((S.shape[1], 40))
         Hu = np.empty((10, T_))
-        F = np.empty((60, T_))
+        F = np.empty((40, T_))
         wh = np.empty(T_)
         for g in range(G):
             g0, ng, j0, k = gptr[g], gptr[g + 1] - gptr[g], gjptr[g], gjptr[g + 1] - gjptr[g]
@@ -219,28 +166,31 @@ def moments(tmplT, sdT, order, gptr, gjptr, gj, gpptr, gpid, gpa, gpb, woff, Wf,
                     for i in range(m):
                         s += At[l, i] * bt[i] + At[l, T_ + i] * bt[T_ + i]
                     UB[b, l] += s
-                kk = 0
-                for c1 in range(3):
-                    for c2 in range(c1, 3):
-                        for i in range(m):
-                            Qu[kk, i] = q[0, c1, i] * q[0, c2, i] + q[1, c1, i] * q[1, c2, i]
-                        kk += 1
+                for i in range(m):
+                    vi = order[t0 + i]
+                    wi = w[b, vi] if w.shape[1] else 1.0
+                    w2 = wi * wi
+                    u0, u1 = uv[b, vi, 0], uv[b, vi, 1]
+                    Mo[0, i] = w2
+                    Mo[1, i] = w2 * u0
+                    Mo[2, i] = w2 * u1
+                    Mo[3, i] = w2 * (u0 * u0 + u1 * u1)
                 kk = 0
                 for e1 in range(4):
                     for e2 in range(e1, 4):
                         for i in range(m):
                             Hu[kk, i] = x[e1, i] * x[e2, i]
                         kk += 1
-                for s6 in range(6):
+                for s4 in range(4):
                     for t in range(10):
                         for i in range(m):
-                            F[s6 * 10 + t, i] = Qu[s6, i] * Hu[t, i]
+                            F[s4 * 10 + t, i] = Mo[s4, i] * Hu[t, i]
                 for pp in range(gpptr[g], gpptr[g + 1]):  # S_jl += sum_i W_ij W_il F_i
                     wa, wb = woff[g] + gpa[pp] * ng + (t0 - g0), woff[g] + gpb[pp] * ng + (t0 - g0)
                     for i in range(m):
                         wh[i] = Wf[wa + i] * Wf[wb + i]
-                    Sp = S[b, gpid[pp]]
-                    for kk in range(60):
+                    Sp = S4[gpid[pp]]
+                    for kk in range(40):
                         s = 0.0
                         for i in range(m):
                             s += wh[i] * F[kk, i]
@@ -259,6 +209,21 @@ def moments(tmplT, sdT, order, gptr, gjptr, gj, gpptr, gpid, gpa, gpb, woff, Wf,
         for l in range(nb):
             for l2 in range(l):
                 BB[b, l, l2] = BB[b, l2, l]
+        # Q = w^2 [sum_r K_r K_r^T - u (K_0 e3^T + e3 K_0^T) - v (K_1 e3^T + e3 K_1^T) + (u^2 + v^2) e3 e3^T]
+        C = np.empty((4, 6))
+        kk = 0
+        for c1 in range(3):
+            for c2 in range(c1, 3):
+                C[0, kk] = K[b, 0, c1] * K[b, 0, c2] + K[b, 1, c1] * K[b, 1, c2]
+                C[1, kk] = -(K[b, 0, c1] * (c2 == 2) + (c1 == 2) * K[b, 0, c2])
+                C[2, kk] = -(K[b, 1, c1] * (c2 == 2) + (c1 == 2) * K[b, 1, c2])
+                C[3, kk] = 1.0 if c1 == 2 and c2 == 2 else 0.0
+                kk += 1
+        for p in range(S.shape[1]):
+            for s6 in range(6):
+                for t in range(10):
+                    S[b, p, s6 * 10 + t] = C[0, s6] * S4[p, t] + C[1, s6] * S4[p, 10 + t] \
+                        + C[2, s6] * S4[p, 20 + t] + C[3, s6] * S4[p, 30 + t]
 
 
 @njit(parallel=True, cache=True)
@@ -319,3 +284,103 @@ def pose_residual(tmpl, sd, Jt, Jsd, parents, vptr, vj, vw, Rw, beta, t0, ids, u
             sw += wk
         res[b] = np.sqrt(max(se / sw, 1e-300))
         zmin[b] = zm
+
+
+@njit(parallel=True, cache=True, fastmath=FM)
+def refine(tmplT, sdT, order, gptr, gjptr, gj, woff, Wf, uv, w, K, R, beta, omega, dbeta, t, U,
+           UB):  # pragma: no cover
+    """``U [B,24,3,4]``, ``UB [B,nb]`` of the linear-model vertices :math:`X_i(x)`: the refinement residual.
+
+    Same vertex layout as :func:`moments` (joint-set groups, SIMD over a tile's vertices); ``UB`` zeroed on entry.
+    """
+    B, nb, G = uv.shape[0], sdT.shape[1], gptr.shape[0] - 1
+    T_ = TILE
+    for b in prange(B):
+        x = np.empty((4, T_))
+        sdb = np.empty((3, T_))
+        q = np.empty((2, 3, T_))
+        Rb = np.empty((9, T_))
+        X = np.empty((3, T_))
+        p = np.empty((3, T_))
+        QX = np.empty((3, T_))
+        y = np.empty((3, T_))
+        wh = np.empty(T_)
+        Ub = np.zeros((24, 3, 4))
+        for g in range(G):
+            g0, ng, j0, k = gptr[g], gptr[g + 1] - gptr[g], gjptr[g], gjptr[g + 1] - gjptr[g]
+            for t0 in range(g0, g0 + ng, T_):
+                m = min(T_, g0 + ng - t0)
+                for a in range(3):
+                    for i in range(m):
+                        x[a, i] = tmplT[a, t0 + i]
+                        sdb[a, i] = 0.0
+                    for l in range(nb):
+                        bl, dl = beta[b, l], dbeta[b, l]
+                        for i in range(m):
+                            x[a, i] += sdT[a, l, t0 + i] * bl
+                            sdb[a, i] += sdT[a, l, t0 + i] * dl
+                for i in range(m):
+                    x[3, i] = 1.0
+                    vi = order[t0 + i]
+                    wi = w[b, vi] if w.shape[1] else 1.0
+                    for r in range(2):
+                        q[r, 0, i] = K[b, r, 0] * wi
+                        q[r, 1, i] = K[b, r, 1] * wi
+                        q[r, 2, i] = (K[b, r, 2] - uv[b, vi, r]) * wi
+                for e in range(9):
+                    for i in range(m):
+                        Rb[e, i] = 0.0
+                for a in range(3):
+                    for i in range(m):
+                        X[a, i] = 0.0
+                for a in range(k):  # X = sum_j W_ij ((I + [w_j]x) R_j x + t_j) + Rb B dbeta
+                    wo = woff[g] + a * ng + (t0 - g0)
+                    j = gj[j0 + a]
+                    for e in range(9):
+                        rje = R[b, j, e // 3, e % 3]
+                        for i in range(m):
+                            Rb[e, i] += Wf[wo + i] * rje
+                    for c in range(3):
+                        r0, r1, r2 = R[b, j, c, 0], R[b, j, c, 1], R[b, j, c, 2]
+                        for i in range(m):
+                            p[c, i] = r0 * x[0, i] + r1 * x[1, i] + r2 * x[2, i]
+                    o0, o1, o2 = omega[b, j, 0], omega[b, j, 1], omega[b, j, 2]
+                    t0_, t1_, t2_ = t[b, j, 0], t[b, j, 1], t[b, j, 2]
+                    for i in range(m):
+                        ww = Wf[wo + i]
+                        X[0, i] += ww * (p[0, i] + (o1 * p[2, i] - o2 * p[1, i]) + t0_)
+                        X[1, i] += ww * (p[1, i] + (o2 * p[0, i] - o0 * p[2, i]) + t1_)
+                        X[2, i] += ww * (p[2, i] + (o0 * p[1, i] - o1 * p[0, i]) + t2_)
+                for a in range(3):
+                    for i in range(m):
+                        X[a, i] += Rb[3 * a, i] * sdb[0, i] + Rb[3 * a + 1, i] * sdb[1, i] \
+                            + Rb[3 * a + 2, i] * sdb[2, i]
+                for i in range(m):
+                    r0 = q[0, 0, i] * X[0, i] + q[0, 1, i] * X[1, i] + q[0, 2, i] * X[2, i]
+                    r1 = q[1, 0, i] * X[0, i] + q[1, 1, i] * X[1, i] + q[1, 2, i] * X[2, i]
+                    QX[0, i] = q[0, 0, i] * r0 + q[1, 0, i] * r1
+                    QX[1, i] = q[0, 1, i] * r0 + q[1, 1, i] * r1
+                    QX[2, i] = q[0, 2, i] * r0 + q[1, 2, i] * r1
+                for d in range(3):
+                    for i in range(m):
+                        y[d, i] = Rb[d, i] * QX[0, i] + Rb[3 + d, i] * QX[1, i] + Rb[6 + d, i] * QX[2, i]
+                for l in range(nb):
+                    s = 0.0
+                    for i in range(m):
+                        s += sdT[0, l, t0 + i] * y[0, i] + sdT[1, l, t0 + i] * y[1, i] + sdT[2, l, t0 + i] * y[2, i]
+                    UB[b, l] += s
+                for a in range(k):
+                    wo = woff[g] + a * ng + (t0 - g0)
+                    j = gj[j0 + a]
+                    for f in range(4):
+                        for i in range(m):
+                            wh[i] = Wf[wo + i] * x[f, i]
+                        for c in range(3):
+                            s = 0.0
+                            for i in range(m):
+                                s += wh[i] * QX[c, i]
+                            Ub[j, c, f] += s
+        for j in range(24):
+            for c in range(3):
+                for f in range(4):
+                    U[b, j, c, f] = Ub[j, c, f]

@@ -39,6 +39,7 @@ from __future__ import annotations
 
 import os
 import weakref
+from contextlib import contextmanager
 from dataclasses import dataclass, fields
 
 import numpy as np
@@ -227,6 +228,24 @@ def _kernels():
     return _KERNELS or None
 
 
+@contextmanager
+def _glue_threads(fused: bool):
+    """One torch intra-op thread around the fused path: the numba kernels bring their own threads, and the
+    torch glue between them (small ops on ``[B, ...]`` tensors) is faster on one thread than on two
+    (barrier waits with the numba pool; on a loaded 2-core machine a 2-thread op on a ``[64, 6890, 2]``
+    tensor measured ~100x slower than on one).
+    """
+    n = torch.get_num_threads()
+    if not fused or n == 1:
+        yield
+        return
+    torch.set_num_threads(1)
+    try:
+        yield
+    finally:
+        torch.set_num_threads(n)
+
+
 def _use_fused(*tensors) -> bool:
     if not FUSED or any(t.device.type != "cpu" for t in tensors if t is not None):
         return False
@@ -265,7 +284,8 @@ def _refine_moments(plan, uv, K, R, beta, w, x_sol, fused: bool):
     if fused:
         U, ub = torch.zeros(B, J, 3, 4, dtype=uv.dtype), torch.zeros(B, nb, dtype=uv.dtype)
         w_ = torch.zeros(B, 0, dtype=uv.dtype) if w is None else w  # [B, 0]: all ones
-        _kernels().refine(_np(plan.tmpl), _np(plan.sd), plan.vptr, plan.vj, plan.vw, _np(uv), _np(w_), _np(K),
+        gr = plan.groups
+        _kernels().refine(gr[0], gr[1], gr[2], gr[3], gr[4], gr[5], gr[10], gr[11], _np(uv), _np(w_), _np(K),
                           _np(R), _np(beta), _np(omega), _np(dbeta), _np(t), U.numpy(), ub.numpy())
         return U, ub
     bc = max(1, VB_BUDGET // max(n, 1))
@@ -374,6 +394,12 @@ def solve_normal_equations(model, uv, K, R_world, betas=None, w=None, vertex_ids
     K, R = K.to(dtype), R_world.to(dtype)
     plan = _plan(model, vertex_ids, linear_model, dtype)
     fz = _use_fused(uv, K, R, betas, w) if fused is None else fused
+    with _glue_threads(fz):
+        return _solve_ne(model, plan, uv, K, R, betas, w, w_beta, beta_prior, w_pose, depth_prior, w_depth,
+                         depth_target, fz)
+
+
+def _solve_ne(model, plan, uv, K, R, betas, w, w_beta, beta_prior, w_pose, depth_prior, w_depth, depth_target, fz):
     N, rhs = _assemble(plan, _moments(plan, uv, K, R, betas, w, fz), R, fz)
     Ar, br = _reg_rows(model, uv, K, R, betas, w_beta, beta_prior, w_pose, depth_prior, w_depth, depth_target)
     if Ar is not None:
@@ -384,7 +410,10 @@ def solve_normal_equations(model, uv, K, R_world, betas=None, w=None, vertex_ids
         raise _singular((d2 <= 0).any(-1).nonzero().flatten().tolist())
     d = d2.sqrt()
     with _few_threads(N):
-        L, info = torch.linalg.cholesky_ex(N / (d[:, :, None] * d[:, None, :]))
+        if fz:  # no autograd: scale in place (N is not needed again: the refinement has its own residual)
+            L, info = torch.linalg.cholesky_ex(N.div_(d[:, :, None]).div_(d[:, None, :]))
+        else:
+            L, info = torch.linalg.cholesky_ex(N / (d[:, :, None] * d[:, None, :]))
     if (info != 0).any():
         raise _singular((info != 0).nonzero().flatten().tolist())
     with _few_threads(N):
@@ -450,10 +479,19 @@ def solve_structured(model, uv, K, R_init, w=None, betas_init=None, w_beta=0.0, 
     beta0 = torch.zeros(B, nb, dtype=dt, device=uv.device) if betas_init is None else betas_init.to(dt)
     bprior = None if beta_prior is None else beta_prior.to(dt)
     dprior = None if depth_prior is None else depth_prior.to(dt)
-    idx = slice(None) if vertex_ids is None else vertex_ids
-    wsum = None if w_ is None else w_.sum(-1)
     fz = _use_fused(uv, K, R_init, w, betas_init, beta_prior, depth_prior,
                     *(x for x in (w_beta, w_pose, w_depth) if isinstance(x, torch.Tensor)))
+    with _glue_threads(fz):
+        return _solve_loop(model, uv_, K_, R, w_, beta0, bprior, dprior, w_beta, w_pose, w_depth, iters, vertex_ids,
+                           linearize, linear_model, depth_target, check_front, fz, out_dtype, dt)
+
+
+def _solve_loop(model, uv_, K_, R, w_, beta0, bprior, dprior, w_beta, w_pose, w_depth, iters, vertex_ids,
+                linearize, linear_model, depth_target, check_front, fz, out_dtype, dt):
+    """The Gauss-Newton passes of :func:`solve_structured` (inputs converted to ``dt``)."""
+    nb = model.num_betas
+    idx = slice(None) if vertex_ids is None else vertex_ids
+    wsum = None if w_ is None else w_.sum(-1)
     betas, residuals = beta0, []
     for _ in range(iters):
         b_lin = betas if linearize == "current" else beta0
