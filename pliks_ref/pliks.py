@@ -268,14 +268,16 @@ def linear_model_verts(model, R_world: torch.Tensor, betas: torch.Tensor | None,
 
 
 @contextmanager
-def _few_threads(A: torch.Tensor):
-    """One intra-op thread for the small batched P x P factorisations on CPU.
+def one_torch_thread(active: bool = True):
+    """Run the block with one torch intra-op thread (restored after); a no-op when not ``active``.
 
-    Measured here (torch 2.13 + MKL, 2 cores): ``cholesky_ex`` of ``[64, 154, 154]`` takes 0.48 s
-    with 2 threads and 0.009 s with 1 (thread oversubscription in the batched LAPACK path).
+    Used around the small batched P x P factorisations on CPU (measured here, torch 2.13 + MKL, 2 cores:
+    ``cholesky_ex`` of ``[64, 154, 154]`` takes 0.48 s with 2 threads and 0.009 s with 1: thread
+    oversubscription in the batched LAPACK path), and by :mod:`pliks_ref.structured` around the torch
+    glue between its numba kernels.
     """
     n = torch.get_num_threads()
-    if A.device.type != "cpu" or n == 1:
+    if not active or n == 1:
         yield
         return
     torch.set_num_threads(1)
@@ -283,6 +285,11 @@ def _few_threads(A: torch.Tensor):
         yield
     finally:
         torch.set_num_threads(n)
+
+
+def _few_threads(A: torch.Tensor):
+    """:func:`one_torch_thread` for a factorisation of ``A`` (CPU tensors only)."""
+    return one_torch_thread(A.device.type == "cpu")
 
 
 def _singular(bad: list[int]) -> ValueError:

@@ -39,7 +39,6 @@ from __future__ import annotations
 
 import os
 import weakref
-from contextlib import contextmanager
 from dataclasses import dataclass, fields
 
 import numpy as np
@@ -48,7 +47,7 @@ import torch
 from .are import world_to_relative
 from .lbs import blend_shapes, rigid_transforms, vertices_to_joints
 from .pliks import (J, PliksResult, _few_threads, _model_arrays, _positive, _root_rest_joint, _singular, build_system,
-                    unpack)
+                    one_torch_thread, unpack)
 from .rotations import axis_angle_to_matrix, matrix_to_axis_angle
 
 __all__ = ["normal_equations", "solve_normal_equations", "solve_structured", "FUSED"]
@@ -228,22 +227,13 @@ def _kernels():
     return _KERNELS or None
 
 
-@contextmanager
 def _glue_threads(fused: bool):
     """One torch intra-op thread around the fused path: the numba kernels bring their own threads, and the
     torch glue between them (small ops on ``[B, ...]`` tensors) is faster on one thread than on two
     (barrier waits with the numba pool; on a loaded 2-core machine a 2-thread op on a ``[64, 6890, 2]``
     tensor measured ~100x slower than on one).
     """
-    n = torch.get_num_threads()
-    if not fused or n == 1:
-        yield
-        return
-    torch.set_num_threads(1)
-    try:
-        yield
-    finally:
-        torch.set_num_threads(n)
+    return one_torch_thread(fused)
 
 
 def _use_fused(*tensors) -> bool:
@@ -364,17 +354,9 @@ def normal_equations(model, uv, K, R_world, betas=None, w=None, vertex_ids=None,
 
     ``fused``: None = the numba kernel when possible (module docstring), False = pure torch.
     """
-    dtype = uv.dtype
-    B = uv.shape[0]
-    betas = torch.zeros(B, model.num_betas, dtype=dtype, device=uv.device) if betas is None else betas.to(dtype)
-    K, R = K.to(dtype), R_world.to(dtype)
-    plan = _plan(model, vertex_ids, linear_model, dtype)
-    fz = _use_fused(uv, K, R, betas, w) if fused is None else fused
-    N, rhs = _assemble(plan, _moments(plan, uv, K, R, betas, w, fz), R, fz)
-    Ar, br = _reg_rows(model, uv, K, R, betas, w_beta, beta_prior, w_pose, depth_prior, w_depth, depth_target)
-    if Ar is not None:
-        N = N + Ar.transpose(1, 2) @ Ar
-        rhs = rhs + (Ar.transpose(1, 2) @ br[..., None])[..., 0]
+    betas, K, R, plan, fz = _prepare(model, uv, K, R_world, betas, w, vertex_ids, linear_model, fused)
+    N, rhs, _, _ = _system(model, plan, uv, K, R, betas, w, w_beta, beta_prior, w_pose, depth_prior, w_depth,
+                           depth_target, fz)
     return N, rhs
 
 
@@ -388,23 +370,35 @@ def solve_normal_equations(model, uv, K, R_world, betas=None, w=None, vertex_ids
     :math:`A^\top(b - A x) = -\sum_i M_i^\top Q_i X_i(x)` (the linear model's vertices at ``x``;
     no ``A`` either). Raises ``ValueError`` for rank-deficient systems (names the batch elements).
     """
-    dtype = uv.dtype
-    B = uv.shape[0]
-    betas = torch.zeros(B, model.num_betas, dtype=dtype, device=uv.device) if betas is None else betas.to(dtype)
-    K, R = K.to(dtype), R_world.to(dtype)
-    plan = _plan(model, vertex_ids, linear_model, dtype)
-    fz = _use_fused(uv, K, R, betas, w) if fused is None else fused
+    betas, K, R, plan, fz = _prepare(model, uv, K, R_world, betas, w, vertex_ids, linear_model, fused)
     with _glue_threads(fz):
         return _solve_ne(model, plan, uv, K, R, betas, w, w_beta, beta_prior, w_pose, depth_prior, w_depth,
                          depth_target, fz)
 
 
-def _solve_ne(model, plan, uv, K, R, betas, w, w_beta, beta_prior, w_pose, depth_prior, w_depth, depth_target, fz):
+def _prepare(model, uv, K, R_world, betas, w, vertex_ids, linear_model, fused):
+    """Cast the inputs to ``uv``'s dtype, build the vertex plan, decide fused vs pure torch."""
+    dtype = uv.dtype
+    B = uv.shape[0]
+    betas = torch.zeros(B, model.num_betas, dtype=dtype, device=uv.device) if betas is None else betas.to(dtype)
+    K, R = K.to(dtype), R_world.to(dtype)
+    plan = _plan(model, vertex_ids, linear_model, dtype)
+    return betas, K, R, plan, (_use_fused(uv, K, R, betas, w) if fused is None else fused)
+
+
+def _system(model, plan, uv, K, R, betas, w, w_beta, beta_prior, w_pose, depth_prior, w_depth, depth_target, fz):
+    """``(N = A^T A, rhs = A^T b, Ar, br)``: structured image rows plus the (dense, few) regulariser rows ``Ar, br``."""
     N, rhs = _assemble(plan, _moments(plan, uv, K, R, betas, w, fz), R, fz)
     Ar, br = _reg_rows(model, uv, K, R, betas, w_beta, beta_prior, w_pose, depth_prior, w_depth, depth_target)
     if Ar is not None:
         N = N + Ar.transpose(1, 2) @ Ar
         rhs = rhs + (Ar.transpose(1, 2) @ br[..., None])[..., 0]
+    return N, rhs, Ar, br
+
+
+def _solve_ne(model, plan, uv, K, R, betas, w, w_beta, beta_prior, w_pose, depth_prior, w_depth, depth_target, fz):
+    N, rhs, Ar, br = _system(model, plan, uv, K, R, betas, w, w_beta, beta_prior, w_pose, depth_prior, w_depth,
+                             depth_target, fz)
     d2 = torch.diagonal(N, dim1=-2, dim2=-1)  # [B, P]
     if (d2 <= 0).any():
         raise _singular((d2 <= 0).any(-1).nonzero().flatten().tolist())
