@@ -438,6 +438,13 @@ def _pose_model(model, R_world, betas, t0, dtype):
     return out, R_rel, transl
 
 
+def _cast_inputs(dt, nb, uv, K, R_init, w, betas_init, beta_prior, depth_prior):
+    """The solver inputs in the solve dtype ``dt`` (``betas_init`` None -> zeros ``[B, nb]``; other Nones stay None)."""
+    opt = lambda x: None if x is None else x.to(dt)  # noqa: E731
+    beta0 = torch.zeros(uv.shape[0], nb, dtype=dt, device=uv.device) if betas_init is None else betas_init.to(dt)
+    return uv.to(dt), K.to(dt), R_init.to(dt), opt(w), beta0, opt(beta_prior), opt(depth_prior)
+
+
 def solve(model, uv: torch.Tensor, K: torch.Tensor, R_init: torch.Tensor, w: torch.Tensor | None = None,
           betas_init: torch.Tensor | None = None, w_beta=0.0, beta_prior: torch.Tensor | None = None, w_pose=0.0,
           depth_prior: torch.Tensor | None = None, w_depth=0.0, iters: int = 1, method: str = "structured",
@@ -507,11 +514,7 @@ def solve(model, uv: torch.Tensor, K: torch.Tensor, R_init: torch.Tensor, w: tor
     out_dtype, dt = uv.dtype, solve_dtype
     B, n = uv.shape[:2]
     nb = model.num_betas
-    uv_, K_, R = uv.to(dt), K.to(dt), R_init.to(dt)
-    w_ = None if w is None else w.to(dt)
-    beta0 = torch.zeros(B, nb, dtype=dt, device=uv.device) if betas_init is None else betas_init.to(dt)
-    bprior = None if beta_prior is None else beta_prior.to(dt)
-    dprior = None if depth_prior is None else depth_prior.to(dt)
+    uv_, K_, R, w_, beta0, bprior, dprior = _cast_inputs(dt, nb, uv, K, R_init, w, betas_init, beta_prior, depth_prior)
     idx = slice(None) if vertex_ids is None else vertex_ids
     wsum = None if w_ is None else w_.sum(-1)
     betas, residuals = beta0, []

@@ -46,8 +46,8 @@ import torch
 
 from .are import world_to_relative
 from .lbs import blend_shapes, rigid_transforms, vertices_to_joints
-from .pliks import (J, PliksResult, _few_threads, _model_arrays, _positive, _root_rest_joint, _singular, build_system,
-                    one_torch_thread, unpack)
+from .pliks import (J, PliksResult, _cast_inputs, _few_threads, _model_arrays, _positive, _root_rest_joint, _singular,
+                    build_system, one_torch_thread, unpack)
 from .rotations import axis_angle_to_matrix, matrix_to_axis_angle
 
 __all__ = ["normal_equations", "solve_normal_equations", "solve_structured", "FUSED"]
@@ -468,11 +468,7 @@ def solve_structured(model, uv, K, R_init, w=None, betas_init=None, w_beta=0.0, 
         return PliksResult(**{f.name: torch.cat([getattr(p, f.name) for p in parts]) for f in fields(PliksResult)})
     out_dtype, dt = uv.dtype, solve_dtype
     nb = model.num_betas
-    uv_, K_, R = uv.to(dt), K.to(dt), R_init.to(dt)
-    w_ = None if w is None else w.to(dt)
-    beta0 = torch.zeros(B, nb, dtype=dt, device=uv.device) if betas_init is None else betas_init.to(dt)
-    bprior = None if beta_prior is None else beta_prior.to(dt)
-    dprior = None if depth_prior is None else depth_prior.to(dt)
+    uv_, K_, R, w_, beta0, bprior, dprior = _cast_inputs(dt, nb, uv, K, R_init, w, betas_init, beta_prior, depth_prior)
     fz = _use_fused(uv, K, R_init, w, betas_init, beta_prior, depth_prior,
                     *(x for x in (w_beta, w_pose, w_depth) if isinstance(x, torch.Tensor)))
     with _glue_threads(fz):
