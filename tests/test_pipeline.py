@@ -1,0 +1,121 @@
+"""The end-to-end pipeline pieces: conventions, ground truth, ARE / PLIKS stages, losses, schedule."""
+import math
+
+import pytest
+import torch
+
+from pliks_ref import pipeline as P
+from pliks_ref.losses import LOSS_WEIGHTS, body_losses, mesh_loss, weighted_sum
+from pliks_ref.metrics import mpjpe
+from pliks_ref.synth import make_scenes
+
+S = 128
+
+
+@pytest.fixture(scope="module")
+def kid_model():
+    from pliks_ref import BodyModel
+    return BodyModel.load(num_betas=11, kid=True)
+
+
+@pytest.fixture(scope="module")
+def scene(kid_model):
+    sc = make_scenes(kid_model, 6, seed=3, crop_size=S, preset="wide")
+    g = torch.Generator().manual_seed(0)
+    seg = kid_model.segments
+    ids = torch.cat([(seg == k).nonzero()[:, 0][torch.randperm(int((seg == k).sum()), generator=g)[:30]]
+                     for k in range(24)]).sort().values
+    gt = P.targets(kid_model, sc.pose, sc.betas, sc.transl, sc.K_crop, S, ids)
+    f = sc.K_crop[:, :2, :2].det().abs().sqrt()
+    cam = torch.stack([2 * f / (S * gt["joints"][:, 0, 2]), gt["joints2d"][:, 0, 0], gt["joints2d"][:, 0, 1]], -1)
+    return sc, ids, gt, cam
+
+
+def test_normalised_pixels_round_trip():
+    uv = torch.rand(3, 5, 2) * 2 - 1
+    assert torch.allclose(P.to_normalised(P.to_pixels(uv, S), S), uv, atol=1e-6)
+    assert P.to_pixels(torch.tensor([-1.0, 1.0]), S).tolist() == [0.0, S]
+
+
+def test_targets_match_scene(kid_model, scene):
+    sc, ids, gt, _ = scene
+    assert torch.allclose(gt["verts"], sc.verts, atol=1e-5)
+    assert torch.allclose(P.to_pixels(gt["uvd"][..., :2], S), sc.uv[:, ids], atol=1e-3)
+    assert torch.allclose(gt["uvd"][..., 2], sc.verts[:, ids, 2] - sc.joints[:, :1, 2], atol=1e-5)
+    assert gt["uvd"][..., :2].abs().max() < 1.0  # the body is inside its crop
+
+
+def test_lift_mesh_inverts_projection(scene):
+    """With the true K, Eq. 3 lifts the ground-truth uvd back onto the vertices exactly."""
+    sc, ids, gt, cam = scene
+    f = sc.K_crop[:, 0, 0]
+    cam_true = cam.clone()
+    cam_true[:, 0] = 2 * f / (S * gt["joints"][:, 0, 2])
+    X = P.lift_mesh(gt["uvd"], cam_true, S, K=sc.K_crop)
+    assert torch.allclose(X, sc.verts[:, ids], atol=1e-4)
+
+
+def test_weak_perspective_depth_consistent():
+    cam = torch.tensor([[0.5, 0.1, -0.2]])
+    z = P.weak_perspective_depth(cam, S, 500.0)
+    # a 1 m root-relative offset spans s * S / 2 pixels = f / z pixels
+    assert math.isclose(float(cam[0, 0] * S / 2), float(500.0 / z[0]), rel_tol=1e-6)
+
+
+def test_stages_on_ground_truth(kid_model, scene):
+    """ARE on the exact mesh is close; PLIKS with the known K then recovers the body almost exactly."""
+    sc, ids, gt, cam = scene
+    w = torch.ones(len(sc), ids.numel())
+    are = P.are_stage(kid_model, gt["uvd"], w, sc.betas, cam, S, ids)
+    e_are = mpjpe(are.joints, gt["joints"]).mean()
+    pk = P.pliks_stage(kid_model, gt["uvd"], w, sc.betas, cam, S, ids, are.R_world, sc.K_crop, w_beta=10.0)
+    e_pk = mpjpe(pk.joints, gt["joints"]).mean()
+    assert e_pk < 10.0 < e_are < 150.0, (e_are, e_pk)
+    assert ((pk.joints[:, 0] - gt["joints"][:, 0]).norm(dim=-1) / gt["joints"][:, 0, 2]).max() < 0.03  # root within 3 % of depth (one pass)
+    # wrong intrinsics cost accuracy: the weak-perspective K is the worst
+    Kw = P.solver_intrinsics("weak", sc.K_crop, S)
+    pw = P.pliks_stage(kid_model, gt["uvd"], w, sc.betas, cam, S, ids, are.R_world, Kw, w_beta=10.0)
+    assert mpjpe(pw.joints, gt["joints"]).mean() > 3 * e_pk
+
+
+def test_solver_intrinsics_fov(scene):
+    sc, _, _, _ = scene
+    K = P.solver_intrinsics("fov", sc.K_crop, S, sc.K, sc.bbox_center, sc.bbox_size)
+    W, H = sc.image_size
+    f_guess = math.hypot(W, H) * S / sc.bbox_size  # [B]
+    assert torch.allclose(K[:, 0, 0], f_guess.to(K.dtype), rtol=1e-5)
+    assert torch.allclose(K[:, :2, 2], sc.K_crop[:, :2, 2], atol=1e-3)  # same crop: same principal point
+    with pytest.raises(ValueError, match="mode"):
+        P.solver_intrinsics("orthographic", sc.K_crop, S)
+    with pytest.raises(ValueError, match="K_full"):
+        P.solver_intrinsics("fov", sc.K_crop, S)
+
+
+def test_losses_zero_at_ground_truth(kid_model, scene):
+    sc, ids, gt, cam = scene
+    st = P.StageOutput(R_rel=gt["R_rel"], R_world=gt["R_rel"], betas=gt["betas"], transl=sc.transl, verts=gt["verts"],
+                       joints=gt["joints"], joints2d=gt["joints2d"])
+    t = body_losses(st, gt)
+    assert all(float(v) < 1e-10 for v in t.values())
+    assert float(mesh_loss(gt["uvd"], gt["uvd"])) == 0.0
+    t2 = {k: torch.tensor(1.0) for k in ("pose", "betas", "j2d", "j3d", "mesh")}
+    assert math.isclose(float(weighted_sum(t2)), sum(LOSS_WEIGHTS.values()), rel_tol=1e-6)
+    with pytest.raises(ValueError, match="keys"):
+        weighted_sum({"bogus": torch.tensor(1.0)})
+    with pytest.raises(ValueError, match="same shape"):
+        mesh_loss(gt["uvd"], gt["uvd"][:, :-1])
+
+
+def test_pipeline_gradients_reach_network_outputs(kid_model, scene):
+    """End to end differentiable: ARE and PLIKS pass gradients to uvd, w, betas (float32 network side)."""
+    sc, ids, gt, cam = scene
+    uvd = (gt["uvd"] + 0.01 * torch.randn_like(gt["uvd"])).float().requires_grad_(True)
+    w = torch.full((len(sc), ids.numel()), 0.7, requires_grad=True)
+    betas = sc.betas.float().clone().requires_grad_(True)
+    m32 = kid_model
+    are = P.are_stage(m32, uvd, w, betas, cam.float(), S, ids)
+    pk = P.pliks_stage(m32, uvd, w, betas, cam.float(), S, ids, are.R_world, sc.K_crop.float(), w_beta=10.0)
+    loss = weighted_sum(body_losses(pk, {k: v.float() for k, v in gt.items()}))
+    loss.backward()
+    for name, t in (("uvd", uvd), ("w", w), ("betas", betas)):
+        assert t.grad is not None and torch.isfinite(t.grad).all() and t.grad.abs().sum() > 0, name
