@@ -1,21 +1,63 @@
-"""Command line: ``python -m pliks_ref demo``."""
+"""Command line: ``python -m pliks_ref demo | train | eval``.
+
+* ``demo``: the body model and ARE + PLIKS figures, and (with the shipped checkpoint) image -> mesh
+  on the sample images in ``data_samples/``;
+* ``train --config tiny|small|full``: end-to-end training (:mod:`pliks_ref.train`; under
+  ``torchrun --nproc_per_node=K`` it runs DistributedDataParallel);
+* ``eval --ckpt PATH --set narrow|wide --n N --seed S``: JSON metrics of every ablation mode
+  (:mod:`pliks_ref.evaluate`).
+"""
 from __future__ import annotations
 
 import argparse
+import json
 import sys
 
 from . import demo
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m pliks_ref", description=__doc__)
+    parser = argparse.ArgumentParser(prog="python -m pliks_ref", description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = parser.add_subparsers(dest="cmd", required=True)
-    d = sub.add_parser("demo", help="pose the embedded open body model and write outputs/demo_body_model.png")
+    d = sub.add_parser("demo", help="figures of the body model, ARE + PLIKS, and image -> mesh")
     d.add_argument("--model", default=None, help="SMPL-format .pkl/.npz (default: the embedded open model)")
     d.add_argument("--out", default="outputs", help="output folder")
+    t = sub.add_parser("train", help="train a config end to end (ARE + PLIKS in the loop)")
+    t.add_argument("--config", default="tiny", help="tiny | small | full")
+    t.add_argument("--out", default=None, help="output folder (default runs/<config>)")
+    t.add_argument("--device", default="cpu", help="cpu | cuda")
+    t.add_argument("--no-resume", action="store_true", help="start afresh even if OUT/last.pt exists")
+    t.add_argument("--max-epochs", type=int, default=None, help="stop after this many epochs (schedule unchanged)")
+    t.add_argument("--n-train", type=int, default=None, help="override the config's training-set size")
+    t.add_argument("--seed", type=int, default=None, help="override the config's seed")
+    t.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                   help="override any TrainConfig field, e.g. --set epochs_pre=2 (JSON values; repeatable)")
+    t.add_argument("--no-progress", action="store_true", help="no progress bars")
+    e = sub.add_parser("eval", help="evaluate a checkpoint on a freshly rendered held-out set (JSON)")
+    e.add_argument("--ckpt", required=True, help="model.pt or last.pt written by train")
+    e.add_argument("--set", default="wide", choices=["narrow", "wide", "agora"], help="held-out preset")
+    e.add_argument("--n", type=int, default=256, help="number of held-out images")
+    e.add_argument("--seed", type=int, default=1000, help="held-out set seed")
+    e.add_argument("--modes", default="are,weak,fov,known", help="comma-separated subset of are,weak,fov,known")
+    e.add_argument("--table", action="store_true", help="also print a Markdown table")
     args = parser.parse_args(argv)
     if args.cmd == "demo":
         demo.run(model_path=args.model, out_dir=args.out)
+    elif args.cmd == "train":
+        from .train import train
+        from .train import parse_overrides
+        over = {k: v for k, v in (("n_train", args.n_train), ("seed", args.seed)) if v is not None}
+        over.update(parse_overrides(args.set))
+        res = train(args.config, out_dir=args.out, device=args.device, resume=not args.no_resume,
+                    progress=not args.no_progress, max_epochs=args.max_epochs, **over)
+        print(json.dumps({"epoch": res["epoch"], "seconds": round(res["seconds"], 1), "val": res["val"]}, indent=2))
+    elif args.cmd == "eval":
+        from .evaluate import format_table, run_eval
+        res = run_eval(args.ckpt, args.set, args.n, args.seed, modes=tuple(args.modes.split(",")))
+        print(json.dumps(res, indent=2))
+        if args.table:
+            print(format_table(res))
     return 0
 
 

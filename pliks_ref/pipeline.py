@@ -201,7 +201,7 @@ def targets(model, pose: torch.Tensor, betas: torch.Tensor, transl: torch.Tensor
         dict ``verts [B, N, 3]``, ``joints [B, 24, 3]``, ``R_rel [B, 24, 3, 3]``, ``betas [B, nb]``,
         ``uvd [B, n, 3]``, ``joints2d [B, 24, 2]`` (normalised).
     """
-    out = model(betas=betas, pose=pose, transl=transl)
+    out = model(betas=betas, pose=pose, transl=transl, pose_blendshapes=False)
     Kx = K[:, None]  # [B, 1, 3, 3]
 
     def proj(X):  # [B, m, 3] -> normalised [B, m, 2]
@@ -246,7 +246,7 @@ def are_stage(model, uvd: torch.Tensor, w: torch.Tensor, betas: torch.Tensor, ca
     X = lift_mesh(uvd, cam, size)  # [B, n, 3]
     R_world = estimate_rotations(model, X, betas, w=w, vertex_ids=vertex_ids)  # [B, 24, 3, 3]
     R_rel = world_to_relative(R_world, model.parents)
-    out = model(betas=betas, pose=R_rel)
+    out = model(betas=betas, pose=R_rel, pose_blendshapes=False)
     Kf = fixed_intrinsics(size, batch=B, dtype=uvd.dtype, device=uvd.device)
     cd = weak_perspective_depth(cam, size, Kf[:, 0, 0])  # [B]
     root_px = to_pixels(cam[:, 1:], size)  # [B, 2]

@@ -1,0 +1,347 @@
+r"""Generate, cache and load the synthetic image training set (rendered crops + ground truth).
+
+One sample: a shaped (adult or child) body in a sampled pose, placed by
+:func:`pliks_ref.synth.make_scenes` under a full-image perspective camera (presets ``narrow``,
+``wide``, ``agora``, mixed per chunk), then cropped around its bounding box with jitter and
+rendered *directly at crop size* (the crop is just another pinhole camera):
+
+.. math::
+    \hat K = \texttt{crop\_intrinsics}(K, c, b, S, \varphi), \qquad \hat K = K' R_z
+    \;(\texttt{split\_inplane\_rotation}),
+
+with box side :math:`b = s \cdot b_{tight}`, :math:`s \sim U(1.1, 1.5)`, centre
+:math:`c = c_{tight} + U(-0.1, 0.1)^2 b_{tight}`, roll :math:`\varphi \sim U(\pm 30°)` with
+p = 0.4 (``jitter=False``: :math:`s = 1.2`, no shift, no roll).
+
+Ground truth is stored in the *rolled* camera frame so that ``K = K'`` is upper triangular:
+
+.. math::
+    X' = R_z X, \quad R'_{root} = R_z R_{root}, \quad t' = R_z (j_0 + t) - j_0,
+
+where :math:`j_0` is the rest-pose root joint of the shape (then ``BodyModel(betas, pose', t')``
+reproduces :math:`X'` exactly, with ``pose_blendshapes=False``, the simplified SMPL PLIKS uses,
+which is also what is rendered).
+
+Files in a dataset folder: ``images.npy`` (uint8 ``[n, S, S, 3]``, RGB), ``labels.npz`` (float32:
+``pose [n,24,3]``, ``betas [n,11]`` (last = kid blend in [0, 1], 0 for adults), ``transl [n,3]``,
+``K [n,3,3]``, ``joints [n,24,3]``, ``K_full [n,3,3]``, ``bbox_center [n,2]``, ``bbox_size [n]``,
+``rotation [n]`` (radians), ``preset [n]`` (index into :data:`PRESET_NAMES`)), optionally ``masks.npy``
+(bool ``[n, S, S]`` silhouettes, ``save_masks=True``), ``meta.json`` and a
+``done`` marker (the arguments as JSON) that makes the folder a cache.
+"""
+from __future__ import annotations
+
+import json
+import math
+import os
+import time
+from pathlib import Path
+from typing import Sequence
+
+import numpy as np
+import torch
+from torch.utils.data import Dataset
+
+from ..camera import crop_intrinsics, split_inplane_rotation
+from ..rotations import axis_angle_to_matrix, matrix_to_axis_angle
+from ..synth import PRESETS, make_scenes
+from .render import augment_image, clothing_colors, random_background, random_light, render_mesh
+
+__all__ = ["VERSION", "PRESET_NAMES", "LABEL_KEYS", "default_root", "dataset_name", "generate", "load_labels",
+           "ImageDataset", "crop_jitter"]
+
+VERSION = 1
+PRESET_NAMES: tuple[str, ...] = tuple(PRESETS)  # stable ids for the ``preset`` label
+LABEL_KEYS = ("pose", "betas", "transl", "K", "joints", "K_full", "bbox_center", "bbox_size", "rotation", "preset")
+_MODEL = None  # per-process float64 body model (loaded lazily; workers load their own)
+
+
+def default_root() -> Path:
+    """The cache root: ``$PLIKS_CACHE/data`` (default ``~/.cache/pliks_ref/data``)."""
+    return Path(os.environ.get("PLIKS_CACHE", Path.home() / ".cache" / "pliks_ref")) / "data"
+
+
+def _args(n, seed, size, presets, kid_fraction, jitter, augment, chunk, save_masks=False) -> dict:
+    """The arguments that determine the dataset's files (stored in ``done``)."""
+    return dict(n=int(n), seed=int(seed), size=int(size), presets=list(presets), kid_fraction=float(kid_fraction),
+                jitter=bool(jitter), augment=bool(augment), chunk=int(chunk), save_masks=bool(save_masks),
+                version=VERSION)
+
+
+def dataset_name(n: int, seed: int = 0, size: int = 128, presets: Sequence[str] = PRESET_NAMES,
+                 kid_fraction: float = 0.2, jitter: bool = True, augment: bool | None = None,
+                 chunk: int = 500, save_masks: bool = False) -> str:
+    """A folder name encoding the arguments, e.g. ``n2000_s128_seed0_narrow-wide-agora_kid0.2_jit_aug_c500_v1``."""
+    augment = jitter if augment is None else augment
+    return (f"n{n}_s{size}_seed{seed}_{'-'.join(presets)}_kid{kid_fraction:g}_{'jit' if jitter else 'nojit'}"
+            f"_{'aug' if augment else 'noaug'}_c{chunk}{'_mask' if save_masks else ''}_v{VERSION}")
+
+
+def crop_jitter(rng: np.random.Generator, m: int, jitter: bool) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Draw the crop jitter of ``m`` samples.
+
+    Args:
+        rng: numpy generator.
+        m: number of samples.
+        jitter: False gives scale 1.2, no shift, no roll.
+
+    Returns:
+        ``(scale [m], shift [m, 2] (fraction of the tight box), rotation [m] radians)``.
+    """
+    if not jitter:
+        return np.full(m, 1.2), np.zeros((m, 2)), np.zeros(m)
+    scale = rng.uniform(1.1, 1.5, m)
+    shift = rng.uniform(-0.1, 0.1, (m, 2))
+    rot = np.where(rng.random(m) < 0.4, rng.uniform(-math.radians(30), math.radians(30), m), 0.0)
+    return scale, shift, rot
+
+
+def _model():
+    """The process's float64 training body model (``num_betas=11, kid=True``), loaded once."""
+    global _MODEL
+    if _MODEL is None:
+        from ..body_model import BodyModel
+        _MODEL = BodyModel.load(num_betas=11, kid=True, dtype=torch.float64)
+    return _MODEL
+
+
+def _chunk_seed(seed: int, c: int, p: int) -> int:
+    """A make_scenes seed for chunk ``c``, preset slot ``p`` (derived from ``seed``)."""
+    return int(np.random.SeedSequence([seed, c, p]).generate_state(1)[0] % (2 ** 31 - 2))
+
+
+def _render_chunk(task: tuple) -> tuple[int, dict]:
+    """Render samples ``[start, start + m)`` into ``images.npy`` and return their labels.
+
+    Args:
+        task: ``(images_path, start, m, c, args)`` with ``c`` the chunk index and ``args`` from :func:`_args`.
+
+    Returns:
+        ``(start, labels)``: labels as in the module docstring, float32 ``[m, ...]``.
+    """
+    images_path, start, m, c, a = task
+    torch.set_num_threads(1)
+    model = _model()
+    rng = np.random.default_rng(np.random.SeedSequence([a["seed"], c, 999]))
+    size = a["size"]
+    pid = rng.integers(len(a["presets"]), size=m)  # preset slot per sample
+    betas = torch.zeros(m, 11, dtype=torch.float64)
+    betas[:, :10] = torch.from_numpy(rng.standard_normal((m, 10)))
+    kid = rng.random(m) < a["kid_fraction"]
+    betas[:, 10] = torch.from_numpy(np.where(kid, 1.0 - rng.random(m), 0.0))  # kid blend in (0, 1], else 0
+    keys = ("betas", "pose", "transl", "verts", "joints", "K", "bbox_center", "bbox_size")
+    parts = {k: torch.zeros((m,) + s, dtype=torch.float64) for k, s in
+             (("betas", (11,)), ("pose", (24, 3)), ("transl", (3,)), ("verts", (model.num_verts, 3)),
+              ("joints", (24, 3)), ("K", (3, 3)), ("bbox_center", (2,)), ("bbox_size", ()))}
+    for p, name in enumerate(a["presets"]):
+        idx = torch.from_numpy(np.nonzero(pid == p)[0])
+        if len(idx) == 0:
+            continue
+        sc = make_scenes(model, len(idx), seed=_chunk_seed(a["seed"], c, p), preset=name, betas=betas[idx],
+                         crop_size=size, bbox_scale=1.0)
+        for k in keys:
+            parts[k][idx] = getattr(sc, k)
+    scale, shift, rot = crop_jitter(rng, m, a["jitter"])
+    tight = parts["bbox_size"]  # [m]
+    center = parts["bbox_center"] + torch.from_numpy(shift) * tight[:, None]  # [m, 2]
+    box = tight * torch.from_numpy(scale)  # [m]
+    rotation = torch.from_numpy(rot)
+    K_crop = crop_intrinsics(parts["K"], center, box, size, rotation)  # [m, 3, 3]
+    K_up, Rz = split_inplane_rotation(K_crop)  # K_crop = K_up @ Rz
+    j0 = parts["joints"][:, 0] - parts["transl"]  # rest-pose root joint (the root joint only translates)
+    verts = parts["verts"] @ Rz.transpose(1, 2)  # [m, N, 3] rolled camera frame
+    joints = parts["joints"] @ Rz.transpose(1, 2)  # [m, 24, 3]
+    pose = parts["pose"].clone()
+    pose[:, 0] = matrix_to_axis_angle(Rz @ axis_angle_to_matrix(pose[:, 0]))
+    transl = ((j0 + parts["transl"])[:, None] @ Rz.transpose(1, 2))[:, 0] - j0  # [m, 3]
+
+    images = np.load(images_path, mmap_mode="r+")
+    masks = np.load(Path(images_path).with_name("masks.npy"), mmap_mode="r+") if a["save_masks"] else None
+    faces = model.faces.numpy().astype(np.int64)
+    segments = model.segments.numpy()
+    v_np, K_np = verts.numpy(), K_up.numpy()
+    for i in range(m):
+        bg = random_background(rng, size)
+        img, mask, _ = render_mesh(v_np[i], faces, K_np[i], (size, size), clothing_colors(segments, rng), bg,
+                                light_dir=random_light(rng), ambient=float(rng.uniform(0.25, 0.5)))
+        images[start + i] = augment_image(img, rng) if a["augment"] else img
+        if masks is not None:
+            masks[start + i] = mask
+    images.flush()
+    if masks is not None:
+        masks.flush()
+    del images, masks
+    preset_id = np.array([PRESET_NAMES.index(a["presets"][p]) for p in pid])
+    labels = dict(pose=pose, betas=parts["betas"], transl=transl, K=K_up, joints=joints, K_full=parts["K"],
+                  bbox_center=center, bbox_size=box, rotation=rotation, preset=torch.from_numpy(preset_id))
+    return start, {k: np.asarray(v, dtype=np.float32) for k, v in labels.items()}
+
+
+def generate(out_dir: str | os.PathLike | None = None, n: int = 20000, seed: int = 0, size: int = 128,
+             presets: Sequence[str] = PRESET_NAMES, kid_fraction: float = 0.2, jitter: bool = True,
+             augment: bool | None = None, workers: int = 1, progress: bool = True, chunk: int = 500,
+             save_masks: bool = False) -> Path:
+    """Render ``n`` training samples (images + labels) into ``out_dir``; a cache on the arguments.
+
+    Samples are made in chunks of ``chunk``: each chunk draws its presets, shapes (kids with
+    probability ``kid_fraction``), scenes, crop jitter and appearance from seeds derived from
+    ``(seed, chunk index)``, so the bytes do not depend on ``workers``. A second call with the same
+    arguments returns at once (the ``done`` marker); different arguments regenerate.
+
+    Args:
+        out_dir: target folder (default ``default_root() / dataset_name(...)``).
+        n: number of samples (> 0).
+        seed: base seed.
+        size: crop side in pixels (>= 16).
+        presets: non-empty subset of :data:`PRESET_NAMES` (mixed uniformly per sample).
+        kid_fraction: probability of a child shape, in [0, 1].
+        jitter: crop scale / shift / roll jitter (False: the held-out evaluation crops).
+        augment: photometric augmentation (default: same as ``jitter``).
+        workers: processes (1 or more; use at most the number of cores).
+        progress: show a tqdm progress bar.
+        chunk: samples per chunk (> 0).
+        save_masks: also write ``masks.npy`` (bool ``[n, S, S]``, the body's silhouette).
+
+    Returns:
+        The dataset folder.
+    """
+    if not isinstance(n, (int, np.integer)) or n <= 0:
+        raise ValueError(f"n must be a positive int, got {n!r}")
+    if not isinstance(size, (int, np.integer)) or size < 16:
+        raise ValueError(f"size must be an int >= 16, got {size!r}")
+    presets = tuple(presets) if not isinstance(presets, str) else (presets,)
+    if not presets or any(p not in PRESET_NAMES for p in presets):
+        raise ValueError(f"presets must be a non-empty subset of {list(PRESET_NAMES)}, got {list(presets)}")
+    if not (0.0 <= kid_fraction <= 1.0):
+        raise ValueError(f"kid_fraction must be in [0, 1], got {kid_fraction}")
+    if not isinstance(workers, (int, np.integer)) or workers < 1:
+        raise ValueError(f"workers must be an int >= 1, got {workers!r}")
+    if not isinstance(chunk, (int, np.integer)) or chunk < 1:
+        raise ValueError(f"chunk must be a positive int, got {chunk!r}")
+    augment = jitter if augment is None else augment
+    a = _args(n, seed, size, presets, kid_fraction, jitter, augment, chunk, save_masks)
+    out = Path(out_dir) if out_dir is not None else default_root() / dataset_name(
+        n, seed, size, presets, kid_fraction, jitter, augment, chunk, save_masks)
+    done = out / "done"
+    if done.exists():
+        try:
+            if json.loads(done.read_text()) == a:
+                return out
+        except (json.JSONDecodeError, OSError):
+            pass
+        done.unlink()
+    out.mkdir(parents=True, exist_ok=True)
+    t0 = time.perf_counter()
+    images_path = out / "images.npy"
+    np.lib.format.open_memmap(images_path, mode="w+", dtype=np.uint8, shape=(n, size, size, 3)).flush()
+    if save_masks:
+        np.lib.format.open_memmap(out / "masks.npy", mode="w+", dtype=np.bool_, shape=(n, size, size)).flush()
+    elif (out / "masks.npy").exists():
+        (out / "masks.npy").unlink()  # stale silhouettes of an earlier call
+    tasks = [(str(images_path), s, min(chunk, n - s), c, a) for c, s in enumerate(range(0, n, chunk))]
+    labels = {}
+    bar = None
+    if progress:
+        from tqdm.auto import tqdm
+        bar = tqdm(total=n, unit="img", desc=f"rendering {out.name}")
+    if workers == 1:
+        threads = torch.get_num_threads()
+        try:
+            results = map(_render_chunk, tasks)
+            for start, lab in results:
+                labels[start] = lab
+                if bar is not None:
+                    bar.update(len(lab["pose"]))
+        finally:
+            torch.set_num_threads(threads)
+    else:
+        import multiprocessing as mp
+        with mp.get_context("spawn").Pool(min(workers, len(tasks))) as pool:
+            for start, lab in pool.imap_unordered(_render_chunk, tasks):
+                labels[start] = lab
+                if bar is not None:
+                    bar.update(len(lab["pose"]))
+    if bar is not None:
+        bar.close()
+    order = sorted(labels)
+    np.savez(out / "labels.npz", **{k: np.concatenate([labels[s][k] for s in order]) for k in LABEL_KEYS})
+    meta = dict(a, presets_all=list(PRESET_NAMES), seconds=round(time.perf_counter() - t0, 2), workers=int(workers),
+                image="uint8 [n, size, size, 3] RGB", pose_blendshapes=False)
+    (out / "meta.json").write_text(json.dumps(meta, indent=1))
+    done.write_text(json.dumps(a))
+    return out
+
+
+def load_labels(path: str | os.PathLike) -> dict[str, np.ndarray]:
+    """Load ``labels.npz`` of a dataset folder.
+
+    Args:
+        path: the dataset folder (or the ``labels.npz`` file).
+
+    Returns:
+        dict of float32 arrays (see the module docstring): ``pose [n,24,3]``, ``betas [n,11]``, ...
+    """
+    p = Path(path)
+    p = p / "labels.npz" if p.is_dir() else p
+    if not p.exists():
+        raise FileNotFoundError(f"no labels at {p} (run pliks_ref.data.generate first)")
+    with np.load(p) as z:
+        return {k: z[k] for k in z.files}
+
+
+class ImageDataset(Dataset):
+    """A generated dataset folder as a torch ``Dataset``.
+
+    Each item is a dict: ``image`` float32 ``[3, H, W]`` RGB in [0, 1] (not mean/std normalised),
+    ``pose [24, 3]``, ``betas [11]``, ``transl [3]``, ``K [3, 3]`` (the crop's upper-triangular
+    intrinsics), ``joints [24, 3]`` (camera frame), ``K_full [3, 3]``, ``bbox_center [2]``, ``bbox_size []``,
+    ``rotation []`` (the crop's roll, radians), all float32 tensors, ``index`` (int), and
+    ``mask`` (bool ``[H, W]``) when the folder has ``masks.npy``.
+    Vertices are not stored: compute them batched with ``BodyModel(betas, pose, transl,
+    pose_blendshapes=False)`` (the training model, ``num_betas=11, kid=True``).
+
+    Args:
+        path: a folder written by :func:`generate`.
+    """
+
+    def __init__(self, path: str | os.PathLike):
+        """Load the labels (small) and check the ``done`` marker; images are memory-mapped lazily."""
+        self.path = Path(path)
+        if not (self.path / "done").exists():
+            raise FileNotFoundError(f"{self.path} is not a complete dataset (no 'done' marker)")
+        self.labels = {k: torch.from_numpy(v) for k, v in load_labels(self.path).items()}
+        self._images = None  # opened lazily (one memmap per DataLoader worker)
+        self._masks = None
+        self.has_masks = (self.path / "masks.npy").exists()
+        self.n = int(self.labels["pose"].shape[0])
+
+    def __len__(self) -> int:
+        """Number of samples ``n``."""
+        return self.n
+
+    def __getstate__(self) -> dict:
+        """Pickle without the open memmaps (each DataLoader worker reopens its own)."""
+        return dict(self.__dict__, _images=None, _masks=None)
+
+    @property
+    def images(self) -> np.ndarray:
+        """The ``[n, H, W, 3]`` uint8 memmap."""
+        if self._images is None:
+            self._images = np.load(self.path / "images.npy", mmap_mode="r")
+        return self._images
+
+    def __getitem__(self, i: int) -> dict:
+        """Sample ``i`` as the dict described in the class docstring (image ``[3, H, W]`` in [0, 1])."""
+        if not -self.n <= i < self.n:
+            raise IndexError(f"index {i} out of range for a dataset of {self.n}")
+        i = int(i) % self.n
+        img = torch.from_numpy(np.array(self.images[i])).permute(2, 0, 1).float() / 255.0  # [3, H, W]
+        item = {k: self.labels[k][i] for k in ("pose", "betas", "transl", "K", "joints", "K_full", "bbox_center",
+                                              "bbox_size", "rotation")}
+        item["image"] = img
+        item["index"] = i
+        if self.has_masks:
+            if self._masks is None:
+                self._masks = np.load(self.path / "masks.npy", mmap_mode="r")
+            item["mask"] = torch.from_numpy(np.array(self._masks[i]))
+        return item

@@ -1,0 +1,373 @@
+r"""End-to-end training with ARE and PLIKS in the loop (paper Sec. 3.2 and appendix "Network Training").
+
+``python -m pliks_ref train --config tiny|small|full [--out DIR] [--device cuda] [--resume]``;
+``torchrun --nproc_per_node=2 -m pliks_ref train ...`` runs DistributedDataParallel (gloo on CPU,
+nccl on GPU).
+
+Schedule (per config, in epochs), as in the appendix:
+
+1. **pre-train** with ARE only, Adam at ``lr_pre`` (1e-4);
+2. **stabilise** with PLIKS in the loop, Adam at ``lr_pliks`` (5e-5), while the PLIKS shape
+   regulariser :math:`\omega_\beta` decays exponentially ``w_beta_stab[0] -> w_beta_stab[1]`` and
+   the pose regulariser :math:`\omega_\theta` linearly ``w_pose_stab -> 0``;
+3. **train** with PLIKS (``w_beta``, no pose regulariser).
+
+Loss (appendix Eq. 1, :mod:`pliks_ref.losses`): :math:`L_M` on the network's :math:`X^I_{uvd}`, and
+:math:`L_\theta, L_\beta, L_{2d}, L_{3d}` on the ARE body (weak-perspective 2D) in every phase, plus
+the same four on the PLIKS body (perspective 2D with the crop's :math:`\hat K`) once PLIKS is in
+the loop. Keeping the ARE terms keeps the ARE-only baseline of the same network trained (the
+Table 6 ablation evaluates both on one network).
+
+Regulariser weights are in pixel units (:mod:`pliks_ref.pipeline`): the paper's 1 -> 0.1 for
+:math:`\omega_\beta` is in units it does not state; ours decays over the same decade, 100 -> 10
+(measured: with 1.3 px of i.i.d. uv noise and w_beta = 0.1 / 1 / 10 / 100, PLIKS's MPJPE on exact
+rotations' ARE init was 226 / 76 / 58 / 58 mm, ARE alone 80 mm).
+
+Outputs in ``--out``: ``log.csv`` (one row per epoch: phase, lr, regulariser weights, mean loss
+terms, skipped steps, validation MPJPE / PA-MPJPE for ARE and PLIKS, seconds), ``last.pt``
+(resumable: network, optimiser, epoch, config) and ``model.pt`` (network + config + final
+metrics, loadable by :func:`pliks_ref.evaluate.load_checkpoint` with ``weights_only=True``).
+"""
+from __future__ import annotations
+
+import csv
+import math
+import os
+import time
+from dataclasses import asdict, dataclass, field, replace
+from pathlib import Path
+
+import torch
+import torch.distributed as dist
+
+from .losses import LOSS_WEIGHTS, body_losses, mesh_loss, weighted_sum
+from .pipeline import are_stage, pliks_stage, targets
+
+__all__ = ["TrainConfig", "CONFIGS", "build", "parse_overrides", "learning_rate", "regularisers", "step_losses", "train"]
+
+
+@dataclass
+class TrainConfig:
+    """Everything a run depends on (saved in every checkpoint as a plain dict)."""
+
+    name: str
+    image_size: int = 128
+    n_train: int = 20000
+    n_val: int = 256
+    data_seed: int = 0
+    val_seed: int = 10_000
+    val_set: str = "wide"
+    kid_fraction: float = 0.2
+    backbone: str = "hrnet"
+    backbone_kw: dict = field(default_factory=dict)
+    per_segment: int = 40
+    num_betas: int = 11
+    batch_size: int = 32
+    epochs_pre: int = 6
+    epochs_stab: int = 1
+    epochs_pliks: int = 4
+    lr_pre: float = 1e-4
+    lr_pliks: float = 5e-5
+    w_beta_stab: tuple = (100.0, 10.0)
+    w_pose_stab: float = 10.0
+    w_beta: float = 10.0
+    lr_schedule: str = "cosine"
+    grad_clip: float = 5.0
+    seed: int = 0
+    loss_weights: dict = field(default_factory=lambda: dict(LOSS_WEIGHTS))
+
+    @property
+    def epochs(self) -> int:
+        return self.epochs_pre + self.epochs_stab + self.epochs_pliks
+
+
+CONFIGS = {
+    # under nbmake (notebook 06) and the DDP test: 64 px, a few hundred images, ~1-2 minutes on 2 cores
+    "tiny": TrainConfig(name="tiny", image_size=64, n_train=1024, n_val=64, backbone="hrnet",
+                        backbone_kw=dict(width=8, stem_width=16, modules=(1, 1), blocks=1, kernel=1), per_segment=40,
+                        batch_size=16, epochs_pre=3, epochs_stab=1, epochs_pliks=1, lr_pre=1e-3, lr_pliks=5e-4),
+    # the shipped checkpoint: <= 60 minutes on 2 CPU cores (benchmarks/bench_network.py: ~195 images/s network-only)
+    "small": TrainConfig(name="small", image_size=128, n_train=20000, n_val=256, backbone="hrnet",
+                         backbone_kw=dict(width=16, stem_width=16, modules=(1, 1), blocks=1, kernel=1),
+                         per_segment=40, batch_size=32, epochs_pre=9, epochs_stab=1, epochs_pliks=3,
+                         lr_pre=1e-3, lr_pliks=2e-4),
+    # paper-scale schedule (20 + 2 + 30 epochs, lr 1e-4 / 5e-5, 224 px, HRNet-W32-like): for a GPU
+    "full": TrainConfig(name="full", image_size=224, n_train=100_000, n_val=1000, backbone="hrnet",
+                        backbone_kw=dict(width=32, num_branches=3, modules=(1, 1), blocks=2, kernel=3),
+                        per_segment=40, batch_size=32, epochs_pre=20, epochs_stab=2, epochs_pliks=30,
+                        lr_pre=1e-4, lr_pliks=5e-5, lr_schedule="constant"),
+}
+
+
+def parse_overrides(items: list[str]) -> dict:
+    """``["epochs_pre=2", "backbone_kw={\"width\": 8}"]`` -> TrainConfig overrides (values parsed as JSON, else str)."""
+    import json
+    from dataclasses import fields
+
+    names = {f.name for f in fields(TrainConfig)}
+    out = {}
+    for item in items:
+        key, sep, val = item.partition("=")
+        if not sep or key not in names:
+            raise ValueError(f"--set expects KEY=VALUE with KEY a TrainConfig field ({sorted(names)}), got {item!r}")
+        try:
+            v = json.loads(val)
+        except json.JSONDecodeError:
+            v = val
+        out[key] = tuple(v) if isinstance(v, list) else v
+    return out
+
+
+def build(cfg: dict, model):
+    """The network of a config dict (``asdict(TrainConfig)``) for ``model``: :func:`pliks_ref.models.build_network`."""
+    from .models import build_network
+
+    return build_network(model, backbone=cfg["backbone"], image_size=cfg["image_size"],
+                         per_segment=cfg["per_segment"], num_betas=cfg["num_betas"], **cfg["backbone_kw"])
+
+
+def regularisers(cfg: TrainConfig, epoch_float: float) -> tuple[str, float, float]:
+    r"""Phase and PLIKS regulariser weights at fractional epoch ``e`` (schedule in the module docstring).
+
+    .. math::
+        \omega_\beta(\tau) = a (b / a)^{\tau}, \qquad \omega_\theta(\tau) = \omega_{\theta,0} (1 - \tau),
+        \qquad \tau = (e - E_{pre}) / E_{stab} \in [0, 1]
+
+    Returns:
+        ``(phase, w_beta, w_pose)``, phase in ``"pre"``, ``"stab"``, ``"pliks"``.
+    """
+    if epoch_float < cfg.epochs_pre:
+        return "pre", 0.0, 0.0
+    if epoch_float < cfg.epochs_pre + cfg.epochs_stab:
+        tau = (epoch_float - cfg.epochs_pre) / cfg.epochs_stab
+        a, b = cfg.w_beta_stab
+        return "stab", a * (b / a) ** tau, cfg.w_pose_stab * (1 - tau)
+    return "pliks", cfg.w_beta, 0.0
+
+
+def learning_rate(cfg: TrainConfig, epoch_float: float) -> float:
+    r"""Adam's learning rate at fractional epoch ``e``: ``lr_pre`` while pre-training, ``lr_pliks`` after.
+
+    ``lr_schedule="constant"`` is the paper; ``"cosine"`` (default for the CPU configs, which train
+    from scratch for few epochs) anneals each part to a tenth:
+    :math:`lr(\tau) = lr_0\,(0.1 + 0.45\,(1 + \cos \pi\tau))`, :math:`\tau` = progress through
+    pre-training, or through stabilisation + PLIKS training together.
+    """
+    if epoch_float < cfg.epochs_pre:
+        lr0, tau = cfg.lr_pre, epoch_float / cfg.epochs_pre
+    else:
+        span = max(cfg.epochs_stab + cfg.epochs_pliks, 1e-9)
+        lr0, tau = cfg.lr_pliks, min((epoch_float - cfg.epochs_pre) / span, 1.0)
+    if cfg.lr_schedule == "constant":
+        return lr0
+    if cfg.lr_schedule != "cosine":
+        raise ValueError(f"lr_schedule must be 'constant' or 'cosine', got {cfg.lr_schedule!r}")
+    return lr0 * (0.1 + 0.45 * (1 + math.cos(math.pi * tau)))
+
+
+def _dist_info() -> tuple[int, int, int]:
+    """``(rank, world, local_rank)`` from torchrun's environment (1 process: 0, 1, 0)."""
+    world = int(os.environ.get("WORLD_SIZE", "1"))
+    return int(os.environ.get("RANK", "0")), world, int(os.environ.get("LOCAL_RANK", "0"))
+
+
+def _to(batch: dict, device) -> dict:
+    return {k: (v.to(device, non_blocking=True) if isinstance(v, torch.Tensor) else v) for k, v in batch.items()}
+
+
+def step_losses(net, model, batch: dict, cfg: TrainConfig, phase: str, w_beta: float, w_pose: float) -> dict:
+    """Forward one batch through network, ARE and (outside pre-training) PLIKS; the loss terms and total.
+
+    Returns:
+        dict with ``loss`` (scalar to back-propagate), ``mesh``, ``are_<term>`` and ``pliks_<term>``.
+    """
+    S = cfg.image_size
+    ids = net.module.vertex_ids if hasattr(net, "module") else net.vertex_ids
+    with torch.no_grad():
+        gt = targets(model, batch["pose"], batch["betas"], batch["transl"], batch["K"], S, ids)
+    out = net(batch["image"])
+    lw = cfg.loss_weights
+    terms = {"mesh": mesh_loss(out["uvd"], gt["uvd"])}
+    are = are_stage(model, out["uvd"], out["w"], out["betas"], out["cam"], S, ids)
+    are_t = body_losses(are, gt)
+    loss = lw["mesh"] * terms["mesh"] + weighted_sum(are_t, lw)
+    terms.update({f"are_{k}": v for k, v in are_t.items()})
+    if phase != "pre":
+        pk = pliks_stage(model, out["uvd"], out["w"], out["betas"], out["cam"], S, ids, are.R_world, batch["K"],
+                         w_beta=w_beta, w_pose=w_pose)
+        pk_t = body_losses(pk, gt)
+        loss = loss + weighted_sum(pk_t, lw)
+        terms.update({f"pliks_{k}": v for k, v in pk_t.items()})
+    terms["loss"] = loss
+    return terms
+
+
+def _loaders(cfg: TrainConfig, rank: int, world: int, progress: bool):
+    from .data import ImageDataset, generate
+
+    kw = dict(size=cfg.image_size, progress=progress and rank == 0, workers=max(1, min(2, (os.cpu_count() or 1) // world)))
+    if rank == 0:  # render (or find in the cache) once
+        train_path = generate(n=cfg.n_train, seed=cfg.data_seed, kid_fraction=cfg.kid_fraction, **kw)
+        val_path = generate(n=cfg.n_val, seed=cfg.val_seed, presets=(cfg.val_set,), jitter=False, **kw)
+    if world > 1:
+        dist.barrier()
+    if rank != 0:
+        train_path = generate(n=cfg.n_train, seed=cfg.data_seed, kid_fraction=cfg.kid_fraction, **kw)
+        val_path = generate(n=cfg.n_val, seed=cfg.val_seed, presets=(cfg.val_set,), jitter=False, **kw)
+    train_set = ImageDataset(train_path)
+    sampler = torch.utils.data.DistributedSampler(train_set, world, rank, shuffle=True, seed=cfg.seed) \
+        if world > 1 else None
+    g = torch.Generator().manual_seed(cfg.seed)
+    train_loader = torch.utils.data.DataLoader(train_set, batch_size=cfg.batch_size, shuffle=sampler is None,
+                                               sampler=sampler, drop_last=True, generator=g)
+    val_loader = torch.utils.data.DataLoader(ImageDataset(val_path), batch_size=cfg.batch_size, shuffle=False)
+    return train_loader, sampler, val_loader
+
+
+def train(config: str | TrainConfig = "tiny", out_dir: str | Path | None = None, device: str = "cpu",
+          resume: bool = True, progress: bool = True, max_epochs: int | None = None, verbose: bool = True,
+          **overrides) -> dict:
+    """Train a config end to end (module docstring); returns the final validation metrics.
+
+    Args:
+        config: a name in :data:`CONFIGS` or a :class:`TrainConfig`.
+        out_dir: output folder (default ``runs/<name>``).
+        device: ``"cpu"`` or ``"cuda"`` (with torchrun: ``cuda:<local_rank>``).
+        resume: continue from ``out_dir/last.pt`` when it exists (same config required).
+        progress: tqdm progress bars (rank 0).
+        max_epochs: stop after this many epochs in total (the schedule is unchanged; for tests).
+        verbose: print one summary line per epoch (rank 0).
+        overrides: TrainConfig fields to replace (e.g. ``n_train=256``).
+
+    Returns:
+        dict: ``epoch``, ``val`` (per mode ``are`` / ``known``: mpjpe, pa_mpjpe, pve, mrpe), ``seconds``.
+    """
+    from tqdm.auto import tqdm
+
+    from .body_model import BodyModel
+    from .evaluate import evaluate
+
+    cfg = CONFIGS[config] if isinstance(config, str) else config
+    cfg = replace(cfg, **overrides) if overrides else cfg
+    rank, world, local = _dist_info()
+    if world > 1 and not dist.is_initialized():
+        dist.init_process_group("nccl" if device.startswith("cuda") else "gloo")
+    if device.startswith("cuda") and world > 1:
+        device = f"cuda:{local}"
+        torch.cuda.set_device(device)
+    if device == "cpu":
+        torch.set_num_threads(max(1, (os.cpu_count() or 1) // world))
+    out_dir = Path(out_dir or Path("runs") / cfg.name)
+    if rank == 0:
+        out_dir.mkdir(parents=True, exist_ok=True)
+    torch.manual_seed(cfg.seed)
+
+    model = BodyModel.load(num_betas=cfg.num_betas, kid=True, device=device)
+    net = build(asdict(cfg), model).to(device)
+    opt = torch.optim.Adam(net.parameters(), lr=cfg.lr_pre)
+    start_epoch, t_used = 0, 0.0
+    last = out_dir / "last.pt"
+    if resume and last.exists():
+        ck = torch.load(last, map_location=device, weights_only=True)
+        if ck["config"] != _plain(asdict(cfg)):
+            raise ValueError(f"{last} was written by another config; use another --out or --no-resume")
+        net.load_state_dict(ck["network"])
+        opt.load_state_dict(ck["optimizer"])
+        start_epoch, t_used = ck["epoch"], ck.get("seconds", 0.0)
+    ddp = torch.nn.parallel.DistributedDataParallel(net) if world > 1 else net
+    train_loader, sampler, val_loader = _loaders(cfg, rank, world, progress)
+    steps = len(train_loader)
+    log_path = out_dir / "log.csv"
+    end_epoch = cfg.epochs if max_epochs is None else min(cfg.epochs, max_epochs)
+    val = None
+    for epoch in range(start_epoch, end_epoch):
+        t0 = time.time()
+        if sampler is not None:
+            sampler.set_epoch(epoch)
+        ddp.train()
+        sums, count, skipped = {}, 0, 0
+        bar = tqdm(train_loader, desc=f"{cfg.name} epoch {epoch + 1}/{cfg.epochs}", disable=not (progress and rank == 0),
+                   leave=False)
+        for i, batch in enumerate(bar):
+            phase, w_beta, w_pose = regularisers(cfg, epoch + i / steps)
+            lr = learning_rate(cfg, epoch + i / steps)
+            for grp in opt.param_groups:
+                grp["lr"] = lr
+            terms = step_losses(ddp, model, _to(batch, device), cfg, phase, w_beta, w_pose)
+            loss = terms["loss"]
+            opt.zero_grad(set_to_none=True)
+            if not torch.isfinite(loss):
+                skipped += 1  # every rank sees its own loss; all must still take part in the all-reduce
+                loss = loss.nan_to_num(0.0, 0.0, 0.0) * 0.0
+            loss.backward()
+            torch.nn.utils.clip_grad_norm_(net.parameters(), cfg.grad_clip)
+            bad_grad = any(p.grad is not None and not torch.isfinite(p.grad).all() for p in net.parameters())
+            if bad_grad:
+                skipped += 1
+                opt.zero_grad(set_to_none=True)
+            else:
+                opt.step()
+            for k, v in terms.items():
+                if torch.isfinite(v):
+                    sums[k] = sums.get(k, 0.0) + float(v.detach())
+            count += 1
+            if rank == 0 and progress:
+                bar.set_postfix(loss=f"{float(loss.detach()):.3f}", phase=phase)
+        t_epoch = time.time() - t0
+        t_used += t_epoch
+        if world > 1:
+            dist.barrier()
+        if rank == 0:
+            val = evaluate(net, model, val_loader, cfg.image_size, modes=("are", "known"), w_beta=cfg.w_beta,
+                           device=device)
+            row = {"epoch": epoch + 1, "phase": phase, "lr": opt.param_groups[0]["lr"], "w_beta": w_beta,
+                   "w_pose": w_pose, "steps": count, "skipped": skipped, "seconds": round(t_epoch, 1),
+                   **{k: v / max(count, 1) for k, v in sorted(sums.items())},
+                   **{f"val_{m}_{k}": val[m][k] for m in val for k in ("mpjpe", "pa_mpjpe", "pve", "mrpe")}}
+            _append_csv(log_path, row)
+            ck = {"network": net.state_dict(), "optimizer": opt.state_dict(), "epoch": epoch + 1,
+                  "config": _plain(asdict(cfg)), "seconds": t_used}
+            torch.save(ck, out_dir / "last.pt.tmp")
+            os.replace(out_dir / "last.pt.tmp", last)
+            if verbose:
+                print(f"[{cfg.name}] epoch {epoch + 1}/{cfg.epochs} {phase}: loss {row.get('loss', float('nan')):.4f}, "
+                      f"val MPJPE ARE {val['are']['mpjpe']:.1f} / PLIKS {val['known']['mpjpe']:.1f} mm, "
+                      f"{t_epoch:.0f} s", flush=True)
+        if world > 1:
+            dist.barrier()
+    result = {"epoch": end_epoch, "val": val, "seconds": t_used}
+    if rank == 0:
+        final = {"network": net.state_dict(), "config": _plain(asdict(cfg)), "epoch": end_epoch,
+                 "metrics": _plain(val) if val is not None else {}, "seconds": t_used, "world_size": world}
+        torch.save(final, out_dir / "model.pt")
+    if world > 1:
+        dist.barrier()
+        dist.destroy_process_group()
+    return result
+
+
+def _plain(x):
+    """Config/metrics as plain Python (tuples -> lists) so ``weights_only`` loading and comparison work."""
+    if isinstance(x, dict):
+        return {k: _plain(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_plain(v) for v in x]
+    if isinstance(x, float) and math.isnan(x):
+        return None
+    return x
+
+
+def _append_csv(path: Path, row: dict) -> None:
+    """Append ``row`` to a CSV, rewriting the header if the columns changed (a phase adds PLIKS columns)."""
+    rows = []
+    if path.exists():
+        with open(path, newline="") as f:
+            rows = list(csv.DictReader(f))
+    rows.append({k: (f"{v:.6g}" if isinstance(v, float) else v) for k, v in row.items()})
+    cols = []
+    for r in rows:
+        cols += [k for k in r if k not in cols]
+    with open(path, "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=cols)
+        w.writeheader()
+        w.writerows(rows)
