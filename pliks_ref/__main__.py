@@ -5,7 +5,7 @@
 * ``train --config tiny|small|full``: end-to-end training (:mod:`pliks_ref.train`; under
   ``torchrun --nproc_per_node=K`` it runs DistributedDataParallel);
 * ``eval --ckpt PATH --set narrow|wide --n N --seed S``: JSON metrics of every ablation mode
-  (:mod:`pliks_ref.evaluate`).
+  (:mod:`pliks_ref.evaluate`); ``ablation --ckpt PATH --n N --seed S --out F.json``: both sets.
 """
 from __future__ import annotations
 
@@ -41,6 +41,13 @@ def main(argv: list[str] | None = None) -> int:
     e.add_argument("--seed", type=int, default=1000, help="held-out set seed")
     e.add_argument("--modes", default="are,weak,fov,known", help="comma-separated subset of are,weak,fov,known")
     e.add_argument("--table", action="store_true", help="also print a Markdown table")
+    e.add_argument("--w-beta", type=float, default=None, help="PLIKS shape regulariser (default: the checkpoint's)")
+    e.add_argument("--w-pose", type=float, default=None, help="PLIKS pose regulariser (default: the checkpoint's)")
+    a = sub.add_parser("ablation", help="eval on the wide and narrow held-out sets, every mode (paper Table 6 pattern)")
+    a.add_argument("--ckpt", required=True)
+    a.add_argument("--n", type=int, default=500)
+    a.add_argument("--seed", type=int, default=1000)
+    a.add_argument("--out", default=None, help="write the JSON here (e.g. docs/results/training/ablation.json)")
     args = parser.parse_args(argv)
     if args.cmd == "demo":
         demo.run(model_path=args.model, out_dir=args.out)
@@ -54,10 +61,19 @@ def main(argv: list[str] | None = None) -> int:
         print(json.dumps({"epoch": res["epoch"], "seconds": round(res["seconds"], 1), "val": res["val"]}, indent=2))
     elif args.cmd == "eval":
         from .evaluate import format_table, run_eval
-        res = run_eval(args.ckpt, args.set, args.n, args.seed, modes=tuple(args.modes.split(",")))
+        res = run_eval(args.ckpt, args.set, args.n, args.seed, modes=tuple(args.modes.split(",")), w_beta=args.w_beta,
+                       w_pose=args.w_pose)
         print(json.dumps(res, indent=2))
         if args.table:
             print(format_table(res))
+    elif args.cmd == "ablation":
+        from .evaluate import format_table, run_ablation
+        cmd = "python -m pliks_ref " + " ".join(sys.argv[1:] if argv is None else argv)
+        res = run_ablation(args.ckpt, args.n, args.seed, out=args.out, command=cmd)
+        for s, r in res["sets"].items():
+            print(f"## {s} (n = {r['n']}, seed {r['seed']}): PLIKS known K vs ARE only: "
+                  f"{100 * res['margin'][s]:.1f} % lower MPJPE")
+            print(format_table(r))
     return 0
 
 

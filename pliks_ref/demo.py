@@ -1,9 +1,11 @@
-"""``make demo``: the embedded open body model, then ARE + PLIKS on synthetic scenes.
+"""``make demo``: the embedded open body model, ARE + PLIKS on synthetic scenes, then image -> mesh.
 
 Part 1 poses and shapes the model and writes ``outputs/demo_body_model.png``. Part 2 generates
 AGORA-like scenes (wide FOV, off-centre people), gives ARE the back-projected 2D vertices at a
 fixed root depth (the paper's Table 2 protocol, no network yet), runs PLIKS for three passes
-from ARE's rotations, prints the errors per pass and writes ``outputs/demo_pliks.png``.
+from ARE's rotations, prints the errors per pass and writes ``outputs/demo_pliks.png``. Part 3
+(:mod:`pliks_ref.demo_network`) runs the shipped network checkpoint on the sample images in
+``data_samples/``: image -> ARE -> PLIKS -> mesh, errors per image, ``outputs/demo_image_to_mesh.png``.
 """
 from __future__ import annotations
 
@@ -124,8 +126,12 @@ def _relative(R_world: torch.Tensor, parents) -> torch.Tensor:
     return world_to_relative(R_world, parents)
 
 
-def run(model_path: str | None = None, out_dir: str = "outputs") -> tuple[list[Path], dict]:
-    """Run both parts of the demo; returns the written figure paths and the PLIKS error table (mm)."""
+def run(model_path: str | None = None, out_dir: str = "outputs", network: bool = True) -> tuple[list[Path], dict]:
+    """Run the demo; returns the written figure paths and the error tables (mm).
+
+    ``network``: also run part 3, image -> mesh with the shipped checkpoint (open body model only,
+    since the checkpoint was trained with it; its errors are under the ``"image_to_mesh"`` key).
+    """
     import matplotlib
     matplotlib.use("Agg")
     out = Path(out_dir)
@@ -133,4 +139,11 @@ def run(model_path: str | None = None, out_dir: str = "outputs") -> tuple[list[P
     model = BodyModel.load(model_path, num_betas=11 if model_path is None else 10)
     paths = [_body_model_figure(model, out)]
     path, table = _pliks_figure(BodyModel.load(model_path), out)
-    return paths + [path], table
+    paths.append(path)
+    if network and model_path is None:
+        from . import demo_network
+        p3, errors = demo_network.run(out_dir=out)
+        if p3 is not None:
+            paths.append(p3)
+            table["image_to_mesh"] = errors
+    return paths, table

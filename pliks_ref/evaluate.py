@@ -21,17 +21,17 @@ import torch
 from .metrics import mpjpe, mrpe, pa_mpjpe, pve
 from .pipeline import MODES, are_stage, pliks_stage, solver_intrinsics, targets
 
-__all__ = ["predict", "evaluate", "summarise", "load_checkpoint", "run_eval", "format_table"]
+__all__ = ["predict", "evaluate", "summarise", "load_checkpoint", "run_eval", "run_ablation", "inference_params", "sweep_regularisers", "format_table"]
 
 
-def predict(net, model, batch: dict, size: int, modes=MODES, w_beta: float = 10.0) -> dict:
+def predict(net, model, batch: dict, size: int, modes=MODES, w_beta: float = 10.0, w_pose: float = 0.0) -> dict:
     """Run the network and the requested pipeline stages on one batch (no grad).
 
     Args:
         net: the network (``forward(image) -> dict(uvd, w, betas, cam)``), with ``vertex_ids``.
         model: body model. batch: a collated :class:`pliks_ref.data.ImageDataset` batch.
         size: crop side S. modes: subset of :data:`~pliks_ref.pipeline.MODES`.
-        w_beta: PLIKS shape regulariser (pixel units, :mod:`pliks_ref.pipeline`).
+        w_beta, w_pose: PLIKS shape and pose regularisers (pixel units, :mod:`pliks_ref.pipeline`).
 
     Returns:
         dict mode -> :class:`~pliks_ref.pipeline.StageOutput`, plus ``"net"`` -> the network outputs.
@@ -48,16 +48,16 @@ def predict(net, model, batch: dict, size: int, modes=MODES, w_beta: float = 10.
             K = solver_intrinsics(mode, batch["K"], size, batch.get("K_full"), batch.get("bbox_center"),
                                   batch.get("bbox_size"), batch.get("rotation"))
             res[mode] = pliks_stage(model, out["uvd"], out["w"], out["betas"], out["cam"], size, ids, are.R_world,
-                                    K, w_beta=w_beta)
+                                    K, w_beta=w_beta, w_pose=w_pose)
     return res
 
 
 def evaluate(net, model, loader, size: int, modes=MODES, w_beta: float = 10.0, max_batches: int | None = None,
-             device="cpu") -> dict:
+             device="cpu", w_pose: float = 0.0) -> dict:
     """Per-sample errors over a data loader, summarised per mode (:func:`summarise`).
 
     Args:
-        net, model, size, modes, w_beta: as in :func:`predict`.
+        net, model, size, modes, w_beta, w_pose: as in :func:`predict`.
         loader: iterable of collated batches (images and ground truth).
         max_batches: stop after this many batches.
 
@@ -72,7 +72,7 @@ def evaluate(net, model, loader, size: int, modes=MODES, w_beta: float = 10.0, m
             break
         batch = {k: (v.to(device) if isinstance(v, torch.Tensor) else v) for k, v in batch.items()}
         gt = targets(model, batch["pose"], batch["betas"], batch["transl"], batch["K"], size, net.vertex_ids)
-        res = predict(net, model, batch, size, modes, w_beta)
+        res = predict(net, model, batch, size, modes, w_beta, w_pose)
         for m in modes:
             s = res[m]
             per[m]["mpjpe"].append(mpjpe(s.joints, gt["joints"]))
@@ -119,9 +119,20 @@ def load_checkpoint(path, map_location="cpu"):
     return net, model, ckpt
 
 
+def inference_params(ckpt: dict) -> tuple[float, float]:
+    """``(w_beta, w_pose)`` for PLIKS at inference: the checkpoint's ``"inference"`` entry, else ``(config w_beta, 0)``."""
+    inf = ckpt.get("inference") or {}
+    return float(inf.get("w_beta", ckpt["config"]["w_beta"])), float(inf.get("w_pose", 0.0))
+
+
 def run_eval(ckpt: str, set_name: str = "wide", n: int = 256, seed: int = 1000, modes=MODES, batch_size: int = 32,
-             progress: bool = True) -> dict:
-    """The ``eval`` command: render/reuse the held-out set, evaluate every mode, return the JSON-able dict."""
+             progress: bool = True, w_beta: float | None = None, w_pose: float | None = None) -> dict:
+    """The ``eval`` command: render/reuse the held-out set, evaluate every mode, return the JSON-able dict.
+
+    ``w_beta`` / ``w_pose``: PLIKS regularisers at inference. Default: the checkpoint's
+    ``"inference"`` entry when it has one (values chosen on the validation set, recorded with how),
+    else the training config's ``w_beta`` and no pose regulariser.
+    """
     from .data import ImageDataset, generate
 
     net, model, info = load_checkpoint(ckpt)
@@ -129,8 +140,12 @@ def run_eval(ckpt: str, set_name: str = "wide", n: int = 256, seed: int = 1000, 
     size = cfg["image_size"]
     path = generate(n=n, seed=seed, size=size, presets=(set_name,), jitter=False, progress=progress)
     loader = torch.utils.data.DataLoader(ImageDataset(path), batch_size=batch_size, shuffle=False)
-    res = evaluate(net, model, loader, size, modes, w_beta=cfg["w_beta"])
-    return {"ckpt": str(ckpt), "config": cfg["name"], "set": set_name, "n": n, "seed": seed, "modes": res}
+    wb0, wp0 = inference_params(info)
+    wb = wb0 if w_beta is None else w_beta
+    wp = wp0 if w_pose is None else w_pose
+    res = evaluate(net, model, loader, size, modes, w_beta=wb, w_pose=wp)
+    return {"ckpt": str(ckpt), "config": cfg["name"], "set": set_name, "n": n, "seed": seed, "w_beta": wb,
+            "w_pose": wp, "modes": res}
 
 
 def format_table(result: dict) -> str:
@@ -141,3 +156,54 @@ def format_table(result: dict) -> str:
         lines.append(f"| {m} | " + " | ".join(cells) + " |")
     return "\n".join(lines)
 
+
+
+def run_ablation(ckpt: str, n: int = 500, seed: int = 1000, sets=("wide", "narrow"), out: str | None = None,
+                 command: str = "", progress: bool = True) -> dict:
+    """The Table 6 pattern: :func:`run_eval` on each held-out set, every mode; optionally written as JSON to ``out``.
+
+    Returns:
+        ``{"command", "ckpt", "n", "seed", "sets": {set: run_eval result}, "margin": {set: 1 - known/are MPJPE}}``.
+    """
+    import json
+    from pathlib import Path
+
+    res = {"command": command, "ckpt": str(ckpt), "n": n, "seed": seed,
+           "sets": {s: run_eval(ckpt, s, n, seed, progress=progress) for s in sets}}
+    res["margin"] = {s: 1.0 - r["modes"]["known"]["mpjpe"] / r["modes"]["are"]["mpjpe"] for s, r in res["sets"].items()}
+    if out is not None:
+        Path(out).parent.mkdir(parents=True, exist_ok=True)
+        Path(out).write_text(json.dumps(res, indent=2) + "\n")
+    return res
+
+
+def sweep_regularisers(net, model, loader, size: int, w_betas=(1.0, 3.0, 10.0, 30.0, 100.0),
+                       w_poses=(0.0, 0.1, 1.0, 10.0)) -> list[dict]:
+    """PLIKS-known MPJPE / PA-MPJPE over a grid of inference regularisers (network and ARE run once per batch).
+
+    For choosing ``(w_beta, w_pose)`` on a *validation* set (never on the test sets).
+
+    Returns:
+        list of ``{"w_beta", "w_pose", "mpjpe", "pa_mpjpe"}`` (means, mm), plus one ``{"mode": "are", ...}`` row.
+    """
+    net.eval()
+    ids = net.vertex_ids
+    errs = {(wb, wp): ([], []) for wb in w_betas for wp in w_poses}
+    are_e = ([], [])
+    with torch.no_grad():
+        for batch in loader:
+            gt = targets(model, batch["pose"], batch["betas"], batch["transl"], batch["K"], size, ids)
+            out = net(batch["image"])
+            are = are_stage(model, out["uvd"], out["w"], out["betas"], out["cam"], size, ids)
+            are_e[0].append(mpjpe(are.joints, gt["joints"]))
+            are_e[1].append(pa_mpjpe(are.joints, gt["joints"]))
+            for (wb, wp), (e1, e2) in errs.items():
+                pk = pliks_stage(model, out["uvd"], out["w"], out["betas"], out["cam"], size, ids, are.R_world,
+                                 batch["K"], w_beta=wb, w_pose=wp)
+                e1.append(mpjpe(pk.joints, gt["joints"]))
+                e2.append(pa_mpjpe(pk.joints, gt["joints"]))
+    rows = [{"mode": "are", "mpjpe": float(torch.cat(are_e[0]).mean()), "pa_mpjpe": float(torch.cat(are_e[1]).mean())}]
+    for (wb, wp), (e1, e2) in errs.items():
+        rows.append({"w_beta": wb, "w_pose": wp, "mpjpe": float(torch.cat(e1).nanmean()),
+                     "pa_mpjpe": float(torch.cat(e2).nanmean())})
+    return rows

@@ -82,15 +82,16 @@ class TrainConfig:
 
 
 CONFIGS = {
-    # under nbmake (notebook 06) and the DDP test: 64 px, a few hundred images, ~1-2 minutes on 2 cores
+    # under nbmake (notebook 06) and the DDP test: 64 px, 1024 images; ~80 s of training + ~20 s of rendering on
+    # 2 cores (measured beside another training run); the training losses fall visibly, validation MPJPE does not yet
     "tiny": TrainConfig(name="tiny", image_size=64, n_train=1024, n_val=64, backbone="hrnet",
                         backbone_kw=dict(width=8, stem_width=16, modules=(1, 1), blocks=1, kernel=1), per_segment=40,
-                        batch_size=16, epochs_pre=3, epochs_stab=1, epochs_pliks=1, lr_pre=1e-3, lr_pliks=5e-4),
+                        batch_size=16, epochs_pre=8, epochs_stab=1, epochs_pliks=1, lr_pre=3e-3, lr_pliks=5e-4),
     # the shipped checkpoint: <= 60 minutes on 2 CPU cores (benchmarks/bench_network.py: ~195 images/s network-only)
     "small": TrainConfig(name="small", image_size=128, n_train=20000, n_val=256, backbone="hrnet",
                          backbone_kw=dict(width=16, stem_width=16, modules=(1, 1), blocks=1, kernel=1),
                          per_segment=40, batch_size=32, epochs_pre=9, epochs_stab=1, epochs_pliks=3,
-                         lr_pre=1e-3, lr_pliks=2e-4),
+                         lr_pre=2e-3, lr_pliks=2e-4),
     # paper-scale schedule (20 + 2 + 30 epochs, lr 1e-4 / 5e-5, 224 px, HRNet-W32-like): for a GPU
     "full": TrainConfig(name="full", image_size=224, n_train=100_000, n_val=1000, backbone="hrnet",
                         backbone_kw=dict(width=32, num_branches=3, modules=(1, 1), blocks=2, kernel=3),

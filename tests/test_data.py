@@ -223,3 +223,29 @@ def test_bad_arguments(tmp_path):
         ImageDataset(tmp_path / "missing")
     bg = random_background(np.random.default_rng(0), (40, 30))
     assert bg.shape == (30, 40, 3) and bg.dtype == np.uint8
+
+
+def test_front_back_cues():
+    """With the template, hair covers the back of the head (not the face) and a print marks the shirt's front."""
+    from pliks_ref import BodyModel
+
+    m = BodyModel.load()
+    seg, tmpl = m.segments.numpy(), m.v_template.numpy()
+    head, torso = seg == 15, np.isin(seg, (6, 9))
+    face = head & (tmpl[:, 2] > np.percentile(tmpl[head, 2], 90)) & (tmpl[:, 1] < np.percentile(tmpl[head, 1], 50))
+    back = head & (tmpl[:, 2] < np.percentile(tmpl[head, 2], 10))
+    front_strip = torso & (tmpl[:, 2] > np.percentile(tmpl[torso, 2], 80)) & (np.abs(tmpl[:, 0]) < 0.04)
+    rear = torso & (tmpl[:, 2] < np.percentile(tmpl[torso, 2], 20))
+    gap = lambda c, a, b: np.abs(c[a].mean(0) - c[b].mean(0)).max()  # noqa: E731  region colour difference
+    n_hair = n_print = 0
+    for s in range(20):
+        plain = clothing_colors(seg, np.random.default_rng(s))
+        cued = clothing_colors(seg, np.random.default_rng(s), tmpl)
+        assert gap(plain, back, face) < 0.02 and gap(plain, front_strip, rear) < 0.02  # no cue without template
+        n_hair += gap(cued, back, face) > 0.08
+        n_print += gap(cued, front_strip, rear) > 0.08
+        for k in (0, 3, 12, 18, 20):  # other segments keep their colour (up to the texture noise)
+            assert np.abs(cued[seg == k].mean(0) - plain[seg == k].mean(0)).max() < 0.01
+    assert n_hair >= 12 and n_print >= 5, (n_hair, n_print)  # hair p = 0.9, print p = 0.6 (some colours close)
+    with pytest.raises(ValueError, match="template"):
+        clothing_colors(seg, np.random.default_rng(0), tmpl[:10])

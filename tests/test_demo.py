@@ -1,13 +1,37 @@
 import math
 
-from pliks_ref import demo
+import pytest
+
+from pliks_ref import demo, demo_network
 
 
 def test_demo_writes_figures_and_pliks_converges(tmp_path):
-    paths, table = demo.run(out_dir=str(tmp_path))
+    paths, table = demo.run(out_dir=str(tmp_path), network=False)
     assert [p.name for p in paths] == ["demo_body_model.png", "demo_pliks.png"]
     assert all(p.stat().st_size > 10_000 for p in paths)
     are, p1, p2, p3 = (table[k] for k in ("ARE (7 m, GT betas)", "PLIKS, 1 pass", "PLIKS, 2 passes", "PLIKS, 3 passes"))
     assert 5 < are["mpjpe"] < 100 and math.isnan(are["mrpe"])
     assert p1["mpjpe"] < are["mpjpe"] / 3
     assert p2["mpjpe"] < 0.5 and p3["mpjpe"] < 0.01 and p3["mrpe"] < 0.01
+
+
+def test_sample_images_ground_truth():
+    """The shipped sample images carry a ground truth the body model reproduces."""
+    import torch
+
+    from pliks_ref import BodyModel
+
+    b = demo_network.load_samples()
+    assert b["image"].shape == (6, 3, 128, 128) and 0 <= b["image"].min() and b["image"].max() <= 1
+    m = BodyModel.load(num_betas=11, kid=True)
+    out = m(betas=b["betas"], pose=b["pose"], transl=b["transl"], pose_blendshapes=False)
+    torch.testing.assert_close(out.joints, b["joints"], atol=1e-4, rtol=0)
+
+
+@pytest.mark.skipif(not demo_network.CHECKPOINT_PATH.exists(), reason="no shipped checkpoint")
+def test_image_to_mesh_demo(tmp_path):
+    path, errors = demo_network.run(out_dir=tmp_path)
+    assert path.name == "demo_image_to_mesh.png" and path.stat().st_size > 20_000
+    for mode in ("are", "known"):
+        assert all(math.isfinite(v) and v > 0 for v in errors[mode].values())
+    assert errors["known"]["mpjpe"] < errors["are"]["mpjpe"]  # PLIKS improves on ARE on the samples

@@ -50,7 +50,7 @@ from .render import augment_image, clothing_colors, random_background, random_li
 __all__ = ["VERSION", "PRESET_NAMES", "LABEL_KEYS", "default_root", "dataset_name", "generate", "load_labels",
            "ImageDataset", "crop_jitter"]
 
-VERSION = 1
+VERSION = 2  # 2: hair and chest-print cues (front / back) in the clothing model
 PRESET_NAMES: tuple[str, ...] = tuple(PRESETS)  # stable ids for the ``preset`` label
 LABEL_KEYS = ("pose", "betas", "transl", "K", "joints", "K_full", "bbox_center", "bbox_size", "rotation", "preset")
 _MODEL = None  # per-process float64 body model (loaded lazily; workers load their own)
@@ -159,10 +159,11 @@ def _render_chunk(task: tuple) -> tuple[int, dict]:
     masks = np.load(Path(images_path).with_name("masks.npy"), mmap_mode="r+") if a["save_masks"] else None
     faces = model.faces.numpy().astype(np.int64)
     segments = model.segments.numpy()
+    template = model.v_template.numpy()
     v_np, K_np = verts.numpy(), K_up.numpy()
     for i in range(m):
         bg = random_background(rng, size)
-        img, mask, _ = render_mesh(v_np[i], faces, K_np[i], (size, size), clothing_colors(segments, rng), bg,
+        img, mask, _ = render_mesh(v_np[i], faces, K_np[i], (size, size), clothing_colors(segments, rng, template), bg,
                                 light_dir=random_light(rng), ambient=float(rng.uniform(0.25, 0.5)))
         images[start + i] = augment_image(img, rng) if a["augment"] else img
         if masks is not None:

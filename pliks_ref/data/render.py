@@ -242,17 +242,25 @@ _SKIN = np.array([[0.95, 0.80, 0.69], [0.88, 0.69, 0.55], [0.76, 0.57, 0.42], [0
                   [0.36, 0.24, 0.16]])
 
 
-def clothing_colors(segments, rng: np.random.Generator) -> np.ndarray:
+_HAIR = np.array([[0.05, 0.04, 0.03], [0.25, 0.15, 0.07], [0.45, 0.30, 0.15], [0.80, 0.65, 0.35],
+                  [0.55, 0.25, 0.10], [0.60, 0.60, 0.60]])
+
+
+def clothing_colors(segments, rng: np.random.Generator, template=None) -> np.ndarray:
     """Random per-vertex albedo from a per-segment clothing model.
 
     Shirt on torso / upper arms, trousers on hips / thighs, shoes on feet, skin on head, neck and
     hands; forearms are sleeves (p = 0.5) or skin, shins trousers (p = 0.75) or skin (shorts).
     Shirt and trousers are random colours, skin one of five tones with a small jitter; a small
-    per-vertex noise gives texture.
+    per-vertex noise gives texture. With ``template`` (the rest-pose mesh, model frame: Y up, +Z
+    forward) two front/back cues are added, as real people have them: hair on the back and top of
+    the head (one of six colours; p = 0.9) and a print on the chest of the shirt (p = 0.6). Without
+    them an untextured body looks almost the same from the front and the back.
 
     Args:
         segments: ``[N]`` SMPL joint index (0..23) of each vertex (``BodyModel.segments``).
         rng: numpy random generator.
+        template: optional ``[N, 3]`` rest-pose vertices (for the hair and print regions).
 
     Returns:
         ``[N, 3]`` float64 albedo in [0, 1].
@@ -260,6 +268,10 @@ def clothing_colors(segments, rng: np.random.Generator) -> np.ndarray:
     seg = _as_np(segments, "segments", np.int64)
     if seg.ndim != 1 or seg.min() < 0 or seg.max() > 23:
         raise ValueError(f"segments must be a [N] array of joint indices in [0, 23], got shape {list(seg.shape)}")
+    if template is not None:
+        template = _as_np(template, "template")
+        if template.shape != (seg.shape[0], 3):
+            raise ValueError(f"template must have shape [N, 3] = [{seg.shape[0]}, 3], got {list(template.shape)}")
     shirt, trousers = rng.uniform(0.05, 0.95, 3), rng.uniform(0.05, 0.9, 3)
     skin = np.clip(_SKIN[rng.integers(len(_SKIN))] * rng.uniform(0.9, 1.1, 3), 0, 1)
     shoes = rng.uniform(0.02, 0.5) * np.ones(3) + rng.uniform(0, 0.2, 3)
@@ -267,6 +279,17 @@ def clothing_colors(segments, rng: np.random.Generator) -> np.ndarray:
     shin = trousers if rng.random() < 0.75 else skin
     table = np.stack([shirt, trousers, skin, shoes, forearm, shin])  # [6, 3]
     albedo = table[_PART[seg]]  # [N, 3]
+    if template is not None:
+        head = seg == 15
+        hz, hy = template[head, 2], template[head, 1]
+        zc, ytop = 0.5 * (hz.min() + hz.max()), hy.max()
+        if rng.random() < 0.9:  # hair: back half of the head, and the top
+            hair = head & ((template[:, 2] < zc + 0.01) | (template[:, 1] > ytop - 0.045))
+            albedo[hair] = np.clip(_HAIR[rng.integers(len(_HAIR))] * rng.uniform(0.85, 1.15, 3), 0, 1)
+        if rng.random() < 0.6:  # a print on the shirt's chest
+            chest = np.isin(seg, (6, 9)) & (template[:, 2] > np.median(template[np.isin(seg, (6, 9)), 2])) \
+                & (np.abs(template[:, 0]) < rng.uniform(0.05, 0.1))
+            albedo[chest] = rng.uniform(0.0, 1.0, 3)
     return np.clip(albedo + rng.normal(0, 0.015, albedo.shape), 0.0, 1.0)
 
 

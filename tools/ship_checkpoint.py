@@ -1,0 +1,46 @@
+"""Ship a trained checkpoint: choose PLIKS's inference regularisers on the validation set, write data_samples/.
+
+``python tools/ship_checkpoint.py runs/small/model.pt data_samples/pliks_small.pt``
+
+Reads the training ``model.pt`` (network + config + final validation metrics; ``weights_only=True``),
+evaluates PLIKS-known on the config's validation set (wide FOV, ``val_seed``, never a test seed)
+over a grid of ``(w_beta, w_pose)`` (:func:`pliks_ref.evaluate.sweep_regularisers`), stores the best
+as the checkpoint's ``"inference"`` entry together with the grid and how it was chosen, and saves
+the result (network weights and buffers, config, metrics: a few MB, no optimiser state).
+"""
+from __future__ import annotations
+
+import argparse
+import json
+
+import torch
+
+from pliks_ref.data import ImageDataset, generate
+from pliks_ref.evaluate import load_checkpoint, sweep_regularisers
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("src")
+    p.add_argument("dst")
+    args = p.parse_args()
+    net, model, ck = load_checkpoint(args.src)
+    cfg = ck["config"]
+    path = generate(n=cfg["n_val"], seed=cfg["val_seed"], size=cfg["image_size"], presets=(cfg["val_set"],),
+                    jitter=False, progress=False)
+    loader = torch.utils.data.DataLoader(ImageDataset(path), batch_size=32, shuffle=False)
+    rows = sweep_regularisers(net, model, loader, cfg["image_size"])
+    grid = [r for r in rows if "w_beta" in r]
+    best = min(grid, key=lambda r: r["mpjpe"])
+    ck["inference"] = {"w_beta": best["w_beta"], "w_pose": best["w_pose"],
+                       "selected_on": f"validation set: {cfg['val_set']} preset, n = {cfg['n_val']}, seed "
+                                      f"{cfg['val_seed']} (lowest PLIKS-known MPJPE)", "grid": rows}
+    torch.save({k: ck[k] for k in ("network", "config", "epoch", "metrics", "seconds", "world_size", "inference")
+                if k in ck}, args.dst)
+    print(json.dumps(rows, indent=1))
+    print(f"chose w_beta = {best['w_beta']}, w_pose = {best['w_pose']}: val MPJPE {best['mpjpe']:.1f} mm "
+          f"(ARE {rows[0]['mpjpe']:.1f}); wrote {args.dst}")
+
+
+if __name__ == "__main__":
+    main()
