@@ -48,6 +48,8 @@ def main(argv: list[str] | None = None) -> int:
     a.add_argument("--n", type=int, default=500)
     a.add_argument("--seed", type=int, default=1000)
     a.add_argument("--out", default=None, help="write the JSON here (e.g. docs/results/training/ablation.json)")
+    a.add_argument("--w-beta", type=float, default=None, help="PLIKS shape regulariser (default: the checkpoint's)")
+    a.add_argument("--w-pose", type=float, default=None, help="PLIKS pose regulariser (default: the checkpoint's)")
     args = parser.parse_args(argv)
     if args.cmd == "demo":
         demo.run(model_path=args.model, out_dir=args.out)
@@ -69,7 +71,8 @@ def main(argv: list[str] | None = None) -> int:
     elif args.cmd == "ablation":
         from .evaluate import format_table, run_ablation
         cmd = "python -m pliks_ref " + " ".join(sys.argv[1:] if argv is None else argv)
-        res = run_ablation(args.ckpt, args.n, args.seed, out=args.out, command=cmd)
+        res = run_ablation(args.ckpt, args.n, args.seed, out=args.out, command=cmd, w_beta=args.w_beta,
+                           w_pose=args.w_pose)
         for s, r in res["sets"].items():
             print(f"## {s} (n = {r['n']}, seed {r['seed']}): PLIKS known K vs ARE only: "
                   f"{100 * res['margin'][s]:.1f} % lower MPJPE")

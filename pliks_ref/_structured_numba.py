@@ -2,7 +2,10 @@ r"""Fused numba kernels of :mod:`pliks_ref.structured` (CPU, float64, no autogra
 
 The same sums as the pure-torch code (``_moments_torch``, ``_refine_moments``, ``_assemble``,
 ``_pose`` + the residual of ``solve``), in loops: ``prange`` over the batch, per body one pass
-over the vertices with the moments accumulated in place (no per-vertex tensors in memory).
+over the vertices with the moments accumulated in place (no per-vertex tensors in memory). The
+parts that are plain GEMMs over the batch stay outside, in torch/MKL: the shaped vertices
+:math:`\bar x + \mathbf B\beta` (``structured._xg``, and the posing's rest mesh) and the refinement's
+:math:`u_\beta = \sum_i \mathbf B_i^\top y_i`.
 Compiled on first use (~20 s) and cached next to this file (numba ``cache=True``: later
 processes load it in well under a second).
 """
@@ -80,45 +83,49 @@ def assemble(S, V, BB, U, UB, R, pj, pl, u3, u4, N, rhs):  # pragma: no cover
 
 
 @njit(parallel=True, cache=True, fastmath=FM)
-def moments(tmplT, sdT, order, gptr, gjptr, gj, gpptr, gpid, gpa, gpb, woff, Wf, uv, w, K, R, beta,
-                    S, VU, BB, UB):  # pragma: no cover
-    """Moments ``S [B,np,60]``, ``VU [B,24,4,3nb+3]`` (V, then U), ``BB [B,nb,nb]``, ``UB [B,nb]`` (zeroed on entry).
+def moments(xg, sdT, order, gptr, gjptr, gj, gpptr, gpid, gpa, gpb, woff, Wf, uv, w, K, R,
+            S, VU, BB, UB):  # pragma: no cover
+    r"""Moments ``S [B,np,60]``, ``VU [B,24,4,3nb+3]`` (V, then U), ``BB [B,nb,nb]``, ``UB [B,nb]`` (zeroed on entry).
 
-    Vertices are grouped by their set of joints (``structured._groups``): ``tmplT [3, n]``,
+    Vertices are grouped by their set of joints (``structured._groups``): the linearisation shape
+    ``xg [B, 3, n]`` (:math:`\tilde x = \bar x + \mathbf B\beta`, one GEMM for the batch, ``structured._xg``) and
     ``sdT [3, nb, n]`` in group order (``order`` maps to the input vertices), group ``g`` is
     ``gptr[g]:gptr[g+1]`` with joints ``gj[gjptr[g]:gjptr[g+1]]``, pairs ``gpid`` (local joints
     ``gpa <= gpb``) and weights ``Wf[woff[g] + a * n_g + i]``; inner loops run over a tile of a
     group's vertices. Per vertex, with DLT rows ``q_r``: ``y_r = Rb^T q_r``, ``a_r = B_i^T y_r``
     (its dbeta entries), ``b_r = q_r . c``; ``QG = sum_r q_r a_r^T``, ``Qc = sum_r q_r b_r``.
+
+    Every tile's sums are small matrix products over its vertices (the SIMD lanes), register-blocked:
+    ``[BB, UB] += Ab Ab^T`` with ``Ab = [a; b] [nb+1, 2m]`` in 4 x 4 blocks, ``VU_j += (W_j h) gq^T``
+    (``[4, m] x [m, 3nb+3]``) in 4 x 3 blocks and ``S4_jl += (W_j W_l Mo) Hu^T`` (``[4, m] x [m, 10]``,
+    ``Mo`` the 4 monomials of ``Q``, ``Hu`` the 10 of ``h h^T``) in 4 x 5 blocks: each loaded lane
+    feeds 3-5 multiply-adds instead of one.
     """
     B, nb, G = uv.shape[0], sdT.shape[1], gptr.shape[0] - 1
     m3 = 3 * nb + 3
+    nA = (nb + 4) // 4 * 4  # rows of Ab ([a; b], nb + 1) padded to a multiple of 4 (zero rows)
     T_ = TILE
     for b in prange(B):
         x = np.empty((4, T_))
         q = np.empty((2, 3, T_))
         Rb = np.empty((9, T_))
         c = np.empty((3, T_))
-        y = np.empty((3, T_))
-        At = np.empty((nb, 2 * T_))
-        bt = np.empty(2 * T_)
+        y = np.empty((2, 3, T_))
+        Ab = np.zeros((nA, 2, T_))  # rows: a_r (nb), b_r, zeros
         gq = np.empty((m3, T_))
         Mo = np.empty((4, T_))  # monomials w^2 (1, u, v, u^2 + v^2) of Q (see the end)
         S4 = np.zeros((S.shape[1], 40))
         Hu = np.empty((10, T_))
-        F = np.empty((40, T_))
+        L4 = np.empty((4, T_))  # left rows of a block product (W_j h_f, or W_j W_l Mo_s)
         wh = np.empty(T_)
+        ABl = np.zeros((nA, nA))  # upper blocks of Ab Ab^T
         for g in range(G):
             g0, ng, j0, k = gptr[g], gptr[g + 1] - gptr[g], gjptr[g], gjptr[g + 1] - gjptr[g]
             for t0 in range(g0, g0 + ng, T_):
                 m = min(T_, g0 + ng - t0)
                 for a in range(3):
                     for i in range(m):
-                        x[a, i] = tmplT[a, t0 + i]
-                    for l in range(nb):
-                        bl = beta[b, l]
-                        for i in range(m):
-                            x[a, i] += sdT[a, l, t0 + i] * bl
+                        x[a, i] = xg[b, a, t0 + i]
                 for i in range(m):
                     x[3, i] = 1.0
                     vi = order[t0 + i]
@@ -143,29 +150,61 @@ def moments(tmplT, sdT, order, gptr, gjptr, gj, gpptr, gpid, gpa, gpb, woff, Wf,
                 for r in range(2):
                     for d in range(3):
                         for i in range(m):
-                            y[d, i] = Rb[d, i] * q[r, 0, i] + Rb[3 + d, i] * q[r, 1, i] + Rb[6 + d, i] * q[r, 2, i]
+                            y[r, d, i] = Rb[d, i] * q[r, 0, i] + Rb[3 + d, i] * q[r, 1, i] + Rb[6 + d, i] * q[r, 2, i]
+                    for i in range(m):
+                        Ab[nb, r, i] = q[r, 0, i] * c[0, i] + q[r, 1, i] * c[1, i] + q[r, 2, i] * c[2, i]
+                for l in range(nb):  # both rows per load of B_i's column l
+                    for i in range(m):
+                        s0, s1, s2 = sdT[0, l, t0 + i], sdT[1, l, t0 + i], sdT[2, l, t0 + i]
+                        Ab[l, 0, i] = s0 * y[0, 0, i] + s1 * y[0, 1, i] + s2 * y[0, 2, i]
+                        Ab[l, 1, i] = s0 * y[1, 0, i] + s1 * y[1, 1, i] + s2 * y[1, 2, i]
+                for a in range(3):  # gq = [QG (a, l), Qc (a)]
                     for l in range(nb):
                         for i in range(m):
-                            At[l, r * T_ + i] = sdT[0, l, t0 + i] * y[0, i] + sdT[1, l, t0 + i] * y[1, i] \
-                                + sdT[2, l, t0 + i] * y[2, i]
+                            gq[a * nb + l, i] = q[0, a, i] * Ab[l, 0, i] + q[1, a, i] * Ab[l, 1, i]
                     for i in range(m):
-                        bt[r * T_ + i] = q[r, 0, i] * c[0, i] + q[r, 1, i] * c[1, i] + q[r, 2, i] * c[2, i]
-                for a in range(3):
-                    for l in range(nb):
-                        for i in range(m):
-                            gq[a * nb + l, i] = q[0, a, i] * At[l, i] + q[1, a, i] * At[l, T_ + i]
-                    for i in range(m):
-                        gq[3 * nb + a, i] = q[0, a, i] * bt[i] + q[1, a, i] * bt[T_ + i]
-                for l in range(nb):  # BB += sum_r a_r a_r^T, UB += sum_r a_r b_r
-                    for l2 in range(l, nb):
-                        s = 0.0
-                        for i in range(m):
-                            s += At[l, i] * At[l2, i] + At[l, T_ + i] * At[l2, T_ + i]
-                        BB[b, l, l2] += s
-                    s = 0.0
-                    for i in range(m):
-                        s += At[l, i] * bt[i] + At[l, T_ + i] * bt[T_ + i]
-                    UB[b, l] += s
+                        gq[3 * nb + a, i] = q[0, a, i] * Ab[nb, 0, i] + q[1, a, i] * Ab[nb, 1, i]
+                # [BB, UB] += Ab Ab^T (upper 4 x 4 blocks; rows nb + 1.. are zero)
+                for l0 in range(0, nA, 4):
+                    for l1 in range(l0, nA, 4):
+                        s00 = s01 = s02 = s03 = s10 = s11 = s12 = s13 = 0.0
+                        s20 = s21 = s22 = s23 = s30 = s31 = s32 = s33 = 0.0
+                        for r in range(2):
+                            for i in range(m):
+                                a0, a1, a2, a3 = Ab[l0, r, i], Ab[l0 + 1, r, i], Ab[l0 + 2, r, i], Ab[l0 + 3, r, i]
+                                c0, c1, c2, c3 = Ab[l1, r, i], Ab[l1 + 1, r, i], Ab[l1 + 2, r, i], Ab[l1 + 3, r, i]
+                                s00 += a0 * c0
+                                s01 += a0 * c1
+                                s02 += a0 * c2
+                                s03 += a0 * c3
+                                s10 += a1 * c0
+                                s11 += a1 * c1
+                                s12 += a1 * c2
+                                s13 += a1 * c3
+                                s20 += a2 * c0
+                                s21 += a2 * c1
+                                s22 += a2 * c2
+                                s23 += a2 * c3
+                                s30 += a3 * c0
+                                s31 += a3 * c1
+                                s32 += a3 * c2
+                                s33 += a3 * c3
+                        ABl[l0, l1] += s00
+                        ABl[l0, l1 + 1] += s01
+                        ABl[l0, l1 + 2] += s02
+                        ABl[l0, l1 + 3] += s03
+                        ABl[l0 + 1, l1] += s10
+                        ABl[l0 + 1, l1 + 1] += s11
+                        ABl[l0 + 1, l1 + 2] += s12
+                        ABl[l0 + 1, l1 + 3] += s13
+                        ABl[l0 + 2, l1] += s20
+                        ABl[l0 + 2, l1 + 1] += s21
+                        ABl[l0 + 2, l1 + 2] += s22
+                        ABl[l0 + 2, l1 + 3] += s23
+                        ABl[l0 + 3, l1] += s30
+                        ABl[l0 + 3, l1 + 1] += s31
+                        ABl[l0 + 3, l1 + 2] += s32
+                        ABl[l0 + 3, l1 + 3] += s33
                 for i in range(m):
                     vi = order[t0 + i]
                     wi = w[b, vi] if w.shape[1] else 1.0
@@ -181,34 +220,99 @@ def moments(tmplT, sdT, order, gptr, gjptr, gj, gpptr, gpid, gpa, gpb, woff, Wf,
                         for i in range(m):
                             Hu[kk, i] = x[e1, i] * x[e2, i]
                         kk += 1
-                for s4 in range(4):
-                    for t in range(10):
-                        for i in range(m):
-                            F[s4 * 10 + t, i] = Mo[s4, i] * Hu[t, i]
-                for pp in range(gpptr[g], gpptr[g + 1]):  # S_jl += sum_i W_ij W_il F_i
+                for pp in range(gpptr[g], gpptr[g + 1]):  # S4_jl[s, t] += sum_i W_ij W_il Mo_s Hu_t
                     wa, wb = woff[g] + gpa[pp] * ng + (t0 - g0), woff[g] + gpb[pp] * ng + (t0 - g0)
                     for i in range(m):
                         wh[i] = Wf[wa + i] * Wf[wb + i]
-                    Sp = S4[gpid[pp]]
-                    for kk in range(40):
-                        s = 0.0
+                    for s4 in range(4):
                         for i in range(m):
-                            s += wh[i] * F[kk, i]
-                        Sp[kk] += s
-                for a in range(k):  # VU_j[f] += sum_i W_ij h_f [QG, Qc]_i
+                            L4[s4, i] = wh[i] * Mo[s4, i]
+                    Sp = S4[gpid[pp]]
+                    for t in range(0, 10, 5):
+                        s00 = s01 = s02 = s03 = s04 = s10 = s11 = s12 = s13 = s14 = 0.0
+                        s20 = s21 = s22 = s23 = s24 = s30 = s31 = s32 = s33 = s34 = 0.0
+                        for i in range(m):
+                            a0, a1, a2, a3 = L4[0, i], L4[1, i], L4[2, i], L4[3, i]
+                            c0, c1, c2, c3, c4 = Hu[t, i], Hu[t + 1, i], Hu[t + 2, i], Hu[t + 3, i], Hu[t + 4, i]
+                            s00 += a0 * c0
+                            s01 += a0 * c1
+                            s02 += a0 * c2
+                            s03 += a0 * c3
+                            s04 += a0 * c4
+                            s10 += a1 * c0
+                            s11 += a1 * c1
+                            s12 += a1 * c2
+                            s13 += a1 * c3
+                            s14 += a1 * c4
+                            s20 += a2 * c0
+                            s21 += a2 * c1
+                            s22 += a2 * c2
+                            s23 += a2 * c3
+                            s24 += a2 * c4
+                            s30 += a3 * c0
+                            s31 += a3 * c1
+                            s32 += a3 * c2
+                            s33 += a3 * c3
+                            s34 += a3 * c4
+                        Sp[t] += s00
+                        Sp[t + 1] += s01
+                        Sp[t + 2] += s02
+                        Sp[t + 3] += s03
+                        Sp[t + 4] += s04
+                        Sp[10 + t] += s10
+                        Sp[11 + t] += s11
+                        Sp[12 + t] += s12
+                        Sp[13 + t] += s13
+                        Sp[14 + t] += s14
+                        Sp[20 + t] += s20
+                        Sp[21 + t] += s21
+                        Sp[22 + t] += s22
+                        Sp[23 + t] += s23
+                        Sp[24 + t] += s24
+                        Sp[30 + t] += s30
+                        Sp[31 + t] += s31
+                        Sp[32 + t] += s32
+                        Sp[33 + t] += s33
+                        Sp[34 + t] += s34
+                for a in range(k):  # VU_j[f, kk] += sum_i W_ij h_f gq_kk, gq = [QG, Qc]
                     wo = woff[g] + a * ng + (t0 - g0)
                     Vj = VU[b, gj[j0 + a]]
                     for f in range(4):
                         for i in range(m):
-                            wh[i] = Wf[wo + i] * x[f, i]
-                        for kk in range(m3):
-                            s = 0.0
-                            for i in range(m):
-                                s += wh[i] * gq[kk, i]
-                            Vj[f, kk] += s
+                            L4[f, i] = Wf[wo + i] * x[f, i]
+                    for kk in range(0, m3, 3):
+                        s00 = s01 = s02 = s10 = s11 = s12 = s20 = s21 = s22 = s30 = s31 = s32 = 0.0
+                        for i in range(m):
+                            a0, a1, a2, a3 = L4[0, i], L4[1, i], L4[2, i], L4[3, i]
+                            c0, c1, c2 = gq[kk, i], gq[kk + 1, i], gq[kk + 2, i]
+                            s00 += a0 * c0
+                            s01 += a0 * c1
+                            s02 += a0 * c2
+                            s10 += a1 * c0
+                            s11 += a1 * c1
+                            s12 += a1 * c2
+                            s20 += a2 * c0
+                            s21 += a2 * c1
+                            s22 += a2 * c2
+                            s30 += a3 * c0
+                            s31 += a3 * c1
+                            s32 += a3 * c2
+                        Vj[0, kk] += s00
+                        Vj[0, kk + 1] += s01
+                        Vj[0, kk + 2] += s02
+                        Vj[1, kk] += s10
+                        Vj[1, kk + 1] += s11
+                        Vj[1, kk + 2] += s12
+                        Vj[2, kk] += s20
+                        Vj[2, kk + 1] += s21
+                        Vj[2, kk + 2] += s22
+                        Vj[3, kk] += s30
+                        Vj[3, kk + 1] += s31
+                        Vj[3, kk + 2] += s32
         for l in range(nb):
-            for l2 in range(l):
-                BB[b, l, l2] = BB[b, l2, l]
+            UB[b, l] = ABl[l, nb]
+            for l2 in range(l, nb):
+                BB[b, l, l2] = BB[b, l2, l] = ABl[l, l2]
         # Q = w^2 [sum_r K_r K_r^T - u (K_0 e3^T + e3 K_0^T) - v (K_1 e3^T + e3 K_1^T) + (u^2 + v^2) e3 e3^T]
         C = np.empty((4, 6))
         kk = 0
@@ -227,16 +331,17 @@ def moments(tmplT, sdT, order, gptr, gjptr, gj, gpptr, gpid, gpa, gpb, woff, Wf,
 
 
 @njit(parallel=True, cache=True)
-def pose_residual(tmpl, sd, Jt, Jsd, parents, vptr, vj, vw, Rw, beta, t0, ids, uv, w, K, verts, joints, transl,
+def pose_residual(Jt, Jsd, parents, vptr, vj, vw, Rw, beta, t0, ids, uv, w, K, verts, joints, transl,
                   res, zmin):  # pragma: no cover
-    """Pose the full mesh from world rotations and report the fit (``structured._pose`` + the residual of ``solve``).
+    r"""Pose the full mesh from world rotations and report the fit (``structured._pose`` + the residual of ``solve``).
 
-    Rest joints ``Jt + Jsd beta`` (the regressor applied to template and shape dirs), the chain
+    ``verts [B, N, 3]`` holds the shaped rest vertices :math:`\bar x + \mathbf B\beta` on entry (one GEMM,
+    ``structured._pose_residual``) and the posed ones on exit. Rest joints ``Jt + Jsd beta`` (the regressor applied to template and shape dirs), the chain
     ``g_k = g_p + Rw_p (j_k - j_p)``, ``transl = t_0 - (j_0 - Rw_0 j_0)``, skinning transforms
     ``[Rw_k, g_k + transl - Rw_k j_k]``; then for the used vertices ``ids`` (``uv [B,n,2]``,
     ``w [B,n]`` or ``[B,0]``): the w-weighted RMS pixel error ``res [B]`` and the least depth ``zmin [B]``.
     """
-    B, N, nb, nj = beta.shape[0], tmpl.shape[0], sd.shape[2], Jt.shape[0]
+    B, N, nb, nj = beta.shape[0], verts.shape[1], beta.shape[1], Jt.shape[0]
     for b in prange(B):
         jr = np.empty((nj, 3))
         Tt = np.empty((nj, 3))
@@ -260,11 +365,7 @@ def pose_residual(tmpl, sd, Jt, Jsd, parents, vptr, vj, vw, Rw, beta, t0, ids, u
                 Tt[k, a] = joints[b, k, a] - (Rw[b, k, a, 0] * jr[k, 0] + Rw[b, k, a, 1] * jr[k, 1]
                                               + Rw[b, k, a, 2] * jr[k, 2])
         for i in range(N):
-            v0, v1, v2 = tmpl[i, 0], tmpl[i, 1], tmpl[i, 2]
-            for l in range(nb):
-                v0 += sd[i, 0, l] * beta[b, l]
-                v1 += sd[i, 1, l] * beta[b, l]
-                v2 += sd[i, 2, l] * beta[b, l]
+            v0, v1, v2 = verts[b, i, 0], verts[b, i, 1], verts[b, i, 2]
             o0 = o1 = o2 = 0.0
             for e in range(vptr[i], vptr[i + 1]):
                 j, ww = vj[e], vw[e]
@@ -287,13 +388,15 @@ def pose_residual(tmpl, sd, Jt, Jsd, parents, vptr, vj, vw, Rw, beta, t0, ids, u
 
 
 @njit(parallel=True, cache=True, fastmath=FM)
-def refine(tmplT, sdT, order, gptr, gjptr, gj, woff, Wf, uv, w, K, R, beta, omega, dbeta, t, U,
-           UB):  # pragma: no cover
-    """``U [B,24,3,4]``, ``UB [B,nb]`` of the linear-model vertices :math:`X_i(x)`: the refinement residual.
+def refine(xg, sdbg, order, gptr, gjptr, gj, woff, Wf, uv, w, K, R, omega, t, U, Y):  # pragma: no cover
+    r"""``U [B,24,3,4]`` and ``Y [B,3,n]`` (:math:`y_i = \tilde R_{b,i}^\top Q_i X_i` in group order; ``u_beta =
+    sum_i B_i^T y_i`` is then one GEMM, ``structured._refine_moments``) of the linear-model vertices :math:`X_i(x)`:
+    the refinement residual.
 
-    Same vertex layout as :func:`moments` (joint-set groups, SIMD over a tile's vertices); ``UB`` zeroed on entry.
+    Same vertex layout as :func:`moments` (joint-set groups, SIMD over a tile's vertices; ``xg [B, 3, n]`` the
+    linearisation shape, ``sdbg [B, 3, n]`` :math:`\mathbf B_i\,\delta\beta`, both in group order).
     """
-    B, nb, G = uv.shape[0], sdT.shape[1], gptr.shape[0] - 1
+    B, G = uv.shape[0], gptr.shape[0] - 1
     T_ = TILE
     for b in prange(B):
         x = np.empty((4, T_))
@@ -303,8 +406,6 @@ def refine(tmplT, sdT, order, gptr, gjptr, gj, woff, Wf, uv, w, K, R, beta, omeg
         X = np.empty((3, T_))
         p = np.empty((3, T_))
         QX = np.empty((3, T_))
-        y = np.empty((3, T_))
-        wh = np.empty(T_)
         Ub = np.zeros((24, 3, 4))
         for g in range(G):
             g0, ng, j0, k = gptr[g], gptr[g + 1] - gptr[g], gjptr[g], gjptr[g + 1] - gjptr[g]
@@ -312,13 +413,8 @@ def refine(tmplT, sdT, order, gptr, gjptr, gj, woff, Wf, uv, w, K, R, beta, omeg
                 m = min(T_, g0 + ng - t0)
                 for a in range(3):
                     for i in range(m):
-                        x[a, i] = tmplT[a, t0 + i]
-                        sdb[a, i] = 0.0
-                    for l in range(nb):
-                        bl, dl = beta[b, l], dbeta[b, l]
-                        for i in range(m):
-                            x[a, i] += sdT[a, l, t0 + i] * bl
-                            sdb[a, i] += sdT[a, l, t0 + i] * dl
+                        x[a, i] = xg[b, a, t0 + i]
+                        sdb[a, i] = sdbg[b, a, t0 + i]
                 for i in range(m):
                     x[3, i] = 1.0
                     vi = order[t0 + i]
@@ -361,25 +457,41 @@ def refine(tmplT, sdT, order, gptr, gjptr, gj, woff, Wf, uv, w, K, R, beta, omeg
                     QX[0, i] = q[0, 0, i] * r0 + q[1, 0, i] * r1
                     QX[1, i] = q[0, 1, i] * r0 + q[1, 1, i] * r1
                     QX[2, i] = q[0, 2, i] * r0 + q[1, 2, i] * r1
-                for d in range(3):
+                for d in range(3):  # y = Rb^T QX (u_beta = sum_i B_i^T y_i: one GEMM over Y afterwards)
                     for i in range(m):
-                        y[d, i] = Rb[d, i] * QX[0, i] + Rb[3 + d, i] * QX[1, i] + Rb[6 + d, i] * QX[2, i]
-                for l in range(nb):
-                    s = 0.0
-                    for i in range(m):
-                        s += sdT[0, l, t0 + i] * y[0, i] + sdT[1, l, t0 + i] * y[1, i] + sdT[2, l, t0 + i] * y[2, i]
-                    UB[b, l] += s
-                for a in range(k):
+                        Y[b, d, t0 + i] = Rb[d, i] * QX[0, i] + Rb[3 + d, i] * QX[1, i] + Rb[6 + d, i] * QX[2, i]
+                for a in range(k):  # U_j[c, f] += sum_i W_ij QX_c h_f: one 3 x 4 register block per joint
                     wo = woff[g] + a * ng + (t0 - g0)
                     j = gj[j0 + a]
-                    for f in range(4):
-                        for i in range(m):
-                            wh[i] = Wf[wo + i] * x[f, i]
-                        for c in range(3):
-                            s = 0.0
-                            for i in range(m):
-                                s += wh[i] * QX[c, i]
-                            Ub[j, c, f] += s
+                    s00 = s01 = s02 = s03 = s10 = s11 = s12 = s13 = s20 = s21 = s22 = s23 = 0.0
+                    for i in range(m):
+                        ww = Wf[wo + i]
+                        h0, h1, h2 = x[0, i], x[1, i], x[2, i]
+                        c0, c1, c2 = ww * QX[0, i], ww * QX[1, i], ww * QX[2, i]
+                        s00 += c0 * h0
+                        s01 += c0 * h1
+                        s02 += c0 * h2
+                        s03 += c0
+                        s10 += c1 * h0
+                        s11 += c1 * h1
+                        s12 += c1 * h2
+                        s13 += c1
+                        s20 += c2 * h0
+                        s21 += c2 * h1
+                        s22 += c2 * h2
+                        s23 += c2
+                    Ub[j, 0, 0] += s00
+                    Ub[j, 0, 1] += s01
+                    Ub[j, 0, 2] += s02
+                    Ub[j, 0, 3] += s03
+                    Ub[j, 1, 0] += s10
+                    Ub[j, 1, 1] += s11
+                    Ub[j, 1, 2] += s12
+                    Ub[j, 1, 3] += s13
+                    Ub[j, 2, 0] += s20
+                    Ub[j, 2, 1] += s21
+                    Ub[j, 2, 2] += s22
+                    Ub[j, 2, 3] += s23
         for j in range(24):
             for c in range(3):
                 for f in range(4):

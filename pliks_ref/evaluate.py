@@ -159,7 +159,8 @@ def format_table(result: dict) -> str:
 
 
 def run_ablation(ckpt: str, n: int = 500, seed: int = 1000, sets=("wide", "narrow"), out: str | None = None,
-                 command: str = "", progress: bool = True) -> dict:
+                 command: str = "", progress: bool = True, w_beta: float | None = None,
+                 w_pose: float | None = None) -> dict:
     """The Table 6 pattern: :func:`run_eval` on each held-out set, every mode; optionally written as JSON to ``out``.
 
     Returns:
@@ -169,7 +170,7 @@ def run_ablation(ckpt: str, n: int = 500, seed: int = 1000, sets=("wide", "narro
     from pathlib import Path
 
     res = {"command": command, "ckpt": str(ckpt), "n": n, "seed": seed,
-           "sets": {s: run_eval(ckpt, s, n, seed, progress=progress) for s in sets}}
+           "sets": {s: run_eval(ckpt, s, n, seed, progress=progress, w_beta=w_beta, w_pose=w_pose) for s in sets}}
     res["margin"] = {s: 1.0 - r["modes"]["known"]["mpjpe"] / r["modes"]["are"]["mpjpe"] for s, r in res["sets"].items()}
     if out is not None:
         Path(out).parent.mkdir(parents=True, exist_ok=True)

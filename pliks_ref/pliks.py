@@ -364,7 +364,9 @@ def _check(name: str, x, shape: tuple, what: str) -> None:
         raise ValueError(f"{name} must have shape [{', '.join(map(str, shape))}] ({what}), got {list(x.shape)}")
     if not x.is_floating_point():
         raise TypeError(f"{name} must be a floating-point tensor, got {x.dtype}")
-    if not torch.isfinite(x).all():
+    # fast path: a finite sum implies finite entries (NaN / inf propagate); only a non-finite sum (which may be an
+    # overflow of large finite entries) needs the element-wise test (~10x the time of the sum on [64, 6890, 2])
+    if not torch.isfinite(x.sum()) and not torch.isfinite(x).all():
         raise ValueError(f"{name} contains NaN or inf")
 
 

@@ -83,6 +83,7 @@ class _Plan:
     vw: np.ndarray
     groups: tuple = ()
     rest_joints: tuple = ()  # full plan: J_regressor @ template [24, 3], @ shape dirs [24, 3, nb], parents
+    xg: tuple | None = None  # fused kernels: group-order template [3 n], shape dirs [nb, 3 n] (torch; :func:`_xg`)
 
 
 def _groups(W: np.ndarray, pairs: np.ndarray, tmpl: np.ndarray, sd: np.ndarray) -> tuple:
@@ -248,6 +249,30 @@ def _np(t):
     return t.detach().contiguous().numpy()
 
 
+def _xg(plan, beta, template: bool = True):
+    r"""Shapes :math:`\bar x + \mathbf B \beta` (``template=False``: :math:`\mathbf B \beta`) in the kernels' group order.
+
+    One GEMM for the whole batch instead of 3 nb multiply-adds per vertex inside the kernels.
+
+    Args:
+        plan: the model plan (its ``groups`` give the group order).
+        beta: ``[B, nb]`` shape coefficients.
+        template: add the template :math:`\bar x`.
+
+    Returns:
+        ``[B, 3, n]`` vertex positions (or shape offsets), coordinates first.
+    """
+    if plan.xg is None:  # group-order template [3 n] and shape dirs [nb, 3 n], in the plan's dtype
+        tmplT, sdT = plan.groups[0], plan.groups[1]
+        plan.xg = (torch.from_numpy(tmplT.reshape(-1)).to(plan.tmpl.dtype),
+                   torch.from_numpy(np.ascontiguousarray(sdT.transpose(1, 0, 2)).reshape(sdT.shape[1], -1)).to(
+                       plan.tmpl.dtype))
+    t0, sdg = plan.xg
+    B, n = beta.shape[0], t0.shape[0] // 3
+    out = torch.addmm(t0, beta, sdg) if template else beta @ sdg  # [B, 3 n]
+    return out.view(B, 3, n)  # [B, 3 n] -> [B, 3, n]
+
+
 def _moments(plan, uv, K, R, beta, w, fused: bool):
     """Moments (see :func:`_moments_torch`), fused or in batch chunks of pure torch."""
     B, n = uv.shape[:2]
@@ -256,7 +281,8 @@ def _moments(plan, uv, K, R, beta, w, fused: bool):
         z = lambda *s: torch.zeros(*s, dtype=uv.dtype)  # noqa: E731
         out = S, VU, BB, ub = z(B, len(plan.pj), 60), z(B, J, 4, 3 * nb + 3), z(B, nb, nb), z(B, nb)
         w_ = torch.zeros(B, 0, dtype=uv.dtype) if w is None else w  # [B, 0]: all ones
-        _kernels().moments(*plan.groups, _np(uv), _np(w_), _np(K), _np(R), _np(beta), *(o.numpy() for o in out))
+        gr = plan.groups
+        _kernels().moments(_np(_xg(plan, beta)), *gr[1:], _np(uv), _np(w_), _np(K), _np(R), *(o.numpy() for o in out))
         V = VU[..., :3 * nb].reshape(B, J, 4, 3, nb).transpose(2, 3).contiguous()  # [B, 24, 3, 4, nb]
         U = VU[..., 3 * nb:].transpose(2, 3).contiguous()  # [B, 24, 3, 4]
         return S, V, BB, U, ub
@@ -272,12 +298,12 @@ def _refine_moments(plan, uv, K, R, beta, w, x_sol, fused: bool):
     nb = plan.sd.shape[-1]
     omega, dbeta, t = unpack(x_sol, nb)
     if fused:
-        U, ub = torch.zeros(B, J, 3, 4, dtype=uv.dtype), torch.zeros(B, nb, dtype=uv.dtype)
+        U, Y = torch.zeros(B, J, 3, 4, dtype=uv.dtype), torch.empty(B, 3, n, dtype=uv.dtype)
         w_ = torch.zeros(B, 0, dtype=uv.dtype) if w is None else w  # [B, 0]: all ones
         gr = plan.groups
-        _kernels().refine(gr[0], gr[1], gr[2], gr[3], gr[4], gr[5], gr[10], gr[11], _np(uv), _np(w_), _np(K),
-                          _np(R), _np(beta), _np(omega), _np(dbeta), _np(t), U.numpy(), ub.numpy())
-        return U, ub
+        _kernels().refine(_np(_xg(plan, beta)), _np(_xg(plan, dbeta, template=False)), gr[2], gr[3], gr[4], gr[5],
+                          gr[10], gr[11], _np(uv), _np(w_), _np(K), _np(R), _np(omega), _np(t), U.numpy(), Y.numpy())
+        return U, Y.view(B, 3 * n) @ plan.xg[1].T  # [B, 3, n] -> [B, 3 n]; u_beta [B, nb] = sum_i B_i^T y_i
     bc = max(1, VB_BUDGET // max(n, 1))
     parts = []
     for s in range(0, B, bc):
@@ -444,7 +470,9 @@ def _pose_residual(model, R_world, betas, t0, vertex_ids, uv, w, K):
     verts, joints = torch.empty(B, model.num_verts, 3, dtype=dt), torch.empty(B, J, 3, dtype=dt)
     transl, rms, zmin = torch.empty(B, 3, dtype=dt), torch.empty(B, dtype=dt), torch.empty(B, dtype=dt)
     ids = np.arange(model.num_verts) if vertex_ids is None else vertex_ids.cpu().numpy().astype(np.int64)
-    _kernels().pose_residual(_np(plan.tmpl), _np(plan.sd), *plan.rest_joints, plan.vptr, plan.vj, plan.vw, _np(R_world),
+    n3 = plan.tmpl.numel()
+    torch.addmm(plan.tmpl.view(n3), betas, plan.sd.view(n3, -1).T, out=verts.view(B, n3))  # [B, 3N]: x + B beta
+    _kernels().pose_residual(*plan.rest_joints, plan.vptr, plan.vj, plan.vw, _np(R_world),
                              _np(betas), _np(t0), ids, _np(uv), _np(w) if w is not None else np.zeros((B, 0)), _np(K),
                              verts.numpy(), joints.numpy(), transl.numpy(), rms.numpy(), zmin.numpy())
     return verts, joints, transl, rms, zmin

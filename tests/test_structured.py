@@ -190,3 +190,20 @@ def test_cuda_matches_cpu(toy):
     ref = solve(toy, uv, s.K_crop, R, w=w, w_beta=0.1)
     out = solve(copy.deepcopy(toy).cuda(), uv.cuda(), s.K_crop.cuda(), R.cuda(), w=w.cuda(), w_beta=0.1)
     assert _rel(out.verts.cpu(), ref.verts) < 1e-10
+
+
+def test_input_finiteness_check_fast_path(toy):
+    """solve's validation sums before the element-wise isfinite: NaN / inf still raise, huge finite inputs still pass."""
+    from pliks_ref.pliks import _check
+    big = torch.full((2, 5, 2), 1e308, dtype=f64)  # finite entries whose sum overflows to inf
+    _check("uv", big, (2, 5, 2), "B, n, 2")
+    for bad in (float("nan"), float("inf"), -float("inf")):
+        x = torch.zeros(2, 5, 2, dtype=f64)
+        x[1, 3, 0] = bad
+        with pytest.raises(ValueError, match="uv contains NaN or inf"):
+            _check("uv", x, (2, 5, 2), "B, n, 2")
+    s, uv, R, betas, w = _inputs(toy, 2)
+    uv = uv.clone()
+    uv[0, 7, 1] = float("nan")
+    with pytest.raises(ValueError, match="uv contains NaN or inf"):
+        solve(toy, uv, s.K_crop, R)
