@@ -207,14 +207,17 @@ def _loaders(cfg: TrainConfig, rank: int, world: int, progress: bool):
     from .data import ImageDataset, generate
 
     kw = dict(size=cfg.image_size, progress=progress and rank == 0, workers=max(1, min(2, (os.cpu_count() or 1) // world)))
-    if rank == 0:  # render (or find in the cache) once
-        train_path = generate(n=cfg.n_train, seed=cfg.data_seed, kid_fraction=cfg.kid_fraction, **kw)
-        val_path = generate(n=cfg.n_val, seed=cfg.val_seed, presets=(cfg.val_set,), jitter=False, **kw)
+
+    def paths():  # render, or find in the cache
+        return (generate(n=cfg.n_train, seed=cfg.data_seed, kid_fraction=cfg.kid_fraction, **kw),
+                generate(n=cfg.n_val, seed=cfg.val_seed, presets=(cfg.val_set,), jitter=False, **kw))
+
+    if rank == 0:  # rank 0 renders; the others wait, then find the sets in the cache
+        train_path, val_path = paths()
     if world > 1:
         dist.barrier()
     if rank != 0:
-        train_path = generate(n=cfg.n_train, seed=cfg.data_seed, kid_fraction=cfg.kid_fraction, **kw)
-        val_path = generate(n=cfg.n_val, seed=cfg.val_seed, presets=(cfg.val_set,), jitter=False, **kw)
+        train_path, val_path = paths()
     train_set = ImageDataset(train_path)
     sampler = torch.utils.data.DistributedSampler(train_set, world, rank, shuffle=True, seed=cfg.seed) \
         if world > 1 else None
