@@ -60,7 +60,8 @@ def main(argv: list[str] | None = None) -> int:
         over.update(parse_overrides(args.set))
         res = train(args.config, out_dir=args.out, device=args.device, resume=not args.no_resume,
                     progress=not args.no_progress, max_epochs=args.max_epochs, **over)
-        print(json.dumps({"epoch": res["epoch"], "seconds": round(res["seconds"], 1), "val": res["val"]}, indent=2))
+        if res["val"] is not None:  # rank 0 (the other ranks of a torchrun job do not evaluate)
+            print(json.dumps({"epoch": res["epoch"], "seconds": round(res["seconds"], 1), "val": res["val"]}, indent=2))
     elif args.cmd == "eval":
         from .evaluate import format_table, run_eval
         res = run_eval(args.ckpt, args.set, args.n, args.seed, modes=tuple(args.modes.split(",")), w_beta=args.w_beta,

@@ -97,7 +97,7 @@ def test_ddp_two_processes(cache, tmp_path):
     sets = [f"--set={k}={v}" for k, v in FAST.items()]
     cmd = [sys.executable, "-m", "torch.distributed.run", "--standalone", "--nproc_per_node=2", "-m", "pliks_ref",
            "train", "--config", "tiny", "--out", str(tmp_path), "--no-progress", *sets]
-    env = dict(os.environ, OMP_NUM_THREADS="1")
+    env = dict(os.environ, OMP_NUM_THREADS="1", OMP_WAIT_POLICY="PASSIVE")  # no spinning while a rank waits
     p = subprocess.run(cmd, capture_output=True, text=True, timeout=300, env=env)
     assert p.returncode == 0, p.stderr[-3000:]
     with open(tmp_path / "log.csv") as f:
