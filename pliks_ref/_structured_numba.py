@@ -33,6 +33,23 @@ def _tmaps(R, b, T):  # pragma: no cover
             T[j, 3 + a, a * 4 + 3] = 1.0
 
 
+@njit(inline="always")
+def _tile_rows(order, w, uv, K, b, t0, m, x, q, Rb):  # pragma: no cover
+    """Per tile (shared by ``moments`` and ``refine``): ``x[3] = 1``, the weighted DLT rows
+    ``q[r] = w_i (K_r - u_ir e_3)`` of the tile's vertices, and ``Rb`` zeroed for the blended rotations."""
+    for i in range(m):
+        x[3, i] = 1.0
+        vi = order[t0 + i]
+        wi = w[b, vi] if w.shape[1] else 1.0
+        for r in range(2):
+            q[r, 0, i] = K[b, r, 0] * wi
+            q[r, 1, i] = K[b, r, 1] * wi
+            q[r, 2, i] = (K[b, r, 2] - uv[b, vi, r]) * wi
+    for e in range(9):
+        for i in range(m):
+            Rb[e, i] = 0.0
+
+
 @njit(parallel=True, cache=True)
 def assemble(S, V, BB, U, UB, R, pj, pl, u3, u4, N, rhs):  # pragma: no cover
     """``N [B,P,P]``, ``rhs [B,P]`` (public order ``[omega, dbeta, t]``) from the moments (``structured._assemble``)."""
@@ -126,17 +143,7 @@ def moments(xg, sdT, order, gptr, gjptr, gj, gpptr, gpid, gpa, gpb, woff, Wf, uv
                 for a in range(3):
                     for i in range(m):
                         x[a, i] = xg[b, a, t0 + i]
-                for i in range(m):
-                    x[3, i] = 1.0
-                    vi = order[t0 + i]
-                    wi = w[b, vi] if w.shape[1] else 1.0
-                    for r in range(2):
-                        q[r, 0, i] = K[b, r, 0] * wi
-                        q[r, 1, i] = K[b, r, 1] * wi
-                        q[r, 2, i] = (K[b, r, 2] - uv[b, vi, r]) * wi
-                for e in range(9):
-                    for i in range(m):
-                        Rb[e, i] = 0.0
+                _tile_rows(order, w, uv, K, b, t0, m, x, q, Rb)
                 for a in range(k):
                     wo = woff[g] + a * ng + (t0 - g0)
                     j = gj[j0 + a]
@@ -415,17 +422,7 @@ def refine(xg, sdbg, order, gptr, gjptr, gj, woff, Wf, uv, w, K, R, omega, t, U,
                     for i in range(m):
                         x[a, i] = xg[b, a, t0 + i]
                         sdb[a, i] = sdbg[b, a, t0 + i]
-                for i in range(m):
-                    x[3, i] = 1.0
-                    vi = order[t0 + i]
-                    wi = w[b, vi] if w.shape[1] else 1.0
-                    for r in range(2):
-                        q[r, 0, i] = K[b, r, 0] * wi
-                        q[r, 1, i] = K[b, r, 1] * wi
-                        q[r, 2, i] = (K[b, r, 2] - uv[b, vi, r]) * wi
-                for e in range(9):
-                    for i in range(m):
-                        Rb[e, i] = 0.0
+                _tile_rows(order, w, uv, K, b, t0, m, x, q, Rb)
                 for a in range(3):
                     for i in range(m):
                         X[a, i] = 0.0
