@@ -12,6 +12,8 @@ processes load it in well under a second).
 import numpy as np
 from numba import njit, prange
 
+from ._cholesky_numba import chol_resolve, chol_solve, padded  # noqa: F401  (the fused path's factorisations)
+
 FM = {"contract", "reassoc"}  # FMA contraction and reassociation (vectorised sums); no nnan/ninf
 
 

@@ -428,22 +428,30 @@ def _solve_ne(model, plan, uv, K, R, betas, w, w_beta, beta_prior, w_pose, depth
     d2 = torch.diagonal(N, dim1=-2, dim2=-1)  # [B, P]
     if (d2 <= 0).any():
         raise _singular((d2 <= 0).any(-1).nonzero().flatten().tolist())
-    d = d2.sqrt()
-    with _few_threads(N):
-        if fz:  # no autograd: scale in place (N is not needed again: the refinement has its own residual)
-            L, info = torch.linalg.cholesky_ex(N.div_(d[:, :, None]).div_(d[:, None, :]))
-        else:
+    if fz:  # numba: factorisations spread over the threads, factor kept for the refinement's solve
+        kn = _kernels()
+        B, P = rhs.shape
+        L, d = torch.empty(B, kn.padded(P), kn.padded(P), dtype=N.dtype), torch.empty(B, P, dtype=N.dtype)
+        x, info = torch.empty(B, P, dtype=N.dtype), torch.empty(B, dtype=torch.int64)
+        kn.chol_solve(_np(N), _np(rhs), L.numpy(), d.numpy(), x.numpy(), info.numpy())
+    else:
+        d = d2.sqrt()
+        with _few_threads(N):
             L, info = torch.linalg.cholesky_ex(N / (d[:, :, None] * d[:, None, :]))
     if (info != 0).any():
         raise _singular((info != 0).nonzero().flatten().tolist())
-    with _few_threads(N):
-        x = torch.cholesky_solve((rhs / d)[..., None], L)[..., 0] / d
+    if not fz:
+        with _few_threads(N):
+            x = torch.cholesky_solve((rhs / d)[..., None], L)[..., 0] / d
     U, ub = _refine_moments(plan, uv, K, R, betas, w, x, fz)  # A^T (b - A x), image rows
     r = _rhs_public(_tmaps(R), U, ub)
     if Ar is not None:
         r = r + (Ar.transpose(1, 2) @ (br - (Ar @ x[..., None])[..., 0])[..., None])[..., 0]
-    with _few_threads(N):
-        x = x + torch.cholesky_solve((r / d)[..., None], L)[..., 0] / d
+    if fz:
+        kn.chol_resolve(L.numpy(), d.numpy(), _np(r), x.numpy())  # x += N^-1 r, in place
+    else:
+        with _few_threads(N):
+            x = x + torch.cholesky_solve((r / d)[..., None], L)[..., 0] / d
     if not torch.isfinite(x).all():
         raise _singular((~torch.isfinite(x)).any(-1).nonzero().flatten().tolist())
     return x

@@ -173,15 +173,47 @@ def test_fused_not_used_with_grad(toy, monkeypatch):
     calls.clear()
     with torch.no_grad():
         solve(toy, uv, s.K_crop, R)
-    assert bool(calls) != HAS_NUMBA
+    assert bool(calls) != (HAS_NUMBA and st.FUSED)  # PLIKS_FUSED=0 turns the fused path off
 
 
-def test_rank_deficient_raises(toy):
+@pytest.mark.parametrize("fused", FUSED)
+def test_rank_deficient_raises(toy, fused, monkeypatch):
+    monkeypatch.setattr(st, "FUSED", fused)
     s, uv, R, betas, w = _inputs(toy, 2)
     w[1, toy.segments == 5] = 0.0  # joint 5 unseen: its omega and t have no equation
     w[1, toy.weights[:, 5] > 0] = 0.0
     with pytest.raises(ValueError, match=r"rank deficient for batch elements \[1\]"):
         solve(toy, uv, s.K_crop, R, w=w)
+
+
+@pytest.mark.skipif(not HAS_NUMBA, reason="numba not installed")
+@pytest.mark.parametrize("P", [1, 7, 154, 165])
+def test_numba_cholesky_matches_torch(P):
+    """The fused path's blocked Cholesky (any size, 4-padding), its solve and re-solve, and its info on failure."""
+    kn = st._kernels()
+    g = torch.Generator().manual_seed(P)
+    B = 5
+    A = torch.randn(B, 2 * P + 3, P, generator=g, dtype=f64) * torch.logspace(-2, 3, P, dtype=f64)  # badly scaled
+    N, rhs = A.transpose(1, 2) @ A, torch.randn(B, P, generator=g, dtype=f64)
+    Pp = kn.padded(P)
+    L, d, x, info = (torch.empty(B, Pp, Pp, dtype=f64), torch.empty(B, P, dtype=f64), torch.empty(B, P, dtype=f64),
+                     torch.empty(B, dtype=torch.int64))
+    N0 = N.clone()
+    kn.chol_solve(N.numpy(), rhs.numpy(), L.numpy(), d.numpy(), x.numpy(), info.numpy())
+    assert torch.equal(N, N0) and (info == 0).all()
+    dd = torch.diagonal(N, dim1=-2, dim2=-1).sqrt()
+    Lt = torch.linalg.cholesky(N / (dd[:, :, None] * dd[:, None, :]))
+    torch.testing.assert_close(L[:, :P, :P], Lt, rtol=0, atol=1e-12)
+    assert torch.equal(L[:, P:, P:], torch.eye(Pp - P, dtype=f64).expand(B, -1, -1)) and not L[:, P:, :P].any()
+    ref = torch.cholesky_solve(rhs[..., None], torch.linalg.cholesky(N))[..., 0]
+    assert _rel(x, ref) < 1e-12
+    x2 = x.clone()
+    kn.chol_resolve(L.numpy(), d.numpy(), rhs.numpy(), x2.numpy())  # x + N^-1 rhs = 2 x
+    assert _rel(x2, 2 * x) < 1e-14
+    if P > 1:  # an indefinite matrix: info = 1 + the first failing pivot, the other bodies unaffected
+        N[2, P - 1, P - 1] = -1.0
+        kn.chol_solve(N.numpy(), rhs.numpy(), L.numpy(), d.numpy(), x.numpy(), info.numpy())
+        assert info.tolist() == [0, 0, P, 0, 0]
 
 
 @pytest.mark.skipif(not torch.cuda.is_available(), reason="no CUDA device")
