@@ -43,7 +43,7 @@ def _solve_factor(Lb, y, n):  # pragma: no cover
             y[k] -= zi * Lb[i, k]
 
 
-@njit(parallel=True, cache=True, fastmath=FM)
+@njit(parallel=True, cache=True, fastmath=FM, nogil=True)
 def chol_solve(N, rhs, L, d, x, info):  # pragma: no cover
     r"""Factor and solve: ``L [B, Pp, Pp]`` (lower, of :math:`\hat N`, padded), ``d [B, P]`` (:math:`\sqrt{N_{ii}}`),
     ``x [B, P]``, ``info [B]`` (0, or ``i + 1`` when the leading ``i + 1`` minor is not positive definite; that body's
@@ -130,7 +130,7 @@ def chol_solve(N, rhs, L, d, x, info):  # pragma: no cover
             x[b, i] = y[i] / d[b, i]
 
 
-@njit(parallel=True, cache=True, fastmath=FM)
+@njit(parallel=True, cache=True, fastmath=FM, nogil=True)
 def chol_resolve(L, d, r, x):  # pragma: no cover
     r"""``x += D^{-1} L^{-\top} L^{-1} D^{-1} r`` per body with :func:`chol_solve`'s ``L [B, Pp, Pp]`` and ``d [B, P]``."""
     B, P, Pp = r.shape[0], r.shape[1], L.shape[1]

@@ -52,7 +52,7 @@ def _tile_rows(order, w, uv, K, b, t0, m, x, q, Rb):  # pragma: no cover
             Rb[e, i] = 0.0
 
 
-@njit(parallel=True, cache=True)
+@njit(parallel=True, cache=True, nogil=True)
 def assemble(S, V, BB, U, UB, R, pj, pl, u3, u4, N, rhs):  # pragma: no cover
     """``N [B,P,P]``, ``rhs [B,P]`` (public order ``[omega, dbeta, t]``) from the moments (``structured._assemble``)."""
     B, nb, npair = BB.shape[0], BB.shape[1], pj.shape[0]
@@ -101,7 +101,7 @@ def assemble(S, V, BB, U, UB, R, pj, pl, u3, u4, N, rhs):  # pragma: no cover
                 N[b, 72 + m, 72 + m2] = BB[b, m, m2]
 
 
-@njit(parallel=True, cache=True, fastmath=FM)
+@njit(parallel=True, cache=True, fastmath=FM, nogil=True)
 def moments(xg, sdT, order, gptr, gjptr, gj, gpptr, gpid, gpa, gpb, woff, Wf, uv, w, K, R,
             S, VU, BB, UB):  # pragma: no cover
     r"""Moments ``S [B,np,60]``, ``VU [B,24,4,3nb+3]`` (V, then U), ``BB [B,nb,nb]``, ``UB [B,nb]`` (zeroed on entry).
@@ -339,7 +339,7 @@ def moments(xg, sdT, order, gptr, gjptr, gj, gpptr, gpid, gpa, gpb, woff, Wf, uv
                         + C[2, s6] * S4[p, 20 + t] + C[3, s6] * S4[p, 30 + t]
 
 
-@njit(parallel=True, cache=True)
+@njit(parallel=True, cache=True, nogil=True)
 def pose_residual(Jt, Jsd, parents, vptr, vj, vw, Rw, beta, t0, ids, uv, w, K, verts, joints, transl,
                   res, zmin):  # pragma: no cover
     r"""Pose the full mesh from world rotations and report the fit (``structured._pose`` + the residual of ``solve``).
@@ -396,7 +396,7 @@ def pose_residual(Jt, Jsd, parents, vptr, vj, vw, Rw, beta, t0, ids, uv, w, K, v
         zmin[b] = zm
 
 
-@njit(parallel=True, cache=True, fastmath=FM)
+@njit(parallel=True, cache=True, fastmath=FM, nogil=True)
 def refine(xg, sdbg, order, gptr, gjptr, gj, woff, Wf, uv, w, K, R, omega, t, U, Y):  # pragma: no cover
     r"""``U [B,24,3,4]`` and ``Y [B,3,n]`` (:math:`y_i = \tilde R_{b,i}^\top Q_i X_i` in group order; ``u_beta =
     sum_i B_i^T y_i`` is then one GEMM, ``structured._refine_moments``) of the linear-model vertices :math:`X_i(x)`:

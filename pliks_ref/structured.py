@@ -38,16 +38,18 @@ is importable, the tensors are on the CPU and no gradient is needed (``PLIKS_FUS
 from __future__ import annotations
 
 import os
-import weakref
-from dataclasses import dataclass, fields
+import threading
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import fields
 
 import numpy as np
 import torch
 
 from .are import world_to_relative
+from ._structured_plan import _np, _plan
 from .lbs import blend_shapes, rigid_transforms, vertices_to_joints
-from .pliks import (J, PliksResult, _cast_inputs, _few_threads, _model_arrays, _positive, _root_rest_joint, _singular,
-                    build_system, one_torch_thread, unpack)
+from .pliks import (J, PliksResult, _cast_inputs, _few_threads, _positive, _root_rest_joint, _singular, build_system,
+                    one_torch_thread, unpack)
 from .rotations import axis_angle_to_matrix, matrix_to_axis_angle
 
 __all__ = ["normal_equations", "solve_normal_equations", "solve_structured", "FUSED"]
@@ -55,105 +57,11 @@ __all__ = ["normal_equations", "solve_normal_equations", "solve_structured", "FU
 FUSED = os.environ.get("PLIKS_FUSED", "1") != "0"  # use the numba kernels when possible
 VB_BUDGET = 1 << 16  # pure-torch path: batch x vertices per chunk (~2.4 kB of temporaries each)
 BATCH_CHUNK = 256  # solve_structured: bodies per chunk (bounds N, L and the posed meshes)
+SPLIT_MIN = 8  # fused path: batches of at least this many bodies are split over numba's threads (_solve_split)
 _I3 = torch.tensor([[0, 1, 2], [1, 3, 4], [2, 4, 5]])  # 3x3 symmetric -> 6 unique
 _I4 = torch.tensor([[0, 1, 2, 3], [1, 4, 5, 6], [2, 5, 7, 8], [3, 6, 8, 9]])  # 4x4 -> 10 unique
 _U3 = torch.triu_indices(3, 3)
 _U4 = torch.triu_indices(4, 4)
-_PLANS: "weakref.WeakKeyDictionary" = weakref.WeakKeyDictionary()
-
-
-@dataclass
-class _Plan:
-    """Skinning structure of the used vertices (cached per model, vertex subset, linear model, dtype, device).
-
-    ``W_sp [n, 24]``, ``Wt_sp [24, n]`` and ``P_sp [n_pairs, n]`` (values :math:`W_{ij}W_{il}`, joint
-    pairs ``pj <= pl``) are sparse COO; ``vptr/vj/vw`` (CSR of W's rows) and ``groups`` (vertices
-    grouped by joint set, :func:`_groups`) are numpy arrays for the numba kernels.
-    """
-
-    tmpl: torch.Tensor
-    sd: torch.Tensor
-    W_sp: torch.Tensor
-    Wt_sp: torch.Tensor
-    P_sp: torch.Tensor
-    pj: torch.Tensor
-    pl: torch.Tensor
-    vptr: np.ndarray
-    vj: np.ndarray
-    vw: np.ndarray
-    groups: tuple = ()
-    rest_joints: tuple = ()  # full plan: J_regressor @ template [24, 3], @ shape dirs [24, 3, nb], parents
-    xg: tuple | None = None  # fused kernels: group-order template [3 n], shape dirs [nb, 3 n] (torch; :func:`_xg`)
-
-
-def _groups(W: np.ndarray, pairs: np.ndarray, tmpl: np.ndarray, sd: np.ndarray) -> tuple:
-    """Vertices grouped by their set of joints, for the fused ``moments`` kernel (see its docstring)."""
-    nz = W != 0
-    uniq, inv = np.unique(nz, axis=0, return_inverse=True)
-    inv = inv.reshape(-1)
-    order = np.argsort(inv, kind="stable")
-    gptr = np.concatenate([[0], np.cumsum(np.bincount(inv, minlength=len(uniq)))])
-    gjptr, gj, gpptr, gpid, gpa, gpb, woff, Wf = [0], [], [0], [], [], [], [], []
-    for g in range(len(uniq)):
-        js = np.nonzero(uniq[g])[0]
-        gj += js.tolist()
-        gjptr.append(len(gj))
-        for a in range(len(js)):
-            for a2 in range(a, len(js)):
-                gpid.append(int(np.searchsorted(pairs, js[a] * J + js[a2]))), gpa.append(a), gpb.append(a2)
-        gpptr.append(len(gpid))
-        woff.append(sum(len(v) for v in Wf))
-        Wf.append(W[order[gptr[g]:gptr[g + 1]]][:, js].T.ravel())  # [k, n_g]
-    i64 = lambda v: np.asarray(v, dtype=np.int64)  # noqa: E731
-    return (np.ascontiguousarray(tmpl[order].T), np.ascontiguousarray(sd[order].transpose(1, 2, 0)), i64(order),
-            i64(gptr), i64(gjptr), i64(gj), i64(gpptr), i64(gpid), i64(gpa), i64(gpb), i64(woff),
-            np.concatenate(Wf) if Wf else np.zeros(0))
-
-
-def _plan(model, vertex_ids, linear_model: str, dtype, weights: str = "model") -> _Plan:
-    """The cached :class:`_Plan` (``weights="full"``: all vertices, blend weights, for posing)."""
-    if weights == "full":
-        vertex_ids, linear_model = None, "blended"
-    key = (weights, None if vertex_ids is None else tuple(vertex_ids.tolist()), linear_model, dtype,
-           str(model.weights.device), model.weights.data_ptr(), model.weights._version)
-    cache = _PLANS.setdefault(model, {})
-    if key in cache:
-        return cache[key]
-    tmpl, sd, W = _model_arrays(model, vertex_ids, linear_model, dtype)
-    n, dev = W.shape[0], W.device
-    vi, jj = W.nonzero(as_tuple=True)  # row-major: sorted by vertex, then joint
-    wv = W[vi, jj]
-    t_i, t_j, t_l, t_w = [], [], [], []
-    for d in range(int(torch.bincount(vi, minlength=1).max()) if vi.numel() else 0):  # all pairs j <= l per vertex
-        a = torch.arange(vi.numel() - d, device=dev)
-        ok = vi[a] == vi[a + d]
-        a = a[ok]
-        t_i.append(vi[a]), t_j.append(jj[a]), t_l.append(jj[a + d]), t_w.append(wv[a] * wv[a + d])
-    t_i, t_j, t_l, t_w = (torch.cat(v) if v else torch.zeros(0, dtype=torch.long, device=dev) for v in
-                          (t_i, t_j, t_l, t_w))
-    order = torch.argsort(t_i, stable=True)
-    t_i, t_j, t_l, t_w = t_i[order], t_j[order], t_l[order], t_w[order].to(dtype)
-    pairs, t_p = torch.unique(t_j * J + t_l, return_inverse=True)
-    def coo(r, c, v, shape):
-        return torch.sparse_coo_tensor(torch.stack([r, c]), v, shape, check_invariants=True).coalesce()
-
-    def ptr(idx):  # CSR row pointer of sorted row indices
-        return np.concatenate([[0], np.cumsum(np.bincount(idx.cpu().numpy(), minlength=n))]).astype(np.int64)
-
-    plan = _Plan(tmpl=tmpl.contiguous(), sd=sd.contiguous(), W_sp=coo(vi, jj, wv, (n, J)),
-                 Wt_sp=coo(jj, vi, wv, (J, n)),
-                 P_sp=coo(t_p, t_i, t_w, (len(pairs), n)), pj=pairs // J, pl=pairs % J,
-                 vptr=ptr(vi), vj=jj.cpu().numpy(), vw=wv.double().cpu().numpy(),
-                 groups=_groups(W.double().cpu().numpy(), pairs.cpu().numpy(), tmpl.double().cpu().numpy(),
-                                sd.double().cpu().numpy()) if weights == "model" else (),
-                 rest_joints=() if weights == "model" else (
-                     _np(model.J_regressor.double() @ model.v_template.double()),
-                     _np(torch.einsum("kn,ncl->kcl", model.J_regressor.double(), model.shapedirs.double())),
-                     np.asarray(model.parents, dtype=np.int64)))
-    cache[key] = plan
-    return plan
-
-
 # ---------------------------------------------------------------- moments, pure torch
 def _spmm(S: torch.Tensor, X: torch.Tensor) -> torch.Tensor:
     """Sparse ``S [m, n]`` times vertex-major ``X [n, ...]`` -> ``[m, ...]``."""
@@ -245,14 +153,11 @@ def _use_fused(*tensors) -> bool:
     return _kernels() is not None
 
 
-def _np(t):
-    return t.detach().contiguous().numpy()
-
-
 def _xg(plan, beta, template: bool = True):
     r"""Shapes :math:`\bar x + \mathbf B \beta` (``template=False``: :math:`\mathbf B \beta`) in the kernels' group order.
 
-    One GEMM for the whole batch instead of 3 nb multiply-adds per vertex inside the kernels.
+    One GEMM for the whole batch instead of 3 nb multiply-adds per vertex inside the kernels (one
+    torch thread, as all the glue: MKL's single-thread GEMM measured 3.5x faster than a 2-thread numba loop).
 
     Args:
         plan: the model plan (its ``groups`` give the group order).
@@ -273,8 +178,8 @@ def _xg(plan, beta, template: bool = True):
     return out.view(B, 3, n)  # [B, 3 n] -> [B, 3, n]
 
 
-def _moments(plan, uv, K, R, beta, w, fused: bool):
-    """Moments (see :func:`_moments_torch`), fused or in batch chunks of pure torch."""
+def _moments(plan, uv, K, R, beta, w, fused: bool, xg=None):
+    """Moments (see :func:`_moments_torch`), fused or in batch chunks of pure torch (``xg``: ``_xg(plan, beta)``)."""
     B, n = uv.shape[:2]
     nb = plan.sd.shape[-1]
     if fused:
@@ -282,7 +187,8 @@ def _moments(plan, uv, K, R, beta, w, fused: bool):
         out = S, VU, BB, ub = z(B, len(plan.pj), 60), z(B, J, 4, 3 * nb + 3), z(B, nb, nb), z(B, nb)
         w_ = torch.zeros(B, 0, dtype=uv.dtype) if w is None else w  # [B, 0]: all ones
         gr = plan.groups
-        _kernels().moments(_np(_xg(plan, beta)), *gr[1:], _np(uv), _np(w_), _np(K), _np(R), *(o.numpy() for o in out))
+        xg = _xg(plan, beta) if xg is None else xg
+        _kernels().moments(_np(xg), *gr[1:], _np(uv), _np(w_), _np(K), _np(R), *(o.numpy() for o in out))
         V = VU[..., :3 * nb].reshape(B, J, 4, 3, nb).transpose(2, 3).contiguous()  # [B, 24, 3, 4, nb]
         U = VU[..., 3 * nb:].transpose(2, 3).contiguous()  # [B, 24, 3, 4]
         return S, V, BB, U, ub
@@ -292,8 +198,8 @@ def _moments(plan, uv, K, R, beta, w, fused: bool):
     return [torch.cat(p) for p in zip(*parts)]
 
 
-def _refine_moments(plan, uv, K, R, beta, w, x_sol, fused: bool):
-    """``(U, u_beta)`` of the linear-model vertices :math:`X_i(x)` of a solution ``x [B, P]``."""
+def _refine_moments(plan, uv, K, R, beta, w, x_sol, fused: bool, xg=None):
+    """``(U, u_beta)`` of the linear-model vertices :math:`X_i(x)` of a solution ``x [B, P]`` (``xg`` as in _moments)."""
     B, n = uv.shape[:2]
     nb = plan.sd.shape[-1]
     omega, dbeta, t = unpack(x_sol, nb)
@@ -301,7 +207,8 @@ def _refine_moments(plan, uv, K, R, beta, w, x_sol, fused: bool):
         U, Y = torch.zeros(B, J, 3, 4, dtype=uv.dtype), torch.empty(B, 3, n, dtype=uv.dtype)
         w_ = torch.zeros(B, 0, dtype=uv.dtype) if w is None else w  # [B, 0]: all ones
         gr = plan.groups
-        _kernels().refine(_np(_xg(plan, beta)), _np(_xg(plan, dbeta, template=False)), gr[2], gr[3], gr[4], gr[5],
+        xg = _xg(plan, beta) if xg is None else xg
+        _kernels().refine(_np(xg), _np(_xg(plan, dbeta, template=False)), gr[2], gr[3], gr[4], gr[5],
                           gr[10], gr[11], _np(uv), _np(w_), _np(K), _np(R), _np(omega), _np(t), U.numpy(), Y.numpy())
         return U, Y.view(B, 3 * n) @ plan.xg[1].T  # [B, 3, n] -> [B, 3 n]; u_beta [B, nb] = sum_i B_i^T y_i
     bc = max(1, VB_BUDGET // max(n, 1))
@@ -412,9 +319,10 @@ def _prepare(model, uv, K, R_world, betas, w, vertex_ids, linear_model, fused):
     return betas, K, R, plan, (_use_fused(uv, K, R, betas, w) if fused is None else fused)
 
 
-def _system(model, plan, uv, K, R, betas, w, w_beta, beta_prior, w_pose, depth_prior, w_depth, depth_target, fz):
+def _system(model, plan, uv, K, R, betas, w, w_beta, beta_prior, w_pose, depth_prior, w_depth, depth_target, fz,
+            xg=None):
     """``(N = A^T A, rhs = A^T b, Ar, br)``: structured image rows plus the (dense, few) regulariser rows ``Ar, br``."""
-    N, rhs = _assemble(plan, _moments(plan, uv, K, R, betas, w, fz), R, fz)
+    N, rhs = _assemble(plan, _moments(plan, uv, K, R, betas, w, fz, xg), R, fz)
     Ar, br = _reg_rows(model, uv, K, R, betas, w_beta, beta_prior, w_pose, depth_prior, w_depth, depth_target)
     if Ar is not None:
         N = N + Ar.transpose(1, 2) @ Ar
@@ -423,8 +331,9 @@ def _system(model, plan, uv, K, R, betas, w, w_beta, beta_prior, w_pose, depth_p
 
 
 def _solve_ne(model, plan, uv, K, R, betas, w, w_beta, beta_prior, w_pose, depth_prior, w_depth, depth_target, fz):
+    xg = _xg(plan, betas) if fz else None  # the shaped vertices, shared by the moments and the refinement
     N, rhs, Ar, br = _system(model, plan, uv, K, R, betas, w, w_beta, beta_prior, w_pose, depth_prior, w_depth,
-                             depth_target, fz)
+                             depth_target, fz, xg)
     d2 = torch.diagonal(N, dim1=-2, dim2=-1)  # [B, P]
     if (d2 <= 0).any():
         raise _singular((d2 <= 0).any(-1).nonzero().flatten().tolist())
@@ -443,7 +352,7 @@ def _solve_ne(model, plan, uv, K, R, betas, w, w_beta, beta_prior, w_pose, depth
     if not fz:
         with _few_threads(N):
             x = torch.cholesky_solve((rhs / d)[..., None], L)[..., 0] / d
-    U, ub = _refine_moments(plan, uv, K, R, betas, w, x, fz)  # A^T (b - A x), image rows
+    U, ub = _refine_moments(plan, uv, K, R, betas, w, x, fz, xg)  # A^T (b - A x), image rows
     r = _rhs_public(_tmaps(R), U, ub)
     if Ar is not None:
         r = r + (Ar.transpose(1, 2) @ (br - (Ar @ x[..., None])[..., 0])[..., None])[..., 0]
@@ -507,9 +416,69 @@ def solve_structured(model, uv, K, R_init, w=None, betas_init=None, w_beta=0.0, 
     uv_, K_, R, w_, beta0, bprior, dprior = _cast_inputs(dt, nb, uv, K, R_init, w, betas_init, beta_prior, depth_prior)
     fz = _use_fused(uv, K, R_init, w, betas_init, beta_prior, depth_prior,
                     *(x for x in (w_beta, w_pose, w_depth) if isinstance(x, torch.Tensor)))
+    loop_args = (uv_, K_, R, w_, beta0, bprior, dprior, w_beta, w_pose, w_depth)
+    rest = (iters, vertex_ids, linearize, linear_model, depth_target, check_front, fz, out_dtype, dt)
     with _glue_threads(fz):
-        return _solve_loop(model, uv_, K_, R, w_, beta0, bprior, dprior, w_beta, w_pose, w_depth, iters, vertex_ids,
-                           linearize, linear_model, depth_target, check_front, fz, out_dtype, dt)
+        if fz and B >= SPLIT_MIN and _split_workers() > 1:
+            out = _solve_split(model, loop_args, rest)
+            if out is not None:
+                return out
+        return _solve_loop(model, *loop_args, *rest)
+
+
+_POOL: list = []  # [ThreadPoolExecutor, pid] of _solve_split, created on first use
+_POOL_LOCK = threading.Lock()
+
+
+def _split_workers() -> int:
+    """Threads for :func:`_solve_split`: numba's thread count, if its threading layer allows concurrent launches
+    (``omp``, ``tbb``; not ``workqueue``), else 1."""
+    import numba
+    try:
+        layer = numba.threading_layer()
+    except ValueError:  # no parallel kernel has run yet: the layer is not chosen
+        return 1
+    return numba.get_num_threads() if layer in ("omp", "tbb") else 1
+
+
+def _solve_part(model, args, rest):
+    import numba
+    numba.set_num_threads(1)  # thread-local: this part's kernels run on its own thread
+    return _solve_loop(model, *args, *rest)
+
+
+def _solve_split(model, loop_args, rest):
+    """The fused :func:`_solve_loop` on contiguous parts of the batch, one thread each, every step single-threaded.
+
+    Why: between the parallel kernels the fused path has torch glue (GEMMs of the shapes, small ops)
+    that runs on one thread while the other cores wait; with one part per core every step keeps all
+    cores busy (measured on 2 cores, batch 64: ~15-40 % more fits/s than one batch over 2 threads).
+    The numba kernels release the GIL; torch ops do too. Same numbers as the unsplit path up to rounding
+    (MKL may block a GEMM differently for another batch size; tested to 1e-12). Returns None when a part raises ``ValueError`` (the caller then re-runs
+    the whole batch, so that the error names the right batch elements).
+    """
+    B = loop_args[0].shape[0]
+    W = _split_workers()
+    with _POOL_LOCK:  # (a new pool after a fork: the parent's threads do not exist in the child)
+        if not _POOL or _POOL[1] != os.getpid() or _POOL[0]._max_workers < W:
+            _POOL[:] = [ThreadPoolExecutor(W, thread_name_prefix="pliks-split"), os.getpid()]
+    uv_, K_ = loop_args[0], loop_args[1]
+    plan = _plan(model, rest[1], rest[3], uv_.dtype)  # build (or find) the plans and their GEMM operands once,
+    _xg(plan, loop_args[4][:1])  # here, not concurrently in the parts
+    _plan(model, None, "blended", uv_.dtype, weights="full")
+    bounds = [B * i // W for i in range(W + 1)]
+    cut = lambda a, sl: a[sl] if isinstance(a, torch.Tensor) and a.dim() >= 1 else a  # noqa: E731
+    futs = [_POOL[0].submit(_solve_part, model, tuple(cut(a, slice(s0, s1)) for a in loop_args), rest)
+            for s0, s1 in zip(bounds[:-1], bounds[1:])]
+    parts, failed = [], False
+    for f in futs:
+        try:
+            parts.append(f.result())
+        except ValueError:
+            failed = True
+    if failed:
+        return None
+    return PliksResult(**{f.name: torch.cat([getattr(p, f.name) for p in parts]) for f in fields(PliksResult)})
 
 
 def _solve_loop(model, uv_, K_, R, w_, beta0, bprior, dprior, w_beta, w_pose, w_depth, iters, vertex_ids,

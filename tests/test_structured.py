@@ -187,6 +187,31 @@ def test_rank_deficient_raises(toy, fused, monkeypatch):
 
 
 @pytest.mark.skipif(not HAS_NUMBA, reason="numba not installed")
+@pytest.mark.parametrize("workers", [2, 3])
+def test_split_batch_same_result_and_errors(toy, workers, monkeypatch):
+    """The fused path's batch split over threads: same result as one batch (to rounding: GEMMs of another batch size
+    may round differently); an error names the global batch index."""
+    monkeypatch.setattr(st, "_split_workers", lambda: workers)
+    monkeypatch.setattr(st, "FUSED", True)
+    B = st.SPLIT_MIN + 3
+    s, uv, R, betas, w = _inputs(toy, B)
+    kw = dict(w=w, betas_init=betas, w_beta=torch.linspace(0.1, 1, B, dtype=f64), iters=2)
+    calls = []
+    monkeypatch.setattr(st, "_solve_part", lambda *a, _f=st._solve_part: calls.append(1) or _f(*a))
+    with torch.no_grad():
+        out = solve(toy, uv, s.K_crop, R, **kw)
+        assert len(calls) == workers
+        monkeypatch.setattr(st, "SPLIT_MIN", 10 ** 9)
+        ref = solve(toy, uv, s.K_crop, R, **kw)
+        for f in ("pose", "betas", "transl", "verts", "residuals"):
+            assert _rel(getattr(out, f), getattr(ref, f)) < 1e-12, f
+        monkeypatch.setattr(st, "SPLIT_MIN", 2)
+        w[B - 2, toy.weights[:, 5] > 0] = 0.0  # joint 5 unseen in one body of the last part
+        with pytest.raises(ValueError, match=rf"rank deficient for batch elements \[{B - 2}\]"):
+            solve(toy, uv, s.K_crop, R, **kw)
+
+
+@pytest.mark.skipif(not HAS_NUMBA, reason="numba not installed")
 @pytest.mark.parametrize("P", [1, 7, 154, 165])
 def test_numba_cholesky_matches_torch(P):
     """The fused path's blocked Cholesky (any size, 4-padding), its solve and re-solve, and its info on failure."""
