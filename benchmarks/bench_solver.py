@@ -11,6 +11,12 @@ model in float64, seeded ``make_scenes`` bodies ("agora" preset, crop intrinsics
 * peak MB: the growth of the process's peak RSS (``VmHWM``) over its RSS before the timed calls (CPU), or
   ``torch.cuda.max_memory_allocated`` (GPU).
 
+Context rows (CPU, full mesh, not PLIKS): ``pliks_ref.baselines.fit_iterative`` (L-BFGS on the same
+2D projections from the same ``R_init``, a fixed 100 iterations: about 10 mm from this init, see
+``docs/results/experiments.md`` section 5 for time-to-accuracy) at batch 1, and smplfitter (3D
+vertices as input, float32, 1 iteration; ``benchmarks/requirements-experiments.txt``, skipped when
+missing) at batch 1 and 64; ``--no-context`` skips them.
+
 Each timing repeats the call until 1 s has passed (at least once, at most 20 times) and keeps
 the best; every row warms up (batch 1) first, which also compiles / loads the numba kernels.
 
@@ -35,6 +41,9 @@ import torch
 
 METHODS = {"lstsq": ("lstsq", None), "cholesky": ("cholesky", None), "structured": ("structured", None),
            "structured (pure torch)": ("structured", False)}
+# context rows (not PLIKS; full mesh, 1 "pass" only): an iterative 2D fit with a fixed budget, and smplfitter
+CONTEXT = {"iterative L-BFGS, 100 it (2D)": ("lbfgs", 100), "smplfitter, 1 it (3D, float32)": ("smplfitter", 1)}
+CONTEXT_BATCHES = {"lbfgs": (1,), "smplfitter": (1, 64)}
 DENSE_LIMIT_GB = 4.0  # skip dense runs whose A alone would exceed this
 
 
@@ -50,6 +59,8 @@ def child(cfg: dict) -> dict:
     from pliks_ref import structured as st
     from pliks_ref.pliks import build_system, solve_least_squares
 
+    if cfg["method"] in CONTEXT:
+        return _context_child(cfg)
     torch.set_grad_enabled(False)
     dev = torch.device(cfg["device"])
     method, fused = METHODS[cfg["method"]]
@@ -96,6 +107,46 @@ def child(cfg: dict) -> dict:
     return out
 
 
+def _context_child(cfg: dict) -> dict:
+    """Context rows: ``pliks_ref.baselines.fit_iterative`` (L-BFGS on the same 2D projections, fixed iterations, from
+    the same ``R_init``), or smplfitter (3D vertices as input, float32; skipped when not installed)."""
+    import tempfile as tf
+
+    from pliks_ref import BodyModel
+    from pliks_ref.are import world_to_relative
+    from pliks_ref.rotations import matrix_to_axis_angle
+    kind, iters = CONTEXT[cfg["method"]]
+    data = torch.load(cfg["data"])
+    B = cfg["batch"]
+    model = BodyModel.load(dtype=torch.float64)
+    if kind == "lbfgs":
+        from pliks_ref.baselines import fit_iterative
+        pose0 = matrix_to_axis_angle(world_to_relative(data["R"][:B], model.parents))
+        fn = lambda: fit_iterative(model, data["uv"][:B], data["K"][:B], pose0, max_iters=iters,  # noqa: E731
+                                   tol_loss=0.0, record_every=10 ** 9)
+    else:
+        import smplfitter.pt as sfp
+
+        from pliks_ref.experiments.baselines import export_for_smplfitter
+        tmp = tf.mkdtemp()
+        bm = sfp.BodyModel("smpl", "neutral", model_root=str(export_for_smplfitter(model, tmp)), num_betas=10)
+        fitter = sfp.BodyFitter(bm)
+        target = data["verts"][:B].float()
+        fn = lambda: fitter.fit(target, num_iter=iters, beta_regularizer=0.0,  # noqa: E731
+                                requested_keys=["pose_rotvecs", "shape_betas", "trans"])
+    fn()  # warm-up
+    with open("/proc/self/clear_refs", "w") as f:
+        f.write("5")
+    rss0 = _status_mb("VmRSS")
+    times, t_all = [], time.perf_counter()
+    while not times or (time.perf_counter() - t_all < cfg["min_time"] and len(times) < 20):
+        t0 = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - t0)
+    return {"solve": B / min(times), "solve_median": B / sorted(times)[len(times) // 2],
+            "peak_mb": _status_mb("VmHWM") - rss0, "load": os.getloadavg()[0]}
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--batches", type=int, nargs="+", default=[1, 64, 1024])
@@ -104,6 +155,7 @@ def main() -> None:
     ap.add_argument("--subset", type=int, default=900, help="vertices of the subset rows (0: none)")
     ap.add_argument("--min-time", type=float, default=1.0, help="repeat each timing for at least this long (s)")
     ap.add_argument("--quick", action="store_true", help="batch 1 and 64, full mesh, 1 pass")
+    ap.add_argument("--no-context", action="store_true", help="skip the iterative-fit and smplfitter rows")
     ap.add_argument("--out", help="also write the markdown table (with the machine) to this file")
     ap.add_argument("--child", help=argparse.SUPPRESS)
     a = ap.parse_args()
@@ -123,7 +175,7 @@ def main() -> None:
     R = random_rotations((Bmax, 24), 10 * torch.pi / 180, generator=g, dtype=torch.float64) @ s.R_world
     ids = torch.randperm(model.num_verts, generator=g)[:a.subset].sort().values if a.subset else None
     tmp = tempfile.NamedTemporaryFile(suffix=".pt", delete=False)
-    torch.save({"uv": s.uv, "K": s.K_crop, "R": R, "ids": ids}, tmp.name)
+    torch.save({"uv": s.uv, "K": s.K_crop, "R": R, "ids": ids, "verts": s.verts}, tmp.name)
     devices = ["cpu"] + (["cuda"] if torch.cuda.is_available() else [])
     rows = []
     for dev in devices:
@@ -149,12 +201,40 @@ def main() -> None:
                         res[m] = json.loads(p.stdout.strip().splitlines()[-1])
                         print(f"  {dev} n={n} passes={passes} B={B} {m}: {res[m]}", file=sys.stderr, flush=True)
                     rows.append((dev, n, passes, B, res))
+    if not a.no_context:
+        _context_rows(rows, a, tmp.name, model.num_verts)
     os.unlink(tmp.name)
-    table = _table(rows, a.methods)
+    table = _table(rows, a.methods + ([] if a.no_context else list(CONTEXT)))
     print(table)
     if a.out:
         with open(a.out, "w") as f:
             f.write(_machine() + "\n\nCommand: `" + " ".join(["python"] + sys.argv) + "`\n\n" + table + "\n")
+
+
+def _context_rows(rows, a, data, n):
+    """Append the context rows (CPU, full mesh, 1 pass) to ``rows``; ratios to the same batch's dense rows."""
+    try:
+        import smplfitter  # noqa: F401
+        have_sf = True
+    except ImportError:
+        have_sf = False
+        print("smplfitter not installed (pip install -r benchmarks/requirements-experiments.txt): its rows skipped",
+              file=sys.stderr)
+    for m, (kind, _) in CONTEXT.items():
+        if kind == "smplfitter" and not have_sf:
+            continue
+        for B in CONTEXT_BATCHES[kind]:
+            if B not in a.batches:
+                continue
+            cfg = dict(device="cpu", method=m, batch=B, subset=False, passes=1, data=data, min_time=a.min_time)
+            p = subprocess.run([sys.executable, __file__, "--child", json.dumps(cfg)], capture_output=True, text=True)
+            if p.returncode:
+                print(p.stderr[-2000:], file=sys.stderr)
+                continue
+            r = json.loads(p.stdout.strip().splitlines()[-1])
+            print(f"  cpu n={n} B={B} {m}: {r}", file=sys.stderr, flush=True)
+            dense = next((res for dev, nn, ps, bb, res in rows if dev == "cpu" and nn == n and ps == 1 and bb == B), {})
+            rows.append(("cpu", n, 1, B, {m: r, "_ref": dense}))
 
 
 def _fmt(r, key):
@@ -169,9 +249,9 @@ def _table(rows, methods) -> str:
         for m in methods:
             if m not in res:
                 continue
-            r = res[m]
-            ratio = lambda ref: ("-" if r is None or res.get(ref) is None  # noqa: E731
-                                 else f"{r['solve'] / res[ref]['solve']:.1f}")
+            r, refs = res[m], res.get("_ref", res)  # context rows: ratios to the same batch's dense rows
+            ratio = lambda ref: ("-" if r is None or refs.get(ref) is None  # noqa: E731
+                                 else f"{r['solve'] / refs[ref]['solve']:.1f}")
             peak = "-" if r is None else f"{r['peak_mb']:,.0f}"
             load = "-" if r is None else f"{r['load']:.1f}"
             name = m if r is not None else m + " (not run: A > %g GB)" % DENSE_LIMIT_GB

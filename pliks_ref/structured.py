@@ -47,6 +47,7 @@ import torch
 
 from .are import world_to_relative
 from ._structured_plan import _np, _plan
+from ._structured_torch import _linear_verts, _moments_torch, _rhs_moments_torch, _spmm, _vertex_terms
 from .lbs import blend_shapes, rigid_transforms, vertices_to_joints
 from .pliks import (J, PliksResult, _cast_inputs, _few_threads, _positive, _root_rest_joint, _singular, build_system,
                     one_torch_thread, unpack)
@@ -60,66 +61,6 @@ BATCH_CHUNK = 256  # solve_structured: bodies per chunk (bounds N, L and the pos
 SPLIT_MIN = 8  # fused path: batches of at least this many bodies are split over numba's threads (_solve_split)
 _I3 = torch.tensor([[0, 1, 2], [1, 3, 4], [2, 4, 5]])  # 3x3 symmetric -> 6 unique
 _I4 = torch.tensor([[0, 1, 2, 3], [1, 4, 5, 6], [2, 5, 7, 8], [3, 6, 8, 9]])  # 4x4 -> 10 unique
-_U3 = torch.triu_indices(3, 3)
-_U4 = torch.triu_indices(4, 4)
-# ---------------------------------------------------------------- moments, pure torch
-def _spmm(S: torch.Tensor, X: torch.Tensor) -> torch.Tensor:
-    """Sparse ``S [m, n]`` times vertex-major ``X [n, ...]`` -> ``[m, ...]``."""
-    return torch.sparse.mm(S, X.reshape(X.shape[0], -1)).reshape(S.shape[0], *X.shape[1:])
-
-
-def _vertex_terms(plan, uv, K, R, beta, w):
-    """Per-vertex ``h [n,B,4]``, ``Q [n,B,3,3]``, blended rotation ``Rb [n,B,3,3]`` (vertex-major)."""
-    B = uv.shape[0]
-    x = plan.tmpl[:, None] + torch.einsum("ncl,bl->nbc", plan.sd, beta)  # [n, B, 3] x~_i
-    h = torch.cat([x, torch.ones_like(x[..., :1])], -1)  # [n, B, 4]
-    e3 = torch.tensor([0.0, 0.0, 1.0], dtype=uv.dtype, device=uv.device)
-    q = K[None, :, :2, :] - uv.transpose(0, 1)[..., None] * e3  # [n, B, 2, 3] rows K_r - u_r e3
-    if w is not None:
-        q = q * w.T[..., None, None]
-    Q = (q[..., :, None] * q[..., None, :]).sum(2)  # [n, B, 3, 3]: sum_r q_r q_r^T
-    Rb = _spmm(plan.W_sp, R.transpose(0, 1)).reshape(-1, B, 3, 3)  # [n, B, 3, 3] = sum_j W_ij R_j
-    return x, h, Q, Rb
-
-
-def _rhs_moments_torch(plan, Q, h, Rb, X):
-    """``U [B,24,3,4]`` and ``u_beta [B,nb]`` for vertex positions ``X [n,B,3]`` (c, or X(x) when refining)."""
-    QX = (Q * X[..., None, :]).sum(-1)  # [n, B, 3]
-    U = _spmm(plan.Wt_sp, QX[..., :, None] * h[..., None, :])  # [24, B, 3, 4]
-    # u_beta[b, l] = sum_i B_i[:, l] . (Rb_i^T Q_i X_i)
-    ub = torch.einsum("ndl,nbd->bl", plan.sd, (Rb * QX[..., :, None]).sum(-2))
-    return U.transpose(0, 1), ub
-
-
-def _moments_torch(plan, uv, K, R, beta, w):
-    """Pure-torch moments ``(S [B,np,60], V [B,24,3,4,nb], BB [B,nb,nb], U [B,24,3,4], ub [B,nb])`` (module doc)."""
-    x, h, Q, Rb = _vertex_terms(plan, uv, K, R, beta, w)
-    c = (Rb * x[..., None, :]).sum(-1)  # [n, B, 3]
-    G = torch.einsum("nbcd,ndl->nbcl", Rb, plan.sd)  # [n, B, 3, nb]
-    QG = (Q[..., :, :, None] * G[..., None, :, :]).sum(-2)  # [n, B, 3, nb]
-    F = Q[..., _U3[0], _U3[1]][..., :, None] * (h[..., _U4[0]] * h[..., _U4[1]])[..., None, :]  # [n, B, 6, 10]
-    S = _spmm(plan.P_sp, F)  # [np, B, 6, 10]
-    V = _spmm(plan.Wt_sp, QG[..., :, None, :] * h[..., None, :, None])  # [24, B, 3, 4, nb]
-    BB = torch.einsum("nbcl,nbcm->blm", G, QG)  # [B, nb, nb]
-    U, ub = _rhs_moments_torch(plan, Q, h, Rb, c)
-    return S.transpose(0, 1).reshape(uv.shape[0], -1, 60), V.transpose(0, 1), BB, U, ub
-
-
-def _linear_verts(plan, x, Rb, R, omega, dbeta, t):
-    """Linear-model vertices :math:`X_i(x)` ``[n,B,3]`` (vertex-major twin of ``linear_model_verts``)."""
-    Rlin = R + torch.einsum("bjac,bjcd->bjad", _skew(omega), R)  # [B, 24, 3, 3] (I + [w]x) R
-    T12 = torch.cat([Rlin, t[..., None]], -1)  # [B, 24, 3, 4]
-    Bl = _spmm(plan.W_sp, T12.transpose(0, 1)).reshape(-1, x.shape[1], 3, 4)  # [n, B, 3, 4]
-    sdb = torch.einsum("ncl,bl->nbc", plan.sd, dbeta)  # [n, B, 3]: B_i dbeta
-    return (Bl[..., :3] * x[..., None, :]).sum(-1) + Bl[..., 3] + (Rb * sdb[..., None, :]).sum(-1)
-
-
-def _skew(v):
-    z = torch.zeros_like(v[..., 0])
-    return torch.stack([z, -v[..., 2], v[..., 1], v[..., 2], z, -v[..., 0], -v[..., 1], v[..., 0], z],
-                       -1).reshape(*v.shape[:-1], 3, 3)
-
-
 # ---------------------------------------------------------------- moments, numba
 _KERNELS = None
 
