@@ -1,0 +1,92 @@
+"""Where a trained network's PLIKS margin goes: its pixel / depth errors, and ARE / PLIKS with parts of the input replaced by ground truth.
+
+On a validation set (never a test seed), with the network's own outputs unless said otherwise:
+
+* ``are``: ARE only (weak perspective), as in the ablation;
+* ``are_gt_d`` / ``are_gt_uv``: ARE with the ground-truth depths d (resp. pixels u, v) of the network's vertices;
+* ``known wpW itI``: PLIKS with the crop's known K, pose regulariser ``W`` (pixel units), ``I`` passes;
+* ``known GT uv ...``: PLIKS from the *ground-truth* pixels, linearised at the network's ARE rotations and
+  betas (what PLIKS could give if only the pixels were exact);
+* ``known w=1``: the network's confidences replaced by ones;
+* ``known IRLS3``: 3 rounds of robust re-weighting, ``w_i <- w_i / sqrt(1 + (r_i / c)^2)`` with ``r_i`` the
+  reprojection residual of the last fit and ``c`` 1.5x its median per body.
+
+Usage::
+
+    python tools/diagnose_checkpoint.py data_samples/pliks_small.pt --n 256 --seed 10000
+
+Prints the pixel / depth error quantiles and one MPJPE line per variant (mm, and the gain over ARE).
+"""
+from __future__ import annotations
+
+import argparse
+
+import torch
+
+from pliks_ref.data import ImageDataset, generate
+from pliks_ref.evaluate import inference_params, load_checkpoint
+from pliks_ref.metrics import mpjpe
+from pliks_ref.pipeline import are_stage, regulariser_scale, targets, to_pixels
+from pliks_ref.pliks import solve
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("ckpt")
+    ap.add_argument("--n", type=int, default=256)
+    ap.add_argument("--seed", type=int, default=10000, help="validation seed (the training's val set by default)")
+    ap.add_argument("--set", default="wide", choices=["narrow", "wide", "agora"])
+    a = ap.parse_args()
+    net, model, ck = load_checkpoint(a.ckpt)
+    size, ids = ck["config"]["image_size"], net.vertex_ids
+    wb, _ = inference_params(ck)
+    loader = torch.utils.data.DataLoader(ImageDataset(generate(n=a.n, seed=a.seed, size=size, presets=(a.set,),
+                                                               jitter=False, progress=False)), batch_size=32)
+    err, stats = {}, {"uv error (px)": [], "d error (m)": []}
+
+    def add(name, joints, gt):
+        err.setdefault(name, []).append(mpjpe(joints, gt["joints"]))
+
+    def pliks(out, uv_px, w, R0, K, wp=0.0, iters=1):
+        lam = regulariser_scale(w, K, out["cam"], size)  # [B] pixel units (pliks_ref.pipeline)
+        return solve(model, uv_px, K, R0, w=w, betas_init=out["betas"], w_beta=lam * wb, beta_prior=out["betas"],
+                     w_pose=lam * wp if wp > 0 else 0.0, vertex_ids=ids, iters=iters, check_front=False)
+
+    with torch.no_grad():
+        for batch in loader:
+            gt = targets(model, batch["pose"], batch["betas"], batch["transl"], batch["K"], size, ids)
+            out = net(batch["image"])
+            uvd, w, K = out["uvd"], out["w"], batch["K"]
+            uv, uv_gt = to_pixels(uvd[..., :2], size), to_pixels(gt["uvd"][..., :2], size)  # [B, n, 2]
+            stats["uv error (px)"].append((uv - uv_gt).norm(dim=-1).flatten())
+            stats["d error (m)"].append((uvd[..., 2] - gt["uvd"][..., 2]).abs().flatten())
+            are = are_stage(model, uvd, w, out["betas"], out["cam"], size, ids)
+            add("are", are.joints, gt)
+            for name, mix in (("are_gt_d", torch.cat([uvd[..., :2], gt["uvd"][..., 2:]], -1)),
+                              ("are_gt_uv", torch.cat([gt["uvd"][..., :2], uvd[..., 2:]], -1))):
+                add(name, are_stage(model, mix, w, out["betas"], out["cam"], size, ids).joints, gt)
+            for wp in (0.0, 1.0):
+                for it in (1, 3):
+                    add(f"known wp{wp:g} it{it}", pliks(out, uv, w, are.R_world, K, wp, it).joints, gt)
+            add("known GT uv, it3", pliks(out, uv_gt, w, are.R_world, K, 0.0, 3).joints, gt)
+            add("known w=1, wp1", pliks(out, uv, torch.ones_like(w), are.R_world, K, 1.0).joints, gt)
+            for wp in (0.0, 1.0):
+                ww = w
+                for _ in range(3):
+                    r = pliks(out, uv, ww, are.R_world, K, wp)
+                    p = (K[:, None] @ r.verts[:, ids, :, None])[..., 0]  # [B, n, 3]
+                    res = (p[..., :2] / p[..., 2:] - uv).norm(dim=-1)  # [B, n] px
+                    ww = w / (1 + (res / (1.5 * res.median(dim=1, keepdim=True).values)) ** 2).sqrt()
+                add(f"known IRLS3, wp{wp:g}", r.joints, gt)
+    print(f"{a.ckpt}: {a.set} set, n = {a.n}, seed {a.seed}, w_beta = {wb:g}")
+    for k, v in stats.items():
+        v = torch.cat(v)
+        print(f"{k}: median {v.median():.3f}, mean {v.mean():.3f}, p90 {v.quantile(0.9):.3f}")
+    base = torch.cat(err["are"]).mean().item()
+    for k, v in err.items():
+        m = torch.cat(v).mean().item()
+        print(f"{k:<24s} MPJPE {m:6.1f} mm  ({100 * (1 - m / base):+.1f} % vs ARE)")
+
+
+if __name__ == "__main__":
+    main()
