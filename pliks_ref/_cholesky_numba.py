@@ -1,4 +1,4 @@
-r"""Batched Jacobi-scaled Cholesky solves in numba, for :mod:`pliks_ref.structured`'s fused path (CPU, float64, no autograd).
+r"""Batched Jacobi-scaled Cholesky solves in numba for :mod:`pliks_ref.structured`'s fused path (CPU, no autograd).
 
 Why not ``torch.linalg.cholesky_ex``: its batched CPU loop runs one LAPACK call after the other on
 one thread (two threads make MKL oversubscribe: measured ~50x slower on 2 cores), so on a
@@ -93,13 +93,13 @@ def chol_solve(N, rhs, L, d, x, info):  # pragma: no cover
                     s31 += a3 * c1
                     s32 += a3 * c2
                     s33 += a3 * c3
-                A[0, 0], A[0, 1], A[0, 2], A[0, 3] = Lb[I, C] - s00, Lb[I, C + 1] - s01, Lb[I, C + 2] - s02, Lb[I, C + 3] - s03
-                A[1, 0], A[1, 1], A[1, 2], A[1, 3] = (Lb[I + 1, C] - s10, Lb[I + 1, C + 1] - s11, Lb[I + 1, C + 2] - s12,
-                                                      Lb[I + 1, C + 3] - s13)
-                A[2, 0], A[2, 1], A[2, 2], A[2, 3] = (Lb[I + 2, C] - s20, Lb[I + 2, C + 1] - s21, Lb[I + 2, C + 2] - s22,
-                                                      Lb[I + 2, C + 3] - s23)
-                A[3, 0], A[3, 1], A[3, 2], A[3, 3] = (Lb[I + 3, C] - s30, Lb[I + 3, C + 1] - s31, Lb[I + 3, C + 2] - s32,
-                                                      Lb[I + 3, C + 3] - s33)
+                A[0, 0], A[0, 1], A[0, 2], A[0, 3] = s00, s01, s02, s03
+                A[1, 0], A[1, 1], A[1, 2], A[1, 3] = s10, s11, s12, s13
+                A[2, 0], A[2, 1], A[2, 2], A[2, 3] = s20, s21, s22, s23
+                A[3, 0], A[3, 1], A[3, 2], A[3, 3] = s30, s31, s32, s33
+                for r in range(4):  # A = N_IC - sum_{k < C} L_Ik L_Ck^T
+                    for c in range(4):
+                        A[r, c] = Lb[I + r, C + c] - A[r, c]
                 if C < I:  # X L_CC^T = A (L_CC: the finished 4 x 4 diagonal block of column block C)
                     for r in range(4):
                         for c in range(4):
@@ -132,7 +132,7 @@ def chol_solve(N, rhs, L, d, x, info):  # pragma: no cover
 
 @njit(parallel=True, cache=True, fastmath=FM, nogil=True)
 def chol_resolve(L, d, r, x):  # pragma: no cover
-    r"""``x += D^{-1} L^{-\top} L^{-1} D^{-1} r`` per body with :func:`chol_solve`'s ``L [B, Pp, Pp]`` and ``d [B, P]``."""
+    r"""``x += D^{-1} L^{-\top} L^{-1} D^{-1} r`` per body with :func:`chol_solve`'s ``L [B,Pp,Pp]``, ``d [B,P]``."""
     B, P, Pp = r.shape[0], r.shape[1], L.shape[1]
     for b in prange(B):
         y = np.zeros(Pp)

@@ -95,7 +95,7 @@ def _use_fused(*tensors) -> bool:
 
 
 def _xg(plan, beta, template: bool = True):
-    r"""Shapes :math:`\bar x + \mathbf B \beta` (``template=False``: :math:`\mathbf B \beta`) in the kernels' group order.
+    r"""Shapes :math:`\bar x + \mathbf B \beta` (``template=False``: :math:`\mathbf B \beta`), kernels' group order.
 
     One GEMM for the whole batch instead of 3 nb multiply-adds per vertex inside the kernels (one
     torch thread, as all the glue: MKL's single-thread GEMM measured 3.5x faster than a 2-thread numba loop).
@@ -140,7 +140,7 @@ def _moments(plan, uv, K, R, beta, w, fused: bool, xg=None):
 
 
 def _refine_moments(plan, uv, K, R, beta, w, x_sol, fused: bool, xg=None):
-    """``(U, u_beta)`` of the linear-model vertices :math:`X_i(x)` of a solution ``x [B, P]`` (``xg`` as in _moments)."""
+    """``(U, u_beta)`` of the linear-model vertices :math:`X_i(x)` of a solution ``x [B, P]`` (``xg``: see _moments)."""
     B, n = uv.shape[:2]
     nb = plan.sd.shape[-1]
     omega, dbeta, t = unpack(x_sol, nb)
@@ -395,15 +395,17 @@ def _solve_split(model, loop_args, rest):
     that runs on one thread while the other cores wait; with one part per core every step keeps all
     cores busy (measured on 2 cores, batch 64: ~15-40 % more fits/s than one batch over 2 threads).
     The numba kernels release the GIL; torch ops do too. Same numbers as the unsplit path up to rounding
-    (MKL may block a GEMM differently for another batch size; tested to 1e-12). Returns None when a part raises ``ValueError`` (the caller then re-runs
-    the whole batch, so that the error names the right batch elements).
+    (MKL may block a GEMM differently for another batch size; tested to 1e-12). Returns None when a part
+    raises ``ValueError`` (the caller then re-runs the whole batch, so that the error names the right
+    batch elements). The first fused call of a process is never split (numba's threading layer is chosen
+    by the first parallel kernel).
     """
     B = loop_args[0].shape[0]
     W = _split_workers()
     with _POOL_LOCK:  # (a new pool after a fork: the parent's threads do not exist in the child)
         if not _POOL or _POOL[1] != os.getpid() or _POOL[0]._max_workers < W:
             _POOL[:] = [ThreadPoolExecutor(W, thread_name_prefix="pliks-split"), os.getpid()]
-    uv_, K_ = loop_args[0], loop_args[1]
+    uv_ = loop_args[0]
     plan = _plan(model, rest[1], rest[3], uv_.dtype)  # build (or find) the plans and their GEMM operands once,
     _xg(plan, loop_args[4][:1])  # here, not concurrently in the parts
     _plan(model, None, "blended", uv_.dtype, weights="full")

@@ -1,4 +1,4 @@
-"""Where a trained network's PLIKS margin goes: its pixel / depth errors, and ARE / PLIKS with parts of the input replaced by ground truth.
+"""Where a trained network's PLIKS margin goes: pixel / depth errors, ARE / PLIKS with inputs replaced by ground truth.
 
 On a validation set (never a test seed), with the network's own outputs unless said otherwise:
 
