@@ -28,11 +28,13 @@ joint pairs that share a vertex: 90 on SMPL). The regulariser rows are appended 
 :func:`~pliks_ref.pliks.build_system` (they are few). Per fit that is ~6.6 M multiply-adds
 instead of ~330 MFLOP for the dense :math:`A^\top A`.
 
-Two implementations of the moments, same numbers: a pure-torch one (sparse matmuls over the
-vertices, chunked over the batch; differentiable, CPU and CUDA) and a fused numba kernel (one
+Two implementations of the moments, same numbers: a pure-torch one (:mod:`pliks_ref._structured_torch`:
+sparse matmuls over the vertices, chunked over the batch; differentiable, CPU and CUDA) and a fused numba kernel (one
 loop over the vertices per batch element, everything in cache; CPU, no autograd), used when numba
 is importable, the tensors are on the CPU and no gradient is needed (``PLIKS_FUSED=0`` or
-``structured.FUSED = False`` turns it off). :func:`solve_structured` is
+``structured.FUSED = False`` turns it off). The fused path factorises in numba too
+(:mod:`pliks_ref._cholesky_numba`) and splits batches of :data:`SPLIT_MIN` or more bodies over numba's
+threads, every part single-threaded end to end (:func:`_solve_split`). :func:`solve_structured` is
 :func:`~pliks_ref.pliks.solve`'s ``method="structured"`` (the default).
 """
 from __future__ import annotations
@@ -347,11 +349,9 @@ def solve_structured(model, uv, K, R_init, w=None, betas_init=None, w_beta=0.0, 
     B = uv.shape[0]
     args = (uv, K, R_init, w, betas_init, w_beta, beta_prior, w_pose, depth_prior, w_depth)
     if B > BATCH_CHUNK:
-        cut = lambda a, s: a[s] if isinstance(a, torch.Tensor) and a.dim() >= 1 else a  # noqa: E731
-        parts = [solve_structured(model, *(cut(a, slice(s, s + BATCH_CHUNK)) for a in args), iters, vertex_ids,
-                                  linearize, linear_model, depth_target, solve_dtype, check_front)
-                 for s in range(0, B, BATCH_CHUNK)]
-        return PliksResult(**{f.name: torch.cat([getattr(p, f.name) for p in parts]) for f in fields(PliksResult)})
+        return _cat([solve_structured(model, *(_cut(a, slice(s, s + BATCH_CHUNK)) for a in args), iters, vertex_ids,
+                                      linearize, linear_model, depth_target, solve_dtype, check_front)
+                     for s in range(0, B, BATCH_CHUNK)])
     out_dtype, dt = uv.dtype, solve_dtype
     nb = model.num_betas
     uv_, K_, R, w_, beta0, bprior, dprior = _cast_inputs(dt, nb, uv, K, R_init, w, betas_init, beta_prior, depth_prior)
@@ -365,6 +365,16 @@ def solve_structured(model, uv, K, R_init, w=None, betas_init=None, w_beta=0.0, 
             if out is not None:
                 return out
         return _solve_loop(model, *loop_args, *rest)
+
+
+def _cut(a, sl: slice):
+    """Rows ``sl`` of a per-body argument (tensors with a batch dimension); anything else as it is."""
+    return a[sl] if isinstance(a, torch.Tensor) and a.dim() >= 1 else a
+
+
+def _cat(parts: list) -> PliksResult:
+    """The :class:`PliksResult` of a batch from those of its consecutive parts."""
+    return PliksResult(**{f.name: torch.cat([getattr(p, f.name) for p in parts]) for f in fields(PliksResult)})
 
 
 _POOL: list = []  # [ThreadPoolExecutor, pid] of _solve_split, created on first use
@@ -410,8 +420,7 @@ def _solve_split(model, loop_args, rest):
     _xg(plan, loop_args[4][:1])  # here, not concurrently in the parts
     _plan(model, None, "blended", uv_.dtype, weights="full")
     bounds = [B * i // W for i in range(W + 1)]
-    cut = lambda a, sl: a[sl] if isinstance(a, torch.Tensor) and a.dim() >= 1 else a  # noqa: E731
-    futs = [_POOL[0].submit(_solve_part, model, tuple(cut(a, slice(s0, s1)) for a in loop_args), rest)
+    futs = [_POOL[0].submit(_solve_part, model, tuple(_cut(a, slice(s0, s1)) for a in loop_args), rest)
             for s0, s1 in zip(bounds[:-1], bounds[1:])]
     parts, failed = [], False
     for f in futs:
@@ -419,9 +428,7 @@ def _solve_split(model, loop_args, rest):
             parts.append(f.result())
         except ValueError:
             failed = True
-    if failed:
-        return None
-    return PliksResult(**{f.name: torch.cat([getattr(p, f.name) for p in parts]) for f in fields(PliksResult)})
+    return None if failed else _cat(parts)
 
 
 def _solve_loop(model, uv_, K_, R, w_, beta0, bprior, dprior, w_beta, w_pose, w_depth, iters, vertex_ids,
