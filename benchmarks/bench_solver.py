@@ -53,6 +53,24 @@ def _status_mb(field: str) -> float:
         return next(int(ln.split()[1]) for ln in f if ln.startswith(field + ":")) / 1024
 
 
+def _reset_peak() -> float:
+    """Reset ``VmHWM`` to the current RSS; return that RSS (MB)."""
+    with open("/proc/self/clear_refs", "w") as f:
+        f.write("5")
+    return _status_mb("VmRSS")
+
+
+def _fits_per_s(fn, B: int, min_time: float, sync=lambda: None) -> tuple[float, float]:
+    """Repeat ``fn`` until ``min_time`` s have passed (at least once, at most 20 times): ``(B / best, B / median)``."""
+    times, t_all = [], time.perf_counter()
+    while not times or (time.perf_counter() - t_all < min_time and len(times) < 20):
+        t0 = time.perf_counter()
+        fn()
+        sync()
+        times.append(time.perf_counter() - t0)
+    return B / min(times), B / sorted(times)[len(times) // 2]
+
+
 def child(cfg: dict) -> dict:
     """Run one configuration and return its timings (called in a subprocess)."""
     from pliks_ref import BodyModel, solve
@@ -87,19 +105,10 @@ def child(cfg: dict) -> dict:
     sync()
     if dev.type == "cuda":
         torch.cuda.reset_peak_memory_stats()
-    with open("/proc/self/clear_refs", "w") as f:
-        f.write("5")  # reset VmHWM to the current RSS
-    rss0 = _status_mb("VmRSS")
+    rss0 = _reset_peak()
     out = {}
     for name, fn in (("solve", run_solve), ("system", run_system)) if cfg["passes"] == 1 else (("solve", run_solve),):
-        times, t_all = [], time.perf_counter()
-        while not times or (time.perf_counter() - t_all < cfg["min_time"] and len(times) < 20):
-            t0 = time.perf_counter()
-            fn()
-            sync()
-            times.append(time.perf_counter() - t0)
-        out[name] = B / min(times)
-        out[name + "_median"] = B / sorted(times)[len(times) // 2]
+        out[name], out[name + "_median"] = _fits_per_s(fn, B, cfg["min_time"], sync)
         if name == "solve":
             out["peak_mb"] = (torch.cuda.max_memory_allocated() / 2**20 if dev.type == "cuda"
                               else _status_mb("VmHWM") - rss0)
@@ -135,16 +144,9 @@ def _context_child(cfg: dict) -> dict:
         fn = lambda: fitter.fit(target, num_iter=iters, beta_regularizer=0.0,  # noqa: E731
                                 requested_keys=["pose_rotvecs", "shape_betas", "trans"])
     fn()  # warm-up
-    with open("/proc/self/clear_refs", "w") as f:
-        f.write("5")
-    rss0 = _status_mb("VmRSS")
-    times, t_all = [], time.perf_counter()
-    while not times or (time.perf_counter() - t_all < cfg["min_time"] and len(times) < 20):
-        t0 = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t0)
-    return {"solve": B / min(times), "solve_median": B / sorted(times)[len(times) // 2],
-            "peak_mb": _status_mb("VmHWM") - rss0, "load": os.getloadavg()[0]}
+    rss0 = _reset_peak()
+    best, median = _fits_per_s(fn, B, cfg["min_time"])
+    return {"solve": best, "solve_median": median, "peak_mb": _status_mb("VmHWM") - rss0, "load": os.getloadavg()[0]}
 
 
 def main() -> None:
