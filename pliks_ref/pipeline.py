@@ -258,21 +258,22 @@ def are_stage(model, uvd: torch.Tensor, w: torch.Tensor, betas: torch.Tensor, ca
 
 def pliks_stage(model, uvd: torch.Tensor, w: torch.Tensor, betas: torch.Tensor, cam: torch.Tensor, size: int,
                 vertex_ids: torch.Tensor, R_init: torch.Tensor, K: torch.Tensor, w_beta: float = 0.1,
-                w_pose: float = 0.0, method: str = "structured") -> StageOutput:
+                w_pose: float = 0.0, method: str = "structured", iters: int = 1) -> StageOutput:
     r"""PLIKS refinement (Eqs. 8-9) of the ARE rotations from the predicted pixels under the intrinsics ``K``.
 
     .. math::
         \min\ \sum_i w_i^2 \|(\hat K_{0:2} - u_i e_3^\top) X_i\|^2 + \lambda\,\omega_\beta \|\beta - \tilde\beta\|^2
         + \lambda\,\omega_\theta \|\omega\|^2, \qquad \lambda = \texttt{regulariser\_scale}
 
-    One pass, linearised at :math:`(\tilde R, \tilde\beta)`; float64 solve; no front-of-camera
-    check (early in training the predictions can be inconsistent; the loss sees the result).
+    One pass by default (``iters``), linearised at :math:`(\tilde R, \tilde\beta)`; float64 solve; no
+    front-of-camera check (early in training the predictions can be inconsistent; the loss sees the result).
 
     Args:
         model, uvd, w, betas, cam, size, vertex_ids: as in :func:`are_stage`.
         R_init: ``[B, 24, 3, 3]`` ARE world rotations. K: ``[B, 3, 3]`` solver intrinsics.
         w_beta, w_pose: regulariser weights in pixel units (module docstring).
         method: :func:`pliks_ref.pliks.solve` method.
+        iters: Gauss-Newton passes (1 = the paper).
 
     Returns:
         :class:`StageOutput` (``joints2d`` = perspective projection with ``K``).
@@ -281,7 +282,7 @@ def pliks_stage(model, uvd: torch.Tensor, w: torch.Tensor, betas: torch.Tensor, 
     wb = lam * w_beta
     wp = lam * w_pose if w_pose > 0 else 0.0
     res = solve(model, to_pixels(uvd[..., :2], size), K, R_init, w=w, betas_init=betas, w_beta=wb, beta_prior=betas,
-                w_pose=wp, vertex_ids=vertex_ids, method=method, check_front=False)
+                w_pose=wp, vertex_ids=vertex_ids, method=method, iters=iters, check_front=False)
     p = (K[:, None] @ res.joints[..., None])[..., 0]  # [B, 24, 3]
     j2d = to_normalised(p[..., :2] / p[..., 2:].clamp_min(1e-3), size)
     R_rel = world_to_relative(res.R_world, model.parents)

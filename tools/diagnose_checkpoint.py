@@ -26,8 +26,7 @@ import torch
 from pliks_ref.data import ImageDataset, generate
 from pliks_ref.evaluate import inference_params, load_checkpoint
 from pliks_ref.metrics import mpjpe
-from pliks_ref.pipeline import are_stage, regulariser_scale, targets, to_pixels
-from pliks_ref.pliks import solve
+from pliks_ref.pipeline import are_stage, pliks_stage, targets, to_pixels
 
 
 def main() -> None:
@@ -47,10 +46,9 @@ def main() -> None:
     def add(name, joints, gt):
         err.setdefault(name, []).append(mpjpe(joints, gt["joints"]))
 
-    def pliks(out, uv_px, w, R0, K, wp=0.0, iters=1):
-        lam = regulariser_scale(w, K, out["cam"], size)  # [B] pixel units (pliks_ref.pipeline)
-        return solve(model, uv_px, K, R0, w=w, betas_init=out["betas"], w_beta=lam * wb, beta_prior=out["betas"],
-                     w_pose=lam * wp if wp > 0 else 0.0, vertex_ids=ids, iters=iters, check_front=False)
+    def pliks(out, uvd, w, R0, K, wp=0.0, iters=1):
+        return pliks_stage(model, uvd, w, out["betas"], out["cam"], size, ids, R0, K, w_beta=wb, w_pose=wp,
+                           iters=iters)
 
     with torch.no_grad():
         for batch in loader:
@@ -58,22 +56,23 @@ def main() -> None:
             out = net(batch["image"])
             uvd, w, K = out["uvd"], out["w"], batch["K"]
             uv, uv_gt = to_pixels(uvd[..., :2], size), to_pixels(gt["uvd"][..., :2], size)  # [B, n, 2]
+            uvd_gt_uv = torch.cat([gt["uvd"][..., :2], uvd[..., 2:]], -1)  # exact pixels, the network's depths
             stats["uv error (px)"].append((uv - uv_gt).norm(dim=-1).flatten())
             stats["d error (m)"].append((uvd[..., 2] - gt["uvd"][..., 2]).abs().flatten())
             are = are_stage(model, uvd, w, out["betas"], out["cam"], size, ids)
             add("are", are.joints, gt)
-            for name, mix in (("are_gt_d", torch.cat([uvd[..., :2], gt["uvd"][..., 2:]], -1)),
-                              ("are_gt_uv", torch.cat([gt["uvd"][..., :2], uvd[..., 2:]], -1))):
+            uvd_gt_d = torch.cat([uvd[..., :2], gt["uvd"][..., 2:]], -1)  # the network's pixels, exact depths
+            for name, mix in (("are_gt_d", uvd_gt_d), ("are_gt_uv", uvd_gt_uv)):
                 add(name, are_stage(model, mix, w, out["betas"], out["cam"], size, ids).joints, gt)
             for wp in (0.0, 1.0):
                 for it in (1, 3):
-                    add(f"known wp{wp:g} it{it}", pliks(out, uv, w, are.R_world, K, wp, it).joints, gt)
-            add("known GT uv, it3", pliks(out, uv_gt, w, are.R_world, K, 0.0, 3).joints, gt)
-            add("known w=1, wp1", pliks(out, uv, torch.ones_like(w), are.R_world, K, 1.0).joints, gt)
+                    add(f"known wp{wp:g} it{it}", pliks(out, uvd, w, are.R_world, K, wp, it).joints, gt)
+            add("known GT uv, it3", pliks(out, uvd_gt_uv, w, are.R_world, K, 0.0, 3).joints, gt)
+            add("known w=1, wp1", pliks(out, uvd, torch.ones_like(w), are.R_world, K, 1.0).joints, gt)
             for wp in (0.0, 1.0):
                 ww = w
                 for _ in range(3):
-                    r = pliks(out, uv, ww, are.R_world, K, wp)
+                    r = pliks(out, uvd, ww, are.R_world, K, wp)
                     p = (K[:, None] @ r.verts[:, ids, :, None])[..., 0]  # [B, n, 3]
                     res = (p[..., :2] / p[..., 2:] - uv).norm(dim=-1)  # [B, n] px
                     ww = w / (1 + (res / (1.5 * res.median(dim=1, keepdim=True).values)) ** 2).sqrt()
