@@ -48,7 +48,7 @@ import torch.distributed as dist
 from .losses import LOSS_WEIGHTS, body_losses, heatmap_loss, mesh_loss, weighted_sum
 from .pipeline import are_stage, pliks_stage, targets
 
-__all__ = ["TrainConfig", "CONFIGS", "build", "dataset_paths", "parse_overrides", "learning_rate", "regularisers", "step_losses", "train"]
+__all__ = ["TrainConfig", "CONFIGS", "build", "dataset_paths", "load_init", "parse_overrides", "learning_rate", "regularisers", "step_losses", "train"]
 
 
 @dataclass
@@ -144,6 +144,27 @@ def build(cfg: dict, model):
 
     return build_network(model, backbone=cfg["backbone"], image_size=cfg["image_size"],
                          per_segment=cfg["per_segment"], num_betas=cfg["num_betas"], **cfg["backbone_kw"])
+
+
+#: parameters a network may lack in an ``init_from`` checkpoint: the mesh head's optional levers, zero-initialised
+#: (:class:`pliks_ref.models.heads.MeshHead`), so the loaded network starts from the checkpoint's output.
+_NEW_HEAD_KEYS = ("mesh_head.pa_", "mesh_head.layout_mlp.")
+
+
+def load_init(net, path) -> list[str]:
+    """Initialise ``net`` from the ``network`` weights of a training checkpoint (``weights_only`` load).
+
+    Every checkpoint tensor must match; the network may have the zero-initialised optional head parameters
+    (``pixel_aligned``, ``layout``) that the checkpoint lacks. Returns the names of those left at their init.
+    """
+    state = torch.load(path, map_location="cpu", weights_only=True)
+    if not isinstance(state, dict) or "network" not in state:
+        raise ValueError(f"init_from: {path} is not a pliks_ref training checkpoint (no 'network' key)")
+    missing, unexpected = net.load_state_dict(state["network"], strict=False)
+    bad = [k for k in missing if not k.startswith(_NEW_HEAD_KEYS)]
+    if bad or unexpected:
+        raise ValueError(f"init_from: {path} does not fit this network: missing {bad}, unexpected {list(unexpected)}")
+    return list(missing)
 
 
 def regularisers(cfg: TrainConfig, epoch_float: float) -> tuple[str, float, float]:

@@ -66,7 +66,8 @@ def main(argv=None) -> int:
     model = BodyModel.load(num_betas=cfg.num_betas, kid=True, device=dev)
     net = build(asdict(cfg), model).to(dev)
     if args.init:
-        net.load_state_dict(torch.load(args.init, map_location="cpu", weights_only=True)["network"])
+        from pliks_ref.train import load_init
+        load_init(net, args.init)
     if getattr(net, "bf16", False):
         net.backbone.to(memory_format=torch.channels_last)
     n_params = sum(p.numel() for p in net.parameters())

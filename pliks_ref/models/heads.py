@@ -22,6 +22,19 @@ Soft-argmax skip (our choice, default on, after I2L-MeshNet): with bin centres
     u_{sa} = \sum_j \mathrm{softmax}_j(P^u)\, c_j, \quad v_{sa} \text{ likewise}, \qquad
     X_{uvd} = (u_{sa} + G_u,\; v_{sa} + G_v,\; G_d).
 
+Two optional levers (issue 11's learning study; off by default, zero-initialised so that a network
+trained without them loads and starts from the same output):
+
+* ``pixel_aligned`` (our addition, after PyMAF-style feature sampling): Eq. 2's depth sees only the
+  globally pooled :math:`\mathrm{avg}_{u,v} F` (measured on the v2 network: 141 mm median vertex depth
+  error). The features at each vertex's predicted pixel, :math:`f_k = F(u_k, v_k)` (bilinear; the
+  position detached), pass a shared layer and a per-vertex linear read-out that corrects all three
+  coordinates: :math:`X_k \leftarrow X_k + W_k\, \mathrm{relu}(V \mathrm{LN}(f_k))`, ``W [n, c_pa, 3]``
+  zero at the start.
+* ``layout``: :math:`\psi_d` also sees the spatial layout, the features average-pooled to a
+  ``4 x 4`` grid and flattened, through a two-layer MLP whose output is added to
+  :math:`\psi_d(\mathrm{avg}_{u,v} F)` (last layer zero at the start).
+
 Output convention: ``u, v`` normalised crop coordinates in ``[-1, 1]`` (pixel ``= (u + 1) / 2 * S``,
 the pixel convention of :func:`pliks_ref.camera.project`), ``d`` = vertex depth minus root-joint
 depth in metres, ``w`` in ``(0, 1)``.
@@ -35,6 +48,7 @@ coordinates). ``s_0 = 0.9``: a 1.7 m body spans ``1.53`` of the ``[-1, 1]`` crop
 from __future__ import annotations
 
 import torch
+import torch.nn.functional as Fn
 from torch import nn
 
 __all__ = ["GraphConv", "MeshHead", "ParamRegressor", "soft_argmax_1d", "bin_centres"]
@@ -81,7 +95,8 @@ class MeshHead(nn.Module):
     """Per-vertex ``uvd`` and weights ``w`` from a stride-4 feature map (Eq. 2 + 3-layer GCN)."""
 
     def __init__(self, in_channels: int, num_verts: int, h: int, kernel: int = 3,
-                 gcn_channels: tuple[int, int] = (64, 32), soft_argmax: bool = True):
+                 gcn_channels: tuple[int, int] = (64, 32), soft_argmax: bool = True,
+                 pixel_aligned: int = 0, layout: int = 0):
         """Args:
             in_channels: ``C`` of the feature map.
             num_verts: ``n`` output vertices.
@@ -89,12 +104,17 @@ class MeshHead(nn.Module):
             kernel: Conv1d kernel size of ``f_u, f_v, f_d, f_w`` (1 or 3).
             gcn_channels: hidden channels of the first two GCN layers (paper: 64, 32).
             soft_argmax: add the soft-argmax skip to ``u, v`` (see the module doc).
+            pixel_aligned: channels ``c_pa`` of the pixel-aligned correction (0: off; module doc).
+            layout: hidden width of the layout MLP added to ``psi_d`` (0: off; module doc).
         """
         super().__init__()
         if kernel not in (1, 3):
             raise ValueError(f"kernel must be 1 or 3, got {kernel}")
         if not isinstance(h, int) or h < 2:
             raise ValueError(f"h (feature map side) must be an int >= 2, got {h}")
+        for name, val in (("pixel_aligned", pixel_aligned), ("layout", layout)):
+            if not isinstance(val, int) or val < 0:
+                raise ValueError(f"{name} must be an int >= 0 (0 = off), got {val!r}")
         C, n = in_channels, num_verts
         self.h, self.C, self.n, self.soft_argmax = h, C, n, bool(soft_argmax)
         pad = kernel // 2
@@ -109,6 +129,16 @@ class MeshHead(nn.Module):
         nn.init.zeros_(self.f_w.bias)
         with torch.no_grad():  # start near the soft-argmax / zero depth: small last layer
             self.gcn[2].lin.weight.mul_(0.1)
+        self.pixel_aligned, self.layout = pixel_aligned, layout
+        if pixel_aligned:
+            self.pa_norm = nn.LayerNorm(C)
+            self.pa_shared = nn.Linear(C, pixel_aligned)
+            self.pa_weight = nn.Parameter(torch.zeros(n, pixel_aligned, 3))  # per-vertex read-out W_k
+            self.pa_bias = nn.Parameter(torch.zeros(n, 3))
+        if layout:
+            self.layout_mlp = nn.Sequential(nn.Linear(16 * C, layout), nn.ReLU(inplace=True), nn.Linear(layout, h * C))
+            nn.init.zeros_(self.layout_mlp[2].weight)
+            nn.init.zeros_(self.layout_mlp[2].bias)
 
     def forward(self, F: torch.Tensor, A: torch.Tensor, return_logits: bool = False):
         """Predict per-vertex correspondences.
@@ -128,7 +158,10 @@ class MeshHead(nn.Module):
         B = F.shape[0]
         Pu = self.f_u(F.mean(dim=2))  # avg over rows v -> [B, C, h(u)] -> [B, n, h]
         Pv = self.f_v(F.mean(dim=3))  # avg over columns u -> [B, n, h(v)]
-        g = self.psi_d(F.mean(dim=(2, 3))).reshape(B, self.C, self.h)  # [B, C, h(d)]
+        g = self.psi_d(F.mean(dim=(2, 3)))  # [B, h*C]
+        if self.layout:
+            g = g + self.layout_mlp(Fn.adaptive_avg_pool2d(F, 4).flatten(1))  # [B, 16 C] -> [B, h*C]
+        g = g.reshape(B, self.C, self.h)  # [B, C, h(d)]
         Pd = self.f_d(g)  # [B, n, h]
         if self.f_w.kernel_size[0] == 1:  # mean over d commutes with a 1x1 conv: same value, h x cheaper
             w = torch.sigmoid(self.f_w(g.mean(dim=2, keepdim=True))[..., 0])  # [B, n]
@@ -142,6 +175,11 @@ class MeshHead(nn.Module):
         if self.soft_argmax:
             uv = torch.stack([soft_argmax_1d(Pu), soft_argmax_1d(Pv)], dim=2)  # [B, n, 2]
             x = torch.cat([uv + x[..., :2], x[..., 2:]], dim=2)  # [B, n, 3]
+        if self.pixel_aligned:
+            grid = x[..., :2].detach().clamp(-1, 1)[:, :, None, :]  # [B, n, 1, 2] = (u, v), bin centres as c_j
+            f = Fn.grid_sample(F, grid, mode="bilinear", padding_mode="border", align_corners=False)[..., 0]  # [B, C, n]
+            f = torch.relu(self.pa_shared(self.pa_norm(f.transpose(1, 2))))  # [B, n, c_pa]
+            x = x + torch.einsum("bnc,nck->bnk", f, self.pa_weight) + self.pa_bias  # [B, n, 3]
         if return_logits:
             return x, w, Pu, Pv
         return x, w

@@ -47,7 +47,7 @@ class PliksNet(nn.Module):
     def __init__(self, backbone: str = "hrnet", image_size: int = 128, num_betas: int = 11,
                  vertex_ids: torch.Tensor | None = None, adjacency: torch.Tensor | None = None,
                  width: int | None = None, kid: bool = True, kernel: int = 1, soft_argmax: bool = True,
-                 bf16: bool = False, **backbone_kwargs):
+                 bf16: bool = False, pixel_aligned: int = 0, layout: int = 0, **backbone_kwargs):
         """Args:
             backbone: ``"hrnet"`` or ``"resnet"``.
             image_size: ``S`` (square crops); divisible by the backbone's ``min_divisor``
@@ -62,6 +62,8 @@ class PliksNet(nn.Module):
             bf16: run the backbone under bfloat16 autocast with channels_last inputs (the heads and
                 the sparse GCN stay float32; autocast through them fails in backward). A run-time
                 switch: the weights stay float32, so a checkpoint loads either way.
+            pixel_aligned, layout: the mesh head's optional levers (:class:`~pliks_ref.models.heads.MeshHead`;
+                0 = off).
             **backbone_kwargs: passed to :class:`HRNetEncoder` / :class:`ResNetEncoder`.
         """
         super().__init__()
@@ -90,7 +92,8 @@ class PliksNet(nn.Module):
         self.bf16 = bool(bf16)
         h = image_size // 4
         C = self.backbone.out_channels
-        self.mesh_head = MeshHead(C, n, h, kernel=kernel, soft_argmax=soft_argmax)
+        self.mesh_head = MeshHead(C, n, h, kernel=kernel, soft_argmax=soft_argmax,
+                                  pixel_aligned=pixel_aligned, layout=layout)
         self.param_head = ParamRegressor(C, num_betas=num_betas, kid=kid)
         A = (adjacency if adjacency.is_sparse else adjacency.to_sparse()).coalesce()
         self.register_buffer("vertex_ids", vertex_ids.clone())
