@@ -231,8 +231,12 @@ def step_losses(net, model, batch: dict, cfg: TrainConfig, phase: str, w_beta: f
     terms = {"mesh": mesh_loss(out["uvd"], gt["uvd"])}
     loss = lw["mesh"] * terms["mesh"]
     if lw.get("heatmap", 0.0) > 0:
-        terms["heatmap"] = 0.5 * (heatmap_loss(out["logits_u"], gt["uvd"][..., 0], cfg.heatmap_sigma)
-                                  + heatmap_loss(out["logits_v"], gt["uvd"][..., 1], cfg.heatmap_sigma))
+        hm = [heatmap_loss(out["logits_u"], gt["uvd"][..., 0], cfg.heatmap_sigma),
+              heatmap_loss(out["logits_v"], gt["uvd"][..., 1], cfg.heatmap_sigma)]
+        D = (net.module if hasattr(net, "module") else net).mesh_head.depth_range
+        if D:  # the depth heatmap P^d over [-D, D] (models.heads: depth_range)
+            hm.append(heatmap_loss(out["logits_d"], gt["uvd"][..., 2] / D, cfg.heatmap_sigma))
+        terms["heatmap"] = 0.5 * sum(hm)  # u and v as before; d (when on) weighs as one more axis
         loss = loss + lw["heatmap"] * terms["heatmap"]
     are = are_stage(model, out["uvd"], out["w"], out["betas"], out["cam"], S, ids)
     are_t = body_losses(are, gt)

@@ -31,6 +31,11 @@ trained without them loads and starts from the same output):
   position detached), pass a shared layer and a per-vertex linear read-out that corrects all three
   coordinates: :math:`X_k \leftarrow X_k + W_k\, \mathrm{relu}(V \mathrm{LN}(f_k))`, ``W [n, c_pa, 3]``
   zero at the start.
+* ``depth_range`` :math:`D` (metres; 0 = off): the same soft-argmax skip for the depth,
+  :math:`d_{sa} = D \sum_j \mathrm{softmax}_j(P^d)\, c_j` (bins spanning :math:`[-D, D]`), so
+  :math:`X_d = d_{sa} + G_d` and a heatmap loss can supervise :math:`P^d` directly, as :math:`P^u, P^v`
+  (measured: without it, the networks trained here predicted vertex depths no better than
+  :math:`d = 0`, 140 vs 142 mm median error on the validation set, after 10-60 minutes of training).
 * ``layout``: :math:`\psi_d` also sees the spatial layout, the features average-pooled to a
   ``4 x 4`` grid and flattened, through a two-layer MLP whose output is added to
   :math:`\psi_d(\mathrm{avg}_{u,v} F)` (last layer zero at the start).
@@ -96,7 +101,7 @@ class MeshHead(nn.Module):
 
     def __init__(self, in_channels: int, num_verts: int, h: int, kernel: int = 3,
                  gcn_channels: tuple[int, int] = (64, 32), soft_argmax: bool = True,
-                 pixel_aligned: int = 0, layout: int = 0):
+                 pixel_aligned: int = 0, layout: int = 0, depth_range: float = 0.0):
         """Args:
             in_channels: ``C`` of the feature map.
             num_verts: ``n`` output vertices.
@@ -106,6 +111,7 @@ class MeshHead(nn.Module):
             soft_argmax: add the soft-argmax skip to ``u, v`` (see the module doc).
             pixel_aligned: channels ``c_pa`` of the pixel-aligned correction (0: off; module doc).
             layout: hidden width of the layout MLP added to ``psi_d`` (0: off; module doc).
+            depth_range: ``D`` in metres of the depth soft-argmax skip (0: off; module doc).
         """
         super().__init__()
         if kernel not in (1, 3):
@@ -115,6 +121,9 @@ class MeshHead(nn.Module):
         for name, val in (("pixel_aligned", pixel_aligned), ("layout", layout)):
             if not isinstance(val, int) or val < 0:
                 raise ValueError(f"{name} must be an int >= 0 (0 = off), got {val!r}")
+        if not (isinstance(depth_range, (int, float)) and depth_range >= 0):
+            raise ValueError(f"depth_range must be a number >= 0 (metres; 0 = off), got {depth_range!r}")
+        self.depth_range = float(depth_range)
         C, n = in_channels, num_verts
         self.h, self.C, self.n, self.soft_argmax = h, C, n, bool(soft_argmax)
         pad = kernel // 2
@@ -146,12 +155,12 @@ class MeshHead(nn.Module):
         Args:
             F: ``[B, C, h, h]`` features (dim 2 = v rows, dim 3 = u columns).
             A: ``[n, n]`` normalised (sparse) adjacency.
-            return_logits: also return the marginal heatmap logits ``P^u, P^v`` (for a heatmap loss,
+            return_logits: also return the marginal heatmap logits ``P^u, P^v, P^d`` (for a heatmap loss,
                 :func:`pliks_ref.losses.heatmap_loss`).
 
         Returns:
             ``uvd [B, n, 3]`` (u, v in normalised crop coords, d root-relative metres), ``w [B, n]``;
-            with ``return_logits`` also ``P^u [B, n, h]`` and ``P^v [B, n, h]``.
+            with ``return_logits`` also ``P^u``, ``P^v`` and ``P^d``, each ``[B, n, h]``.
         """
         if F.dim() != 4 or F.shape[1] != self.C or F.shape[2] != self.h or F.shape[3] != self.h:
             raise ValueError(f"F must have shape [B, {self.C}, {self.h}, {self.h}], got {list(F.shape)}")
@@ -175,13 +184,15 @@ class MeshHead(nn.Module):
         if self.soft_argmax:
             uv = torch.stack([soft_argmax_1d(Pu), soft_argmax_1d(Pv)], dim=2)  # [B, n, 2]
             x = torch.cat([uv + x[..., :2], x[..., 2:]], dim=2)  # [B, n, 3]
+        if self.depth_range:
+            x = torch.cat([x[..., :2], x[..., 2:] + self.depth_range * soft_argmax_1d(Pd)[..., None]], dim=2)
         if self.pixel_aligned:
             grid = x[..., :2].detach().clamp(-1, 1)[:, :, None, :]  # [B, n, 1, 2] = (u, v), bin centres as c_j
             f = Fn.grid_sample(F, grid, mode="bilinear", padding_mode="border", align_corners=False)[..., 0]  # [B, C, n]
             f = torch.relu(self.pa_shared(self.pa_norm(f.transpose(1, 2))))  # [B, n, c_pa]
             x = x + torch.einsum("bnc,nck->bnk", f, self.pa_weight) + self.pa_bias  # [B, n, 3]
         if return_logits:
-            return x, w, Pu, Pv
+            return x, w, Pu, Pv, Pd
         return x, w
 
 

@@ -47,7 +47,8 @@ class PliksNet(nn.Module):
     def __init__(self, backbone: str = "hrnet", image_size: int = 128, num_betas: int = 11,
                  vertex_ids: torch.Tensor | None = None, adjacency: torch.Tensor | None = None,
                  width: int | None = None, kid: bool = True, kernel: int = 1, soft_argmax: bool = True,
-                 bf16: bool = False, pixel_aligned: int = 0, layout: int = 0, **backbone_kwargs):
+                 bf16: bool = False, pixel_aligned: int = 0, layout: int = 0, depth_range: float = 0.0,
+                 **backbone_kwargs):
         """Args:
             backbone: ``"hrnet"`` or ``"resnet"``.
             image_size: ``S`` (square crops); divisible by the backbone's ``min_divisor``
@@ -62,7 +63,7 @@ class PliksNet(nn.Module):
             bf16: run the backbone under bfloat16 autocast with channels_last inputs (the heads and
                 the sparse GCN stay float32; autocast through them fails in backward). A run-time
                 switch: the weights stay float32, so a checkpoint loads either way.
-            pixel_aligned, layout: the mesh head's optional levers (:class:`~pliks_ref.models.heads.MeshHead`;
+            pixel_aligned, layout, depth_range: the mesh head's optional levers (:class:`~pliks_ref.models.heads.MeshHead`;
                 0 = off).
             **backbone_kwargs: passed to :class:`HRNetEncoder` / :class:`ResNetEncoder`.
         """
@@ -93,7 +94,7 @@ class PliksNet(nn.Module):
         h = image_size // 4
         C = self.backbone.out_channels
         self.mesh_head = MeshHead(C, n, h, kernel=kernel, soft_argmax=soft_argmax,
-                                  pixel_aligned=pixel_aligned, layout=layout)
+                                  pixel_aligned=pixel_aligned, layout=layout, depth_range=depth_range)
         self.param_head = ParamRegressor(C, num_betas=num_betas, kid=kid)
         A = (adjacency if adjacency.is_sparse else adjacency.to_sparse()).coalesce()
         self.register_buffer("vertex_ids", vertex_ids.clone())
@@ -128,7 +129,7 @@ class PliksNet(nn.Module):
             dict with ``uvd [B, n, 3]`` (u, v normalised crop coords in [-1, 1], d root-relative
             depth in metres), ``w [B, n]`` in (0, 1), ``betas [B, num_betas]``, ``cam [B, 3]``
             (s, tx, ty; see :class:`~pliks_ref.models.heads.ParamRegressor`), and the marginal
-            heatmap logits ``logits_u``, ``logits_v [B, n, S/4]`` (Eq. 2's :math:`P^u, P^v`).
+            heatmap logits ``logits_u``, ``logits_v``, ``logits_d [B, n, S/4]`` (Eq. 2's :math:`P^u, P^v, P^d`).
         """
         S = self.image_size
         if not isinstance(image, torch.Tensor) or image.dim() != 4 or tuple(image.shape[1:]) != (3, S, S):
@@ -143,9 +144,9 @@ class PliksNet(nn.Module):
             F = F.float().contiguous()  # [B, C, S/4, S/4]
         else:
             F = self.backbone(x)  # [B, C, S/4, S/4]
-        uvd, w, Pu, Pv = self.mesh_head(F, self.adjacency(), return_logits=True)
+        uvd, w, Pu, Pv, Pd = self.mesh_head(F, self.adjacency(), return_logits=True)
         betas, cam = self.param_head(F)
-        return {"uvd": uvd, "w": w, "betas": betas, "cam": cam, "logits_u": Pu, "logits_v": Pv}
+        return {"uvd": uvd, "w": w, "betas": betas, "cam": cam, "logits_u": Pu, "logits_v": Pv, "logits_d": Pd}
 
 
 def build_network(model, backbone: str = "hrnet", image_size: int = 128, per_segment: int = 40,
