@@ -33,7 +33,7 @@ import time
 import torch
 
 from pliks_ref import BodyModel
-from pliks_ref.models import CONFIGS, build_network, checkpoint_mb, num_parameters
+from pliks_ref.learn.models import CONFIGS, build_network, checkpoint_mb, num_parameters
 
 #: name -> (build_network kwargs); "small" and "tiny" are the recommended training configs.
 CASES = {

@@ -7,11 +7,11 @@ model in float64, seeded ``make_scenes`` bodies ("agora" preset, crop intrinsics
 * ``solve`` fits/s: the whole :func:`pliks_ref.solve` call (validation, assembly, factorisation,
   refinement, rotation update, posing the full 6,890-vertex mesh, residuals), best of the repeats;
 * ``system`` fits/s: assembly + solve only (dense: ``build_system`` + ``solve_least_squares``;
-  structured: ``structured.solve_normal_equations``), one pass (1-pass rows only);
+  structured: ``pliks_ref.fast.solve_normal_equations``), one pass (1-pass rows only);
 * peak MB: the growth of the process's peak RSS (``VmHWM``) over its RSS before the timed calls (CPU), or
   ``torch.cuda.max_memory_allocated`` (GPU).
 
-Context rows (CPU, full mesh, not PLIKS): ``pliks_ref.baselines.fit_iterative`` (L-BFGS on the same
+Context rows (CPU, full mesh, not PLIKS): ``pliks_ref.experiments.iterative_fit.fit_iterative`` (L-BFGS on the same
 2D projections from the same ``R_init``, a fixed 100 iterations: about 10 mm from this init, see
 ``docs/results/experiments.md`` section 5 for time-to-accuracy) at batch 1, and smplfitter (3D
 vertices as input, float32, 1 iteration; ``benchmarks/requirements-experiments.txt``, skipped when
@@ -74,7 +74,7 @@ def _fits_per_s(fn, B: int, min_time: float, sync=lambda: None) -> tuple[float, 
 def child(cfg: dict) -> dict:
     """Run one configuration and return its timings (called in a subprocess)."""
     from pliks_ref import BodyModel, solve
-    from pliks_ref import structured as st
+    from pliks_ref.fast import solver as st
     from pliks_ref.pliks import build_system, solve_least_squares
 
     if cfg["method"] in CONTEXT:
@@ -117,8 +117,8 @@ def child(cfg: dict) -> dict:
 
 
 def _context_child(cfg: dict) -> dict:
-    """Context rows: ``pliks_ref.baselines.fit_iterative`` (L-BFGS on the same 2D projections, fixed iterations, from
-    the same ``R_init``), or smplfitter (3D vertices as input, float32; skipped when not installed)."""
+    """Context rows: ``pliks_ref.experiments.iterative_fit.fit_iterative`` (L-BFGS on the same 2D projections, fixed
+    iterations, from the same ``R_init``), or smplfitter (3D vertices as input, float32; skipped when not installed)."""
     import tempfile as tf
 
     from pliks_ref import BodyModel
@@ -129,7 +129,7 @@ def _context_child(cfg: dict) -> dict:
     B = cfg["batch"]
     model = BodyModel.load(dtype=torch.float64)
     if kind == "lbfgs":
-        from pliks_ref.baselines import fit_iterative
+        from pliks_ref.experiments.iterative_fit import fit_iterative
         pose0 = matrix_to_axis_angle(world_to_relative(data["R"][:B], model.parents))
         fn = lambda: fit_iterative(model, data["uv"][:B], data["K"][:B], pose0, max_iters=iters,  # noqa: E731
                                    tol_loss=0.0, record_every=10 ** 9)

@@ -6,14 +6,20 @@ PLIKS reconstructs a 3D body mesh from one image: a network predicts pixel-align
 and solves the perspective projection of a simplified SMPL as a linear least-squares system
 (:func:`solve`).
 
-Modules: ``rotations``, ``lbs`` (SMPL forward model), ``body_model``, ``smpl_io``, ``skeleton``,
-``poses``, ``camera``, ``are``, ``pliks`` (+ ``pliks_naive``, ``structured``), ``metrics``, ``synth``,
-``baselines``, ``experiments``, ``viz``, ``demo``.
+The package, room by room (the README's layout block):
+
+* the body and the camera: ``rotations``, ``lbs`` (SMPL forward model), ``body_model``, ``smpl_io``,
+  ``skeleton``, ``poses``, ``camera``, ``synth`` (test scenes), ``metrics``, ``viz``;
+* the method as the paper writes it: ``are``, ``pliks`` (+ ``pliks_naive``), what both solvers share
+  ``solver_base``; ``fast/`` the structured solver that never builds A (``pliks.solve``'s default);
+* ``learn/``: data, network, pipeline, losses, training and evaluation (notebook 06);
+* ``experiments/``: the paper's experiments and the iterative-fit baseline; ``demo/``: ``make demo``.
 """
 from .are import estimate_rotations, kabsch, relative_to_world, world_to_relative
 from .body_model import DEFAULT_MODEL_PATH, BodyModel, BodyOutput
 from .pliks import PliksResult, build_system, solve
 from .skeleton import JOINT_NAMES, PARENTS
+from . import _old_paths  # noqa: F401,E402  (old import paths of the modules moved into learn/)
 
 __version__ = "0.1.0"
 __all__ = ["BodyModel", "BodyOutput", "DEFAULT_MODEL_PATH", "JOINT_NAMES", "PARENTS", "estimate_rotations", "kabsch",

@@ -2,10 +2,10 @@
 
 * ``demo``: the body model and ARE + PLIKS figures, and (with the shipped checkpoint) image -> mesh
   on the sample images in ``data_samples/``;
-* ``train --config tiny|small|full``: end-to-end training (:mod:`pliks_ref.train`; under
+* ``train --config tiny|small|full``: end-to-end training (:mod:`pliks_ref.learn.train`; under
   ``torchrun --nproc_per_node=K`` it runs DistributedDataParallel);
 * ``eval --ckpt PATH --set narrow|wide --n N --seed S``: JSON metrics of every ablation mode
-  (:mod:`pliks_ref.evaluate`); ``ablation --ckpt PATH --n N --seed S --out F.json``: both sets.
+  (:mod:`pliks_ref.learn.evaluate`); ``ablation --ckpt PATH --n N --seed S --out F.json``: both sets.
 """
 from __future__ import annotations
 
@@ -22,7 +22,7 @@ def _check_args(parser: argparse.ArgumentParser, args: argparse.Namespace) -> No
     from pathlib import Path
 
     if args.cmd == "train":
-        from .train import CONFIGS
+        from .learn.train import CONFIGS
         if args.config not in CONFIGS:
             parser.error(f"--config must be one of {sorted(CONFIGS)}, got {args.config!r}")
     if args.cmd in ("eval", "ablation"):
@@ -33,7 +33,7 @@ def _check_args(parser: argparse.ArgumentParser, args: argparse.Namespace) -> No
         for name in ("w_beta", "w_pose"):
             v = getattr(args, name)
             if v is not None and not v >= 0:
-                parser.error(f"--{name.replace('_', '-')} must be >= 0 (pixel units, pliks_ref.pipeline), got {v}")
+                parser.error(f"--{name.replace('_', '-')} must be >= 0 (pixel units, learn.pipeline), got {v}")
     if args.cmd == "eval":
         bad = set(args.modes.split(",")) - {"are", "weak", "fov", "known"}
         if bad:
@@ -89,8 +89,8 @@ def main(argv: list[str] | None = None) -> int:
     if args.cmd == "demo":
         demo.run(model_path=args.model, out_dir=args.out)
     elif args.cmd == "train":
-        from .train import train
-        from .train import parse_overrides
+        from .learn.train import train
+        from .learn.train import parse_overrides
         over = {k: v for k, v in (("n_train", args.n_train), ("seed", args.seed)) if v is not None}
         over.update(parse_overrides(args.set))
         res = train(args.config, out_dir=args.out, device=args.device, resume=not args.no_resume,
@@ -98,14 +98,14 @@ def main(argv: list[str] | None = None) -> int:
         if res["val"] is not None:  # rank 0 (the other ranks of a torchrun job do not evaluate)
             print(json.dumps({"epoch": res["epoch"], "seconds": round(res["seconds"], 1), "val": res["val"]}, indent=2))
     elif args.cmd == "eval":
-        from .evaluate import format_table, run_eval
+        from .learn.evaluate import format_table, run_eval
         res = run_eval(args.ckpt, args.set, args.n, args.seed, modes=tuple(args.modes.split(",")), w_beta=args.w_beta,
                        w_pose=args.w_pose)
         print(json.dumps(res, indent=2))
         if args.table:
             print(format_table(res))
     elif args.cmd == "ablation":
-        from .evaluate import format_table, run_ablation
+        from .learn.evaluate import format_table, run_ablation
         cmd = "python -m pliks_ref " + " ".join(sys.argv[1:] if argv is None else argv)
         res = run_ablation(args.ckpt, args.n, args.seed, out=args.out, command=cmd, w_beta=args.w_beta,
                            w_pose=args.w_pose)

@@ -52,86 +52,21 @@ body: shape and depth absorb the misfit).
 
 Derived in ``notebooks/03_linearised_rotation.ipynb`` (the linear model, blended vs segment, convergence) and
 ``notebooks/04_dlt_system.ipynb`` (the system A x = b, its structure and regularisers); the structured
-assembly that never builds A is :mod:`pliks_ref.structured`.
+assembly that never builds A is :mod:`pliks_ref.fast`; what both share is :mod:`pliks_ref.solver_base`.
 """
 from __future__ import annotations
-
-from contextlib import contextmanager
-from dataclasses import dataclass
 
 import torch
 
 from .are import world_to_relative
-from .camera import check_intrinsics
+from .fast import solve_structured
 from .lbs import blend_shapes, lbs
 from .rotations import axis_angle_to_matrix, matrix_to_axis_angle, skew
+from .solver_base import (J, PliksResult, cast_inputs, few_threads, model_arrays, num_unknowns, regulariser_rows,
+                          root_rest_joint, singular_error, unpack, validate_inputs)
 
 __all__ = ["PliksResult", "num_unknowns", "unpack", "build_system", "linear_model_verts",
            "solve_least_squares", "solve"]
-
-J = 24
-
-
-@dataclass
-class PliksResult:
-    """Result of :func:`solve` (all in the input dtype).
-
-    Attributes:
-        pose: ``[B, 24, 3]`` relative axis-angle rotations (SMPL's ``pose``).
-        R_world: ``[B, 24, 3, 3]`` solved world rotations.
-        betas: ``[B, nb]`` solved shape.
-        transl: ``[B, 3]`` global translation (SMPL's ``transl``).
-        verts: ``[B, N, 3]`` all vertices of the model posed with ``(betas, pose, transl)``
-            without pose blend shapes.
-        joints: ``[B, 24, 3]`` posed joints of that model.
-        t: ``[B, 24, 3]`` the solver's free per-joint translations (last pass).
-        residuals: ``[B, iters]`` after each pass, the w-weighted RMS reprojection error in
-            pixels of the *true* (posed) model on the input vertices,
-            :math:`\\sqrt{\\sum_i w_i \\|\\hat u_i - u_i\\|^2 / \\sum_i w_i}`.
-    """
-
-    pose: torch.Tensor
-    R_world: torch.Tensor
-    betas: torch.Tensor
-    transl: torch.Tensor
-    verts: torch.Tensor
-    joints: torch.Tensor
-    t: torch.Tensor
-    residuals: torch.Tensor
-
-
-def num_unknowns(num_betas: int) -> int:
-    """Number of unknowns ``P = 72 + num_betas + 72`` (154 for SMPL's 10 betas, 155 for kid's 11)."""
-    return 6 * J + num_betas
-
-
-def unpack(x: torch.Tensor, num_betas: int) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-    """Split a solution ``x [B, P]`` into ``(omega [B, 24, 3], dbeta [B, nb], t [B, 24, 3])``."""
-    B = x.shape[0]
-    return x[:, :3 * J].reshape(B, J, 3), x[:, 3 * J:3 * J + num_betas], x[:, 3 * J + num_betas:].reshape(B, J, 3)
-
-
-def _model_arrays(model, vertex_ids, linear_model: str, dtype):
-    """Template, shape dirs and (blend or one-hot) weights of the used vertices, in ``dtype``."""
-    if linear_model not in ("blended", "segment"):
-        raise ValueError(f"linear_model must be 'blended' or 'segment', got {linear_model!r}")
-    idx = slice(None) if vertex_ids is None else vertex_ids
-    tmpl = model.v_template[idx].to(dtype)  # [n, 3]
-    sd = model.shapedirs[idx].to(dtype)  # [n, 3, nb]
-    if linear_model == "blended":
-        W = model.weights[idx].to(dtype)  # [n, 24]
-    else:
-        W = torch.nn.functional.one_hot(model.segments[idx], J).to(dtype)  # [n, 24]
-    return tmpl, sd, W
-
-
-def _root_rest_joint(model, betas: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-    """Rest root joint ``j0 = J_0 (x_bar + B beta)`` ``[B, 3]`` and its shape Jacobian ``J_0 B`` ``[3, nb]``."""
-    dtype = betas.dtype
-    Jr0 = model.J_regressor[0].to(dtype)  # [N]
-    j0_tmpl = Jr0 @ model.v_template.to(dtype)  # [3]
-    j0_B = torch.einsum("n,ncl->cl", Jr0, model.shapedirs.to(dtype))  # [3, nb]
-    return j0_tmpl + betas @ j0_B.T, j0_B
 
 
 def build_system(model, uv: torch.Tensor, K: torch.Tensor, R_world: torch.Tensor, betas: torch.Tensor | None = None,
@@ -174,7 +109,7 @@ def build_system(model, uv: torch.Tensor, K: torch.Tensor, R_world: torch.Tensor
     """
     dtype = uv.dtype
     B, n = uv.shape[:2]
-    tmpl, sd, W = _model_arrays(model, vertex_ids, linear_model, dtype)
+    tmpl, sd, W = model_arrays(model, vertex_ids, linear_model, dtype)
     nb = sd.shape[-1]
     R = R_world.to(dtype)
     K = K.to(dtype)
@@ -203,42 +138,10 @@ def build_system(model, uv: torch.Tensor, K: torch.Tensor, R_world: torch.Tensor
     b = -(q * c[:, :, None, :]).sum(-1)  # [B, n, 2]
     A, b = A.reshape(B, 2 * n, -1), b.reshape(B, 2 * n)  # [B, 2n, P], [B, 2n]
     P = A.shape[-1]
-    rows_A, rows_b = [A], [b]
-
-    def sq(weight):  # sqrt of a float / 0-d / [B] weight, as [B, 1]
-        return torch.as_tensor(weight, dtype=dtype, device=uv.device).sqrt().reshape(-1, 1).expand(B, 1)
-
-    if _positive(w_beta):
-        Ab = torch.zeros(B, nb, P, dtype=dtype, device=uv.device)
-        Ab[:, :, 3 * J:3 * J + nb] = torch.eye(nb, dtype=dtype, device=uv.device)
-        prior = torch.zeros_like(bl) if beta_prior is None else beta_prior.to(dtype)
-        rows_A.append(sq(w_beta)[..., None] * Ab)
-        rows_b.append(sq(w_beta) * (prior - bl))
-    if _positive(w_pose):
-        Ap = torch.zeros(B, 3 * J, P, dtype=dtype, device=uv.device)
-        Ap[:, :, :3 * J] = torch.eye(3 * J, dtype=dtype, device=uv.device)
-        rows_A.append(sq(w_pose)[..., None] * Ap)
-        rows_b.append(torch.zeros(B, 3 * J, dtype=dtype, device=uv.device))
-    if _positive(w_depth):
-        Ad = torch.zeros(B, 1, P, dtype=dtype, device=uv.device)
-        Ad[:, 0, 3 * J + nb + 2] = 1.0  # t_0z
-        rhs = depth_prior.to(dtype)[:, None]  # [B, 1]
-        if depth_target == "joint":  # z of (I + [w0]x) R0 j0 + R0 (J0 B) dbeta + t0
-            j0, j0_B = _root_rest_joint(model, bl)
-            p0 = (R[:, 0] @ j0[..., None])[..., 0]  # [B, 3]
-            Ad[:, 0, 0:3] = torch.linalg.cross(p0, e3.expand(B, 3), dim=-1)
-            Ad[:, 0, 3 * J:3 * J + nb] = R[:, 0, 2] @ j0_B  # [B, nb]
-            rhs = rhs - p0[:, 2:]
-        rows_A.append(sq(w_depth)[..., None] * Ad)
-        rows_b.append(sq(w_depth) * rhs)
-    if len(rows_A) == 1:  # no regulariser: avoid copying A
+    Ar, br = regulariser_rows(model, R, bl, P, w_beta, beta_prior, w_pose, depth_prior, w_depth, depth_target)
+    if Ar is None:  # no regulariser: avoid copying A
         return A, b
-    return torch.cat(rows_A, dim=1), torch.cat(rows_b, dim=1)
-
-
-def _positive(weight) -> bool:
-    t = torch.as_tensor(weight)
-    return bool((t > 0).any())
+    return torch.cat([A, Ar], dim=1), torch.cat([b, br], dim=1)
 
 
 def linear_model_verts(model, R_world: torch.Tensor, betas: torch.Tensor | None, x: torch.Tensor,
@@ -256,7 +159,7 @@ def linear_model_verts(model, R_world: torch.Tensor, betas: torch.Tensor | None,
         ``[B, n, 3]`` vertices.
     """
     dtype = x.dtype
-    tmpl, sd, W = _model_arrays(model, vertex_ids, linear_model, dtype)
+    tmpl, sd, W = model_arrays(model, vertex_ids, linear_model, dtype)
     omega, dbeta, t = unpack(x, sd.shape[-1])
     B = x.shape[0]
     xs = tmpl.expand(B, *tmpl.shape) if betas is None else tmpl + blend_shapes(betas.to(dtype), sd)  # [B, n, 3]
@@ -265,38 +168,6 @@ def linear_model_verts(model, R_world: torch.Tensor, betas: torch.Tensor | None,
     rot = torch.einsum("nj,bjac,bnc->bna", W, Rlin, xs)
     shp = torch.einsum("nj,bjac,ncl,bl->bna", W, R_world.to(dtype), sd, dbeta)
     return rot + shp + W @ t  # [B, n, 3]
-
-
-@contextmanager
-def one_torch_thread(active: bool = True):
-    """Run the block with one torch intra-op thread (restored after); a no-op when not ``active``.
-
-    Used around the small batched P x P factorisations on CPU (measured here, torch 2.13 + MKL, 2 cores:
-    ``cholesky_ex`` of ``[64, 154, 154]`` takes 0.48 s with 2 threads and 0.009 s with 1: thread
-    oversubscription in the batched LAPACK path), and by :mod:`pliks_ref.structured` around the torch
-    glue between its numba kernels.
-    """
-    n = torch.get_num_threads()
-    if not active or n == 1:
-        yield
-        return
-    torch.set_num_threads(1)
-    try:
-        yield
-    finally:
-        torch.set_num_threads(n)
-
-
-def _few_threads(A: torch.Tensor):
-    """:func:`one_torch_thread` for a factorisation of ``A`` (CPU tensors only)."""
-    return one_torch_thread(A.device.type == "cpu")
-
-
-def _singular(bad: list[int]) -> ValueError:
-    return ValueError(f"linear system is rank deficient for batch elements {bad} (some unknowns have no or "
-                      f"dependent equations: e.g. a joint none of whose weighted vertices has confidence > 0, or "
-                      f"all-zero w); give those joints' vertices weight (w_pose / w_beta only constrain rotations "
-                      f"and shape, never a joint's free translation)")
 
 
 def solve_least_squares(A: torch.Tensor, b: torch.Tensor, method: str = "cholesky") -> torch.Tensor:
@@ -328,23 +199,23 @@ def solve_least_squares(A: torch.Tensor, b: torch.Tensor, method: str = "cholesk
         N = A.transpose(-1, -2) @ A  # [B, P, P]
         d2 = torch.diagonal(N, dim1=-2, dim2=-1)  # [B, P] squared column norms
         if (d2 <= 0).any():
-            raise _singular((d2 <= 0).any(-1).nonzero().flatten().tolist())
+            raise singular_error((d2 <= 0).any(-1).nonzero().flatten().tolist())
         d = d2.sqrt()
         Ns = N / (d[:, :, None] * d[:, None, :])  # D N D, unit diagonal
-        with _few_threads(A):
+        with few_threads(A):
             L, info = torch.linalg.cholesky_ex(Ns)
         if (info != 0).any():
-            raise _singular((info != 0).nonzero().flatten().tolist())
-        with _few_threads(A):
+            raise singular_error((info != 0).nonzero().flatten().tolist())
+        with few_threads(A):
             x = torch.cholesky_solve((A.transpose(-1, -2) @ b[..., None]) / d[..., None], L) / d[..., None]
         r = b[..., None] - A @ x  # [B, M, 1]; one step of iterative refinement
-        with _few_threads(A):
+        with few_threads(A):
             x = x + torch.cholesky_solve((A.transpose(-1, -2) @ r) / d[..., None], L) / d[..., None]
         y, D = x[..., 0], None
     else:
         norms = torch.linalg.vector_norm(A, dim=1)  # [B, P]
         if (norms <= 0).any():
-            raise _singular((norms <= 0).any(-1).nonzero().flatten().tolist())
+            raise singular_error((norms <= 0).any(-1).nonzero().flatten().tolist())
         D = 1.0 / norms
         As = A * D[:, None, :]
         if method == "lstsq":
@@ -353,98 +224,8 @@ def solve_least_squares(A: torch.Tensor, b: torch.Tensor, method: str = "cholesk
             Q, Rq = torch.linalg.qr(As, mode="reduced")  # [B, M, P], [B, P, P]
             y = torch.linalg.solve_triangular(Rq, Q.transpose(-1, -2) @ b[..., None], upper=True)[..., 0]
     if not torch.isfinite(y).all():
-        raise _singular((~torch.isfinite(y)).any(-1).nonzero().flatten().tolist())
+        raise singular_error((~torch.isfinite(y)).any(-1).nonzero().flatten().tolist())
     return y if D is None else y * D
-
-
-def _check(name: str, x, shape: tuple, what: str) -> None:
-    if not isinstance(x, torch.Tensor):
-        raise TypeError(f"{name} must be a torch.Tensor, got {type(x).__name__}")
-    if tuple(x.shape) != tuple(shape):
-        raise ValueError(f"{name} must have shape [{', '.join(map(str, shape))}] ({what}), got {list(x.shape)}")
-    if not x.is_floating_point():
-        raise TypeError(f"{name} must be a floating-point tensor, got {x.dtype}")
-    # fast path: a finite sum implies finite entries (NaN / inf propagate); only a non-finite sum (which may be an
-    # overflow of large finite entries) needs the element-wise test (~10x the time of the sum on [64, 6890, 2])
-    if not torch.isfinite(x.sum()) and not torch.isfinite(x).all():
-        raise ValueError(f"{name} contains NaN or inf")
-
-
-#: Largest accepted ``max |R^T R - I|`` and ``|det R - 1|`` of ``R_init`` (float32 SVD output is ~1e-6 off).
-ROTATION_TOL = 1e-3
-
-
-def _check_rotations(name: str, R: torch.Tensor) -> None:
-    """Raise unless every finite ``R [..., 3, 3]`` is a rotation to :data:`ROTATION_TOL` (NaN sets pass: the caller's loss sees them)."""
-    Rd = R.detach().double()
-    eye = torch.eye(3, dtype=Rd.dtype, device=Rd.device)
-    orth = (Rd.transpose(-1, -2) @ Rd - eye).abs().amax((-1, -2))  # [B, 24]
-    det = torch.linalg.det(Rd)  # [B, 24]
-    bad = (orth > ROTATION_TOL) | ((det - 1).abs() > ROTATION_TOL)  # NaN compares False
-    if bool(bad.any()):
-        b, k = (int(i) for i in bad.nonzero()[0])
-        raise ValueError(f"{name} must hold rotations (R^T R = I, det R = 1 within {ROTATION_TOL:g}); "
-                         f"batch element {b}, joint {k} has max|R^T R - I| = {float(orth[b, k]):.3g}, "
-                         f"det = {float(det[b, k]):.4g} ({int(bad.sum())} matrices off). Project with "
-                         f"pliks_ref.rotations or fix the initialisation")
-
-
-def _check_weight(name: str, weight, B: int) -> None:
-    t = torch.as_tensor(weight)
-    if t.dim() > 1 or (t.dim() == 1 and t.shape[0] != B) or not torch.isfinite(t).all() or (t < 0).any():
-        raise ValueError(f"{name} must be a finite float >= 0 or a [B={B}] tensor of them, got {weight!r}")
-
-
-def _validate(model, uv, K, R_init, w, betas_init, beta_prior, depth_prior, w_beta, w_pose, w_depth, iters, method,
-              vertex_ids, linearize, linear_model, depth_target):
-    if not isinstance(uv, torch.Tensor) or uv.dim() != 3 or uv.shape[-1] != 2:
-        raise ValueError(f"uv must have shape [B, n, 2], got {list(getattr(uv, 'shape', [])) or type(uv).__name__}")
-    B, n = uv.shape[:2]
-    N, nb = model.num_verts, model.num_betas
-    if vertex_ids is not None:
-        if not isinstance(vertex_ids, torch.Tensor) or vertex_ids.dim() != 1 or vertex_ids.is_floating_point():
-            raise ValueError("vertex_ids must be a 1-D integer tensor of vertex indices")
-        if vertex_ids.numel() and (vertex_ids.min() < 0 or vertex_ids.max() >= N):
-            raise ValueError(f"vertex_ids must be in [0, {N})")
-        if vertex_ids.unique().numel() != vertex_ids.numel():
-            raise ValueError("vertex_ids must not repeat a vertex")
-    n_exp = N if vertex_ids is None else vertex_ids.numel()
-    _check("uv", uv, (B, n_exp, 2), "B, n = number of model vertices or of vertex_ids, 2")
-    _check("K", K, (B, 3, 3), "B, 3, 3")
-    check_intrinsics(K)
-    _check("R_init", R_init, (B, J, 3, 3), "B, 24, 3, 3 world rotations")
-    _check_rotations("R_init", R_init)
-    if w is not None:
-        _check("w", w, (B, n), "B, n")
-        if (w < 0).any():
-            raise ValueError("w must be >= 0")
-        dead = (w.sum(-1) <= 0).nonzero().flatten().tolist()
-        if dead:
-            raise ValueError(f"w is all zero for batch elements {dead}: nothing constrains the per-joint "
-                             f"translations t (regularisers only act on beta, omega and the root depth)")
-    for name, x in (("betas_init", betas_init), ("beta_prior", beta_prior)):
-        if x is not None:
-            _check(name, x, (B, nb), f"B, num_betas={nb}")
-    for name, x in (("w_beta", w_beta), ("w_pose", w_pose), ("w_depth", w_depth)):
-        _check_weight(name, x, B)
-    if _positive(w_depth):
-        if depth_prior is None:
-            raise ValueError("w_depth > 0 needs depth_prior, a [B] tensor of root depths (metres)")
-        _check("depth_prior", depth_prior, (B,), "B root depths in metres")
-    if not isinstance(iters, int) or iters < 1:
-        raise ValueError(f"iters must be an int >= 1, got {iters!r}")
-    if method not in ("structured", "cholesky", "lstsq", "qr"):
-        raise ValueError(f"method must be 'structured', 'cholesky', 'lstsq' or 'qr', got {method!r}")
-    if linearize not in ("current", "template"):
-        raise ValueError(f"linearize must be 'current' or 'template', got {linearize!r}")
-    if linear_model not in ("blended", "segment"):
-        raise ValueError(f"linear_model must be 'blended' or 'segment', got {linear_model!r}")
-    if depth_target not in ("joint", "t"):
-        raise ValueError(f"depth_target must be 'joint' or 't', got {depth_target!r}")
-    rows = 2 * n + (nb if _positive(w_beta) else 0) + (3 * J if _positive(w_pose) else 0) + int(_positive(w_depth))
-    if rows < num_unknowns(nb):
-        raise ValueError(f"{n} vertices give {rows} equations for {num_unknowns(nb)} unknowns; use more vertices "
-                         f"or regularisers")
 
 
 def _pose_model(model, R_world, betas, t0, dtype):
@@ -452,19 +233,12 @@ def _pose_model(model, R_world, betas, t0, dtype):
 
     ``transl = t_0 - (j_0 - R_0 j_0)`` (the root's skinning transform is ``[R_0, j_0 - R_0 j_0 + transl]``).
     """
-    j0, _ = _root_rest_joint(model, betas)  # [B, 3]
+    j0, _ = root_rest_joint(model, betas)  # [B, 3]
     transl = t0 - (j0 - (R_world[:, 0] @ j0[..., None])[..., 0])  # [B, 3]
     R_rel = world_to_relative(R_world, model.parents)  # [B, 24, 3, 3]
     out = lbs(betas, R_rel, model.v_template.to(dtype), model.shapedirs.to(dtype), None, model.J_regressor.to(dtype),
               model.parents, model.weights.to(dtype), transl)
     return out, R_rel, transl
-
-
-def _cast_inputs(dt, nb, uv, K, R_init, w, betas_init, beta_prior, depth_prior):
-    """The solver inputs in the solve dtype ``dt`` (``betas_init`` None -> zeros ``[B, nb]``; other Nones stay None)."""
-    opt = lambda x: None if x is None else x.to(dt)  # noqa: E731
-    beta0 = torch.zeros(uv.shape[0], nb, dtype=dt, device=uv.device) if betas_init is None else betas_init.to(dt)
-    return uv.to(dt), K.to(dt), R_init.to(dt), opt(w), beta0, opt(beta_prior), opt(depth_prior)
 
 
 def solve(model, uv: torch.Tensor, K: torch.Tensor, R_init: torch.Tensor, w: torch.Tensor | None = None,
@@ -512,7 +286,7 @@ def solve(model, uv: torch.Tensor, K: torch.Tensor, R_init: torch.Tensor, w: tor
         w_pose: pose (stabilisation) regulariser on each pass's :math:`\omega` (float or ``[B]``).
         depth_prior, w_depth: ``[B]`` root depth target (metres) and its weight; see ``depth_target``.
         iters: number of passes (1 = the paper).
-        method: ``"structured"`` (default: :math:`A^\top A` from per-vertex blocks, :mod:`pliks_ref.structured`),
+        method: ``"structured"`` (default: :math:`A^\top A` from per-vertex blocks, :mod:`pliks_ref.fast`),
             or a dense :math:`A` and ``"cholesky"``, ``"lstsq"``, ``"qr"`` (:func:`solve_least_squares`).
         vertex_ids: optional ``[n]`` indices of the vertices in ``uv`` (default all ``N``).
         linearize: ``"current"`` or ``"template"`` (above).
@@ -527,7 +301,7 @@ def solve(model, uv: torch.Tensor, K: torch.Tensor, R_init: torch.Tensor, w: tor
     """
     if isinstance(K, torch.Tensor) and K.shape == (3, 3) and isinstance(uv, torch.Tensor) and uv.dim() == 3:
         K = K.expand(uv.shape[0], 3, 3)  # one camera for the whole batch
-    _validate(model, uv, K, R_init, w, betas_init, beta_prior, depth_prior, w_beta, w_pose, w_depth, iters, method,
+    validate_inputs(model, uv, K, R_init, w, betas_init, beta_prior, depth_prior, w_beta, w_pose, w_depth, iters, method,
               vertex_ids, linearize, linear_model, depth_target)
     if solve_dtype not in (torch.float32, torch.float64):
         raise TypeError(f"solve_dtype must be torch.float32 or torch.float64, got {solve_dtype}")
@@ -535,14 +309,13 @@ def solve(model, uv: torch.Tensor, K: torch.Tensor, R_init: torch.Tensor, w: tor
         e = lambda *s: uv.new_zeros((0,) + s)  # noqa: E731
         return PliksResult(pose=e(J, 3), R_world=e(J, 3, 3), betas=e(model.num_betas), transl=e(3),
                            verts=e(model.num_verts, 3), joints=e(J, 3), t=e(J, 3), residuals=e(iters))
-    if method == "structured":  # A never built (pliks_ref/structured.py); the dense loop below is the reference
-        from .structured import solve_structured
+    if method == "structured":  # A never built (pliks_ref/fast/); the dense loop below is the reference
         return solve_structured(model, uv, K, R_init, w, betas_init, w_beta, beta_prior, w_pose, depth_prior, w_depth,
                                 iters, vertex_ids, linearize, linear_model, depth_target, solve_dtype, check_front)
     out_dtype, dt = uv.dtype, solve_dtype
     B, n = uv.shape[:2]
     nb = model.num_betas
-    uv_, K_, R, w_, beta0, bprior, dprior = _cast_inputs(dt, nb, uv, K, R_init, w, betas_init, beta_prior, depth_prior)
+    uv_, K_, R, w_, beta0, bprior, dprior = cast_inputs(dt, nb, uv, K, R_init, w, betas_init, beta_prior, depth_prior)
     idx = slice(None) if vertex_ids is None else vertex_ids
     wsum = None if w_ is None else w_.sum(-1)
     betas, residuals = beta0, []

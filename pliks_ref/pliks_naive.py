@@ -8,7 +8,7 @@ from __future__ import annotations
 import torch
 
 from .lbs import blend_shapes
-from .pliks import J, _model_arrays, num_unknowns
+from .solver_base import J, model_arrays, num_unknowns
 from .rotations import skew
 
 __all__ = ["build_system_naive"]
@@ -23,7 +23,7 @@ def build_system_naive(model, uv, K, R_world, betas=None, w=None, vertex_ids=Non
     """
     dtype = uv.dtype
     B, n = uv.shape[:2]
-    tmpl, sd, W = _model_arrays(model, vertex_ids, linear_model, dtype)
+    tmpl, sd, W = model_arrays(model, vertex_ids, linear_model, dtype)
     nb = sd.shape[-1]
     P = num_unknowns(nb)
     rows_A, rows_b = [], []

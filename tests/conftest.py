@@ -3,7 +3,7 @@ import pytest
 import torch
 
 from pliks_ref import BodyModel, DEFAULT_MODEL_PATH
-from pliks_ref.testing import toy_model_arrays
+from pliks_ref.toy_model import toy_model_arrays
 
 
 @pytest.fixture(scope="session")

@@ -7,7 +7,7 @@ from scipy.spatial.transform import Rotation
 from pliks_ref import BodyModel
 from pliks_ref.are import estimate_rotations, kabsch, kabsch_naive, relative_to_world, world_to_relative
 from pliks_ref.rotations import axis_angle_to_matrix, random_rotations, rotation_angle
-from pliks_ref.testing import toy_model_arrays
+from pliks_ref.toy_model import toy_model_arrays
 
 BATCH_SHAPES = [(), (5,), (3, 4)]
 DTYPES = [torch.float32, torch.float64]

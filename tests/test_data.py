@@ -10,8 +10,8 @@ import torch
 
 from pliks_ref import BodyModel, DEFAULT_MODEL_PATH
 from pliks_ref.camera import crop_intrinsics, project, split_inplane_rotation
-from pliks_ref.data import ImageDataset, generate, load_labels, render_mesh, vertex_normals
-from pliks_ref.data.render import augment_image, clothing_colors, random_background
+from pliks_ref.learn.data import ImageDataset, generate, load_labels, render_mesh, vertex_normals
+from pliks_ref.learn.data.render import augment_image, clothing_colors, random_background
 from pliks_ref.rotations import axis_angle_to_matrix, matrix_to_axis_angle
 from pliks_ref.synth import PRESETS, make_scenes
 
@@ -254,8 +254,8 @@ def test_front_back_cues():
 
 def test_flip_batch_is_the_mirrored_body(small_set, model64):
     """A flipped crop is the render of the mirrored labels; uvd of vertex i = mirrored uvd of its mirror vertex."""
-    from pliks_ref.data import FULL_IMAGE_KEYS, flip_batch
-    from pliks_ref.pipeline import targets
+    from pliks_ref.learn.data import FULL_IMAGE_KEYS, flip_batch
+    from pliks_ref.learn.pipeline import targets
     from pliks_ref.skeleton import MIRROR_JOINTS
 
     ds = ImageDataset(small_set)
@@ -292,7 +292,7 @@ def test_flip_batch_is_the_mirrored_body(small_set, model64):
         flip_batch(batch, which=torch.ones(3, dtype=torch.bool))
 
 
-_GEN = ("import sys; from pliks_ref.data import generate; "
+_GEN = ("import sys; from pliks_ref.learn.data import generate; "
         "print(generate(sys.argv[1], n=48, seed=11, size=32, chunk=4, progress=False))")
 
 
@@ -348,7 +348,7 @@ def test_killed_generator_leaves_no_half_set(tmp_path, reference_48):
         time.sleep(float(rng.uniform(0.0, 0.6)))
         p.send_signal(signal.SIGKILL)
         p.wait()
-        with pytest.raises(FileNotFoundError, match="run pliks_ref.data.generate"):
+        with pytest.raises(FileNotFoundError, match="run pliks_ref.learn.data.generate"):
             ImageDataset(out)  # never published: nothing half-written is readable
     assert generate(out, n=48, seed=11, size=32, chunk=4, progress=False) == out
     ImageDataset(out, verify=True)
@@ -362,7 +362,7 @@ def test_damaged_cache_is_detected_and_rebuilt(tmp_path, reference_48):
     out = tmp_path / "set"
     shutil.copytree(reference_48, out)
     (out / "labels.npz").unlink()
-    with pytest.raises(FileNotFoundError, match="labels.npz is missing.*run pliks_ref.data.generate"):
+    with pytest.raises(FileNotFoundError, match="labels.npz is missing.*run pliks_ref.learn.data.generate"):
         ImageDataset(out)
     generate(out, n=48, seed=11, size=32, chunk=4, progress=False)  # re-rendered, not "cached"
     ImageDataset(out, verify=True)

@@ -2,7 +2,8 @@ import math
 
 import pytest
 
-from pliks_ref import demo, demo_network
+from pliks_ref import demo
+from pliks_ref.demo import network as demo_network
 
 
 def test_demo_writes_figures_and_pliks_converges(tmp_path):

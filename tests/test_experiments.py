@@ -4,7 +4,7 @@ import json
 import pytest
 import torch
 
-from pliks_ref.baselines import fit_iterative, init_translation
+from pliks_ref.experiments.iterative_fit import fit_iterative, init_translation
 from pliks_ref.camera import project
 from pliks_ref.experiments import NAMES, get
 from pliks_ref.experiments import regulariser, table2

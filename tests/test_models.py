@@ -1,4 +1,4 @@
-"""Tests for pliks_ref.models: backbones, vertex subset graph, heads, PliksNet."""
+"""Tests for pliks_ref.learn.models: backbones, vertex subset graph, heads, PliksNet."""
 import io
 
 import numpy as np
@@ -6,9 +6,9 @@ import pytest
 import torch
 
 from pliks_ref import BodyModel
-from pliks_ref.models import (CONFIGS, HRNetEncoder, PliksNet, ResNetEncoder, build_network, checkpoint_mb,
+from pliks_ref.learn.models import (CONFIGS, HRNetEncoder, PliksNet, ResNetEncoder, build_network, checkpoint_mb,
                               gcn_adjacency, num_components, soft_argmax_1d, subset_adjacency, vertex_subset)
-from pliks_ref.models.heads import MeshHead, ParamRegressor
+from pliks_ref.learn.models.heads import MeshHead, ParamRegressor
 
 torch.set_num_threads(1)
 

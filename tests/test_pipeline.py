@@ -4,8 +4,8 @@ import math
 import pytest
 import torch
 
-from pliks_ref import pipeline as P
-from pliks_ref.losses import LOSS_WEIGHTS, body_losses, mesh_loss, weighted_sum
+from pliks_ref.learn import pipeline as P
+from pliks_ref.learn.losses import LOSS_WEIGHTS, body_losses, mesh_loss, weighted_sum
 from pliks_ref.metrics import mpjpe
 from pliks_ref.synth import make_scenes
 
@@ -122,7 +122,7 @@ def test_pipeline_gradients_reach_network_outputs(kid_model, scene):
 
 
 def test_heatmap_loss_minimum_and_mask():
-    from pliks_ref.losses import heatmap_loss
+    from pliks_ref.learn.losses import heatmap_loss
 
     h = 16
     coord = torch.tensor([[-0.3, 0.55, 2.0]], dtype=torch.float64)  # the last lies outside the crop

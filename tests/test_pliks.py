@@ -12,7 +12,7 @@ from pliks_ref.pliks_naive import build_system_naive
 from pliks_ref.pliks import (build_system, linear_model_verts, num_unknowns, solve,
                              solve_least_squares, unpack)
 from pliks_ref.rotations import axis_angle_to_matrix, matrix_to_axis_angle, random_rotations, rotation_angle
-from pliks_ref.testing import toy_model_arrays
+from pliks_ref.toy_model import toy_model_arrays
 
 DEG = math.pi / 180
 

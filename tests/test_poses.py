@@ -22,7 +22,7 @@ def test_named_pose_set():
 
 def _posed_joints(pose):
     """Joints of the toy skeleton posed (the toy model's joints are SMPL-like)."""
-    from pliks_ref.testing import toy_model_arrays
+    from pliks_ref.toy_model import toy_model_arrays
     m = BodyModel(toy_model_arrays(verts_per_joint=8), dtype=torch.float64)
     return m(pose=pose.double()[None]).joints[0]
 

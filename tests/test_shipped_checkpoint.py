@@ -4,7 +4,7 @@ from pathlib import Path
 
 import pytest
 
-from pliks_ref.demo_network import CHECKPOINT_PATH
+from pliks_ref.demo.network import CHECKPOINT_PATH
 
 ROOT = Path(__file__).resolve().parent.parent
 RECORD = ROOT / "docs" / "results" / "training" / "ablation.json"
@@ -12,7 +12,7 @@ RECORD = ROOT / "docs" / "results" / "training" / "ablation.json"
 
 @pytest.mark.skipif(not (CHECKPOINT_PATH.exists() and RECORD.exists()), reason="no shipped checkpoint / record")
 def test_eval_reproduces_recorded_wide_fov_metrics(tmp_path, monkeypatch):
-    from pliks_ref.evaluate import run_eval
+    from pliks_ref.learn.evaluate import run_eval
 
     monkeypatch.setenv("PLIKS_CACHE", str(tmp_path))  # render the held-out set afresh, as a user would
     rec = json.loads(RECORD.read_text())

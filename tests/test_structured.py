@@ -1,4 +1,4 @@
-"""Tests for pliks_ref.structured: A^T A / A^T b without A equal the dense system's, same solutions, same gradients."""
+"""Tests for pliks_ref.fast.solver: A^T A / A^T b without A equal the dense system's, same solutions, same gradients."""
 import copy
 import math
 
@@ -6,11 +6,11 @@ import pytest
 import torch
 
 from pliks_ref import BodyModel
-from pliks_ref import structured as st
+from pliks_ref.fast import solver as st
 from pliks_ref.pliks import build_system, solve, solve_least_squares
 from pliks_ref.rotations import random_rotations
 from pliks_ref.synth import make_scenes
-from pliks_ref.testing import toy_model_arrays
+from pliks_ref.toy_model import toy_model_arrays
 
 f64 = torch.float64
 HAS_NUMBA = st._kernels() is not None
@@ -251,7 +251,7 @@ def test_cuda_matches_cpu(toy):
 
 def test_input_finiteness_check_fast_path(toy):
     """solve's validation sums before the element-wise isfinite: NaN / inf still raise, huge finite inputs still pass."""
-    from pliks_ref.pliks import _check
+    from pliks_ref.solver_base import check_tensor as _check
     big = torch.full((2, 5, 2), 1e308, dtype=f64)  # finite entries whose sum overflows to inf
     _check("uv", big, (2, 5, 2), "B, n, 2")
     for bad in (float("nan"), float("inf"), -float("inf")):

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 import torch
 
-from pliks_ref.train import CONFIGS, parse_overrides, regularisers, train
+from pliks_ref.learn.train import CONFIGS, parse_overrides, regularisers, train
 
 # a few seconds per phase: 32 images at 64 px, batch 8
 FAST = dict(n_train=32, n_val=8, batch_size=8, epochs_pre=1, epochs_stab=1, epochs_pliks=1)
@@ -54,7 +54,7 @@ def test_parse_overrides():
 
 
 def test_tiny_run_log_and_checkpoint(tiny_run):
-    from pliks_ref.evaluate import load_checkpoint
+    from pliks_ref.learn.evaluate import load_checkpoint
 
     out, res = tiny_run
     with open(out / "log.csv") as f:
@@ -101,7 +101,7 @@ def test_eval_json(tiny_run, capsys):
 def test_zero_pose_oracle():
     """The oracle keeps the root orientation, shape and root position, and zeroes every other joint."""
     from pliks_ref import BodyModel
-    from pliks_ref.evaluate import zero_pose_oracle
+    from pliks_ref.learn.evaluate import zero_pose_oracle
     from pliks_ref.poses import sample_poses
 
     model = BodyModel.load(num_betas=11, kid=True, dtype=torch.float64)
@@ -155,7 +155,7 @@ def test_step_from_a_collapsed_prediction_has_finite_gradients():
 
     from pliks_ref import BodyModel
     from pliks_ref.poses import sample_poses
-    from pliks_ref.train import build, step_losses
+    from pliks_ref.learn.train import build, step_losses
 
     torch.manual_seed(0)
     cfg = CONFIGS["tiny"]
@@ -204,8 +204,8 @@ def test_experiments_cli_rejects_n_zero(capsys):
 
 def test_eval_counts_non_finite_network_outputs(tiny_run, cache):
     """Issue 13, item 8: a NaN from the network is counted per mode, not fatal."""
-    from pliks_ref.data import ImageDataset, generate
-    from pliks_ref.evaluate import evaluate, load_checkpoint
+    from pliks_ref.learn.data import ImageDataset, generate
+    from pliks_ref.learn.evaluate import evaluate, load_checkpoint
 
     out, _ = tiny_run
     net, model, ck = load_checkpoint(out / "model.pt")
@@ -228,7 +228,7 @@ def test_eval_counts_non_finite_network_outputs(tiny_run, cache):
 
 
 def test_checkpoint_missing_config_keys(tmp_path):
-    from pliks_ref.evaluate import load_checkpoint
+    from pliks_ref.learn.evaluate import load_checkpoint
 
     p = tmp_path / "bad.pt"
     torch.save({"network": {}, "config": {"name": "x"}}, p)

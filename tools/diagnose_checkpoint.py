@@ -23,10 +23,10 @@ import argparse
 
 import torch
 
-from pliks_ref.data import ImageDataset, generate
-from pliks_ref.evaluate import inference_params, load_checkpoint
+from pliks_ref.learn.data import ImageDataset, generate
+from pliks_ref.learn.evaluate import inference_params, load_checkpoint
 from pliks_ref.metrics import mpjpe
-from pliks_ref.pipeline import are_stage, pliks_stage, targets, to_pixels
+from pliks_ref.learn.pipeline import are_stage, pliks_stage, targets, to_pixels
 
 
 def main() -> None:

@@ -35,10 +35,10 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
 from pliks_ref.body_model import BodyModel  # noqa: E402
-from pliks_ref.data import ImageDataset, flip_batch  # noqa: E402
-from pliks_ref.evaluate import evaluate  # noqa: E402
-from pliks_ref.train import (CONFIGS, _plain, build, dataset_paths, learning_rate, parse_overrides,  # noqa: E402
-                             step_losses)
+from pliks_ref.learn.data import ImageDataset, flip_batch  # noqa: E402
+from pliks_ref.learn.evaluate import evaluate  # noqa: E402
+from pliks_ref.learn.train import (CONFIGS, _plain, build, dataset_paths, learning_rate, parse_overrides,  # noqa: E402
+                                   step_losses)
 
 
 def main(argv=None) -> int:
@@ -66,7 +66,7 @@ def main(argv=None) -> int:
     model = BodyModel.load(num_betas=cfg.num_betas, kid=True, device=dev)
     net = build(asdict(cfg), model).to(dev)
     if args.init:
-        from pliks_ref.train import load_init
+        from pliks_ref.learn.train import load_init
         load_init(net, args.init)
     if getattr(net, "bf16", False):
         net.backbone.to(memory_format=torch.channels_last)

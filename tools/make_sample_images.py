@@ -10,7 +10,7 @@ from pathlib import Path
 
 import numpy as np
 
-from pliks_ref.data import generate, load_labels
+from pliks_ref.learn.data import generate, load_labels
 
 OUT = Path(__file__).resolve().parent.parent / "data_samples" / "sample_images.npz"
 KEYS = ("pose", "betas", "transl", "K", "joints", "K_full", "bbox_center", "bbox_size", "rotation", "preset")

@@ -4,7 +4,7 @@
 
 Reads the training ``model.pt`` (network + config + final validation metrics; ``weights_only=True``),
 evaluates PLIKS-known on the config's validation set (wide FOV, ``val_seed``, never a test seed)
-over a grid of ``(w_beta, w_pose)`` (:func:`pliks_ref.evaluate.sweep_regularisers`), stores the best
+over a grid of ``(w_beta, w_pose)`` (:func:`pliks_ref.learn.evaluate.sweep_regularisers`), stores the best
 as the checkpoint's ``"inference"`` entry together with the grid and how it was chosen, and saves
 the result (network weights and buffers, config, metrics: a few MB, no optimiser state).
 """
@@ -15,8 +15,8 @@ import json
 
 import torch
 
-from pliks_ref.data import ImageDataset, generate
-from pliks_ref.evaluate import load_checkpoint, sweep_regularisers
+from pliks_ref.learn.data import ImageDataset, generate
+from pliks_ref.learn.evaluate import load_checkpoint, sweep_regularisers
 
 
 def main() -> None:

@@ -1,20 +1,20 @@
-"""The synthetic image training set: a numba z-buffer renderer (:mod:`.render`) and the dataset
-generator / cache / torch ``Dataset`` (:mod:`.dataset`).
+"""Old home of the training set, now :mod:`pliks_ref.learn.data`; ``python -m pliks_ref.data`` still runs its CLI.
 
-.. code-block:: python
-
-    from pliks_ref.data import generate, ImageDataset
-    path = generate(n=20000, size=128, seed=0, workers=2)   # cached under $PLIKS_CACHE/data/
-    ds = ImageDataset(path)                                  # dict(image [3,128,128], pose, betas, ...)
-
-Command line: ``python -m pliks_ref.data --n 20000 --size 128 --seed 0 [--out DIR]``.
+``from pliks_ref.data import generate`` (code written from notebook 06) still works, with one
+:class:`DeprecationWarning`; new code imports :mod:`pliks_ref.learn.data`. The names are looked up
+lazily, so the command line (:mod:`pliks_ref.data.__main__`) runs without the warning.
 """
-from .dataset import (LABEL_KEYS, PRESET_NAMES, VERSION, ImageDataset, crop_jitter, dataset_name, default_root,
-                      generate, load_labels)
-from .flip import FULL_IMAGE_KEYS, flip_batch
-from .render import (augment_image, clothing_colors, random_background, random_light, render_mesh, shade_vertices,
-                     vertex_normals)
 
-__all__ = ["generate", "load_labels", "ImageDataset", "dataset_name", "default_root", "crop_jitter", "VERSION",
-           "PRESET_NAMES", "LABEL_KEYS", "render_mesh", "shade_vertices", "vertex_normals", "clothing_colors",
-           "random_background", "random_light", "augment_image", "flip_batch", "FULL_IMAGE_KEYS"]
+
+def __getattr__(name: str):
+    import importlib
+    import warnings
+
+    if name.startswith("__") and name != "__all__":
+        raise AttributeError(name)
+    new = importlib.import_module("pliks_ref.learn.data")
+    value = getattr(new, name)  # AttributeError for a name it does not have either
+    warnings.warn("pliks_ref.data moved to pliks_ref.learn.data (issue 14); import it from there",
+                  DeprecationWarning, stacklevel=2)
+    globals().update({k: getattr(new, k) for k in new.__all__}, __all__=new.__all__)  # warn once
+    return value

@@ -8,7 +8,10 @@ call the same functions (the notebook with small ``n``).
 * :mod:`.regulariser` – appendix table: shape regulariser ω_β under vertex noise.
 * :mod:`.focal` – appendix figure: assumed vs true focal length, narrow and wide FOV.
 * :mod:`.constraints` – appendix: dynamic (kid) shape and the translation (depth) constraint.
-* :mod:`.baselines` – iterative 2D fits (Adam, L-BFGS; :mod:`pliks_ref.baselines`) and smplfitter vs PLIKS.
+* :mod:`.baselines` – iterative 2D fits (Adam, L-BFGS) and smplfitter vs PLIKS.
+
+Not experiments themselves: :mod:`.iterative_fit` (the SMPLify-style iterative fit that :mod:`.baselines` and
+``benchmarks/bench_solver.py`` compare PLIKS with) and :mod:`.common` (scenes, ARE init, errors, tables).
 """
 NAMES = ("table2", "regulariser", "focal", "constraints", "baselines")
 

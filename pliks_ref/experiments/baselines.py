@@ -2,7 +2,7 @@ r"""Experiment 5: PLIKS vs iterative 2D fits (Adam, L-BFGS) and vs smplfitter (3
 
 Same inputs for the 2D methods: each body's GT crop projections of all 6,890 vertices, the GT
 crop :math:`\hat K`, and ARE's rotations from the Table 2 protocol (7 m, GT betas) as the pose
-init; betas start at 0. PLIKS runs 1-3 passes; the iterative fits (:func:`pliks_ref.baselines.fit_iterative`,
+init; betas start at 0. PLIKS runs 1-3 passes; the iterative fits (:func:`pliks_ref.experiments.iterative_fit.fit_iterative`,
 staged, linear depth init, ray-parametrised translation, float64) run to ``max_iters`` or the
 time limit. One body per call for everyone (per-fit wall time on this machine's CPU).
 
@@ -24,7 +24,7 @@ import torch
 
 from .. import smpl_io
 from ..are import world_to_relative
-from ..baselines import fit_iterative
+from .iterative_fit import fit_iterative
 from ..metrics import mpjpe
 from ..rotations import matrix_to_axis_angle
 from ..synth import make_scenes

@@ -1,4 +1,4 @@
-"""The skinning structure of :mod:`pliks_ref.structured` ("plans"): which vertices touch which joints.
+"""The skinning structure of :mod:`pliks_ref.fast` ("plans"): which vertices touch which joints.
 
 Built once per (model, vertex subset, linear model, dtype, device) and cached on the model: sparse
 COO matrices of the skinning weights for the pure-torch path, CSR arrays and vertices grouped by
@@ -12,7 +12,7 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from .pliks import J, _model_arrays
+from ..solver_base import J, model_arrays
 
 
 def _np(t):
@@ -82,7 +82,7 @@ def _plan(model, vertex_ids, linear_model: str, dtype, weights: str = "model") -
     cache = _PLANS.setdefault(model, {})
     if key in cache:
         return cache[key]
-    tmpl, sd, W = _model_arrays(model, vertex_ids, linear_model, dtype)
+    tmpl, sd, W = model_arrays(model, vertex_ids, linear_model, dtype)
     n, dev = W.shape[0], W.device
     vi, jj = W.nonzero(as_tuple=True)  # row-major: sorted by vertex, then joint
     wv = W[vi, jj]

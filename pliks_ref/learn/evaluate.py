@@ -24,7 +24,7 @@ import math
 
 import torch
 
-from .metrics import mirror_confusion, mpjpe, mrpe, pa_mpjpe, pve
+from ..metrics import mirror_confusion, mpjpe, mrpe, pa_mpjpe, pve
 from .pipeline import MODES, are_stage, pliks_stage, solver_intrinsics, targets, to_pixels
 
 __all__ = ["predict", "evaluate", "zero_pose_oracle", "summarise", "load_checkpoint", "run_eval", "run_ablation", "inference_params", "sweep_regularisers", "format_table"]
@@ -176,8 +176,8 @@ def load_checkpoint(path, map_location="cpu"):
         ``(net, model, ckpt)``: the network in eval mode, its body model, the checkpoint dict
         (``config``, ``epoch``, ``metrics`` ...).
     """
-    from .body_model import BodyModel
-    from .train import build
+    from ..body_model import BodyModel
+    from .config import build
 
     ckpt = torch.load(path, map_location=map_location, weights_only=True)
     if not isinstance(ckpt, dict) or "network" not in ckpt or "config" not in ckpt:

@@ -45,6 +45,7 @@ from pathlib import Path
 import torch
 import torch.distributed as dist
 
+from .config import build
 from .losses import LOSS_WEIGHTS, body_losses, heatmap_loss, mesh_loss, weighted_sum
 from .pipeline import are_stage, pliks_stage, targets
 
@@ -136,14 +137,6 @@ def parse_overrides(items: list[str]) -> dict:
             v = val
         out[key] = tuple(v) if isinstance(v, list) else v
     return out
-
-
-def build(cfg: dict, model):
-    """The network of a config dict (``asdict(TrainConfig)``) for ``model``: :func:`pliks_ref.models.build_network`."""
-    from .models import build_network
-
-    return build_network(model, backbone=cfg["backbone"], image_size=cfg["image_size"],
-                         per_segment=cfg["per_segment"], num_betas=cfg["num_betas"], **cfg["backbone_kw"])
 
 
 #: parameters a network may lack in an ``init_from`` checkpoint: the mesh head's optional levers, zero-initialised
@@ -306,7 +299,7 @@ def train(config: str | TrainConfig = "tiny", out_dir: str | Path | None = None,
     """
     from tqdm.auto import tqdm
 
-    from .body_model import BodyModel
+    from ..body_model import BodyModel
     from .data import flip_batch
     from .evaluate import evaluate
 

@@ -1,6 +1,6 @@
 r"""The end-to-end PLIKS pipeline: network outputs -> back-projection -> ARE -> PLIKS (paper Sec. 3, Fig. 2).
 
-A network (:mod:`pliks_ref.models`) maps a crop of size :math:`S \times S` to, for ``n`` used
+A network (:mod:`pliks_ref.learn.models`) maps a crop of size :math:`S \times S` to, for ``n`` used
 vertices (a subset, ``vertex_ids``), pixel-aligned :math:`X^I_{uvd}` in *normalised* crop
 coordinates, confidences :math:`w`, a shape :math:`\tilde\beta` and a weak-perspective camera
 :math:`\tilde c = (s, t_x, t_y)`. Conventions used everywhere in training and evaluation:
@@ -39,10 +39,10 @@ from dataclasses import dataclass
 
 import torch
 
-from .are import estimate_rotations, world_to_relative
-from .camera import crop_intrinsics, split_inplane_rotation
-from .pliks import solve
-from .rotations import axis_angle_to_matrix
+from ..are import estimate_rotations, world_to_relative
+from ..camera import crop_intrinsics, split_inplane_rotation
+from ..pliks import solve
+from ..rotations import axis_angle_to_matrix
 
 __all__ = ["FIXED_FOCAL_224", "WEAK_FOCAL_224", "MODES", "fixed_intrinsics", "to_pixels", "to_normalised",
            "weak_perspective_depth", "weak_perspective_project", "lift_mesh", "regulariser_scale",

@@ -30,9 +30,9 @@ def body_losses(stage, gt: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
     r""":math:`L_\theta, L_\beta, L_{2d}, L_{3d}` of a pipeline stage against the ground truth.
 
     Args:
-        stage: a :class:`~pliks_ref.pipeline.StageOutput` (``R_rel [B,24,3,3]``, ``betas [B,nb]``,
+        stage: a :class:`~pliks_ref.learn.pipeline.StageOutput` (``R_rel [B,24,3,3]``, ``betas [B,nb]``,
             ``joints [B,24,3]``, ``joints2d [B,24,2]``).
-        gt: :func:`~pliks_ref.pipeline.targets` output (same keys).
+        gt: :func:`~pliks_ref.learn.pipeline.targets` output (same keys).
 
     Returns:
         dict of scalars ``pose``, ``betas``, ``j2d``, ``j3d``.
@@ -58,7 +58,7 @@ def mesh_loss(uvd: torch.Tensor, gt_uvd: torch.Tensor) -> torch.Tensor:
 def heatmap_loss(logits: torch.Tensor, coord: torch.Tensor, sigma: float = 1.0) -> torch.Tensor:
     r""":math:`L_H`: cross-entropy of marginal heatmap logits against a Gaussian label (SimCC-style).
 
-    With bin centres :math:`c_j = (2j + 1)/h - 1` (:func:`pliks_ref.models.heads.bin_centres`) and the
+    With bin centres :math:`c_j = (2j + 1)/h - 1` (:func:`pliks_ref.learn.models.heads.bin_centres`) and the
     target coordinate :math:`u` in normalised crop units, the label is
     :math:`q_j \propto \exp(-(j - j^*)^2 / 2\sigma^2)`, :math:`j^* = (u + 1) h / 2 - 1/2`, and
 

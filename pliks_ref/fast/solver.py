@@ -28,12 +28,12 @@ joint pairs that share a vertex: 90 on SMPL). The regulariser rows are appended 
 :func:`~pliks_ref.pliks.build_system` (they are few). Per fit that is ~6.6 M multiply-adds
 instead of ~330 MFLOP for the dense :math:`A^\top A`.
 
-Two implementations of the moments, same numbers: a pure-torch one (:mod:`pliks_ref._structured_torch`:
+Two implementations of the moments, same numbers: a pure-torch one (:mod:`pliks_ref.fast.torch_moments`:
 sparse matmuls over the vertices, chunked over the batch; differentiable, CPU and CUDA) and a fused numba kernel (one
 loop over the vertices per batch element, everything in cache; CPU, no autograd), used when numba
 is importable, the tensors are on the CPU and no gradient is needed (``PLIKS_FUSED=0`` or
-``structured.FUSED = False`` turns it off). The fused path factorises in numba too
-(:mod:`pliks_ref._cholesky_numba`) and splits batches of :data:`SPLIT_MIN` or more bodies over numba's
+``pliks_ref.fast.solver.FUSED = False`` turns it off). The fused path factorises in numba too
+(:mod:`pliks_ref.fast.cholesky`) and splits batches of :data:`SPLIT_MIN` or more bodies over numba's
 threads, every part single-threaded end to end (:func:`_solve_split`). :func:`solve_structured` is
 :func:`~pliks_ref.pliks.solve`'s ``method="structured"`` (the default).
 """
@@ -47,13 +47,13 @@ from dataclasses import fields
 import numpy as np
 import torch
 
-from .are import world_to_relative
-from ._structured_plan import _np, _plan
-from ._structured_torch import _linear_verts, _moments_torch, _rhs_moments_torch, _spmm, _vertex_terms
-from .lbs import blend_shapes, rigid_transforms, vertices_to_joints
-from .pliks import (J, PliksResult, _cast_inputs, _few_threads, _positive, _root_rest_joint, _singular, build_system,
-                    one_torch_thread, unpack)
-from .rotations import axis_angle_to_matrix, matrix_to_axis_angle
+from ..are import world_to_relative
+from ..lbs import blend_shapes, rigid_transforms, vertices_to_joints
+from ..rotations import axis_angle_to_matrix, matrix_to_axis_angle
+from ..solver_base import (J, PliksResult, cast_inputs, few_threads, one_torch_thread, regulariser_rows,
+                           root_rest_joint, singular_error, unpack)
+from .plan import _np, _plan
+from .torch_moments import _linear_verts, _moments_torch, _rhs_moments_torch, _spmm, _vertex_terms
 
 __all__ = ["normal_equations", "solve_normal_equations", "solve_structured", "FUSED"]
 
@@ -72,7 +72,7 @@ def _kernels():
     global _KERNELS
     if _KERNELS is None:
         try:
-            from . import _structured_numba as m
+            from . import numba_kernels as m
             _KERNELS = m
         except ImportError:
             _KERNELS = False
@@ -213,16 +213,6 @@ def _assemble(plan, moments, R, fused: bool):
     return N, _rhs_public(T, U, ub)
 
 
-def _reg_rows(model, uv, K, R, betas, w_beta, beta_prior, w_pose, depth_prior, w_depth, depth_target):
-    """The regulariser rows ``(A_r [B, R, P], b_r [B, R])`` of :func:`build_system` (one zero-weight vertex's)."""
-    if not (_positive(w_beta) or _positive(w_pose) or _positive(w_depth)):
-        return None, None
-    one = torch.zeros(1, dtype=torch.long, device=uv.device)
-    A, b = build_system(model, uv[:, :1], K, R, betas, torch.zeros_like(uv[:, :1, 0]), one, "blended", w_beta,
-                        beta_prior, w_pose, depth_prior, w_depth, depth_target)
-    return A[:, 2:], b[:, 2:]  # drop that vertex's two (zero) rows
-
-
 def normal_equations(model, uv, K, R_world, betas=None, w=None, vertex_ids=None, linear_model="blended", w_beta=0.0,
                      beta_prior=None, w_pose=0.0, depth_prior=None, w_depth=0.0, depth_target="joint",
                      fused: bool | None = None) -> tuple[torch.Tensor, torch.Tensor]:
@@ -266,7 +256,8 @@ def _system(model, plan, uv, K, R, betas, w, w_beta, beta_prior, w_pose, depth_p
             xg=None):
     """``(N = A^T A, rhs = A^T b, Ar, br)``: structured image rows plus the (dense, few) regulariser rows ``Ar, br``."""
     N, rhs = _assemble(plan, _moments(plan, uv, K, R, betas, w, fz, xg), R, fz)
-    Ar, br = _reg_rows(model, uv, K, R, betas, w_beta, beta_prior, w_pose, depth_prior, w_depth, depth_target)
+    Ar, br = regulariser_rows(model, R, betas, rhs.shape[-1], w_beta, beta_prior, w_pose, depth_prior, w_depth,
+                              depth_target)  # the rows of pliks.build_system (solver_base), or None
     if Ar is not None:
         N = N + Ar.transpose(1, 2) @ Ar
         rhs = rhs + (Ar.transpose(1, 2) @ br[..., None])[..., 0]
@@ -279,7 +270,7 @@ def _solve_ne(model, plan, uv, K, R, betas, w, w_beta, beta_prior, w_pose, depth
                              depth_target, fz, xg)
     d2 = torch.diagonal(N, dim1=-2, dim2=-1)  # [B, P]
     if (d2 <= 0).any():
-        raise _singular((d2 <= 0).any(-1).nonzero().flatten().tolist())
+        raise singular_error((d2 <= 0).any(-1).nonzero().flatten().tolist())
     if fz:  # numba: factorisations spread over the threads, factor kept for the refinement's solve
         kn = _kernels()
         B, P = rhs.shape
@@ -288,12 +279,12 @@ def _solve_ne(model, plan, uv, K, R, betas, w, w_beta, beta_prior, w_pose, depth
         kn.chol_solve(_np(N), _np(rhs), L.numpy(), d.numpy(), x.numpy(), info.numpy())
     else:
         d = d2.sqrt()
-        with _few_threads(N):
+        with few_threads(N):
             L, info = torch.linalg.cholesky_ex(N / (d[:, :, None] * d[:, None, :]))
     if (info != 0).any():
-        raise _singular((info != 0).nonzero().flatten().tolist())
+        raise singular_error((info != 0).nonzero().flatten().tolist())
     if not fz:
-        with _few_threads(N):
+        with few_threads(N):
             x = torch.cholesky_solve((rhs / d)[..., None], L)[..., 0] / d
     U, ub = _refine_moments(plan, uv, K, R, betas, w, x, fz, xg)  # A^T (b - A x), image rows
     r = _rhs_public(_tmaps(R), U, ub)
@@ -302,17 +293,17 @@ def _solve_ne(model, plan, uv, K, R, betas, w, w_beta, beta_prior, w_pose, depth
     if fz:
         kn.chol_resolve(L.numpy(), d.numpy(), _np(r), x.numpy())  # x += N^-1 r, in place
     else:
-        with _few_threads(N):
+        with few_threads(N):
             x = x + torch.cholesky_solve((r / d)[..., None], L)[..., 0] / d
     if not torch.isfinite(x).all():
-        raise _singular((~torch.isfinite(x)).any(-1).nonzero().flatten().tolist())
+        raise singular_error((~torch.isfinite(x)).any(-1).nonzero().flatten().tolist())
     return x
 
 
 # ---------------------------------------------------------------- the solver
 def _pose(model, R_world, betas, t0, dtype):
-    """:func:`~pliks_ref.pliks._pose_model` with sparse skinning: ``(verts [B, N, 3], joints [B, 24, 3], transl)``."""
-    j0, _ = _root_rest_joint(model, betas)  # [B, 3]
+    """``pliks_ref.pliks._pose_model`` with sparse skinning: ``(verts [B, N, 3], joints [B, 24, 3], transl)``."""
+    j0, _ = root_rest_joint(model, betas)  # [B, 3]
     transl = t0 - (j0 - (R_world[:, 0] @ j0[..., None])[..., 0])  # [B, 3]
     R_rel = world_to_relative(R_world, model.parents)  # [B, 24, 3, 3]
     v = model.v_template.to(dtype) + blend_shapes(betas, model.shapedirs.to(dtype))  # [B, N, 3]
@@ -354,7 +345,7 @@ def solve_structured(model, uv, K, R_init, w=None, betas_init=None, w_beta=0.0, 
                      for s in range(0, B, BATCH_CHUNK)])
     out_dtype, dt = uv.dtype, solve_dtype
     nb = model.num_betas
-    uv_, K_, R, w_, beta0, bprior, dprior = _cast_inputs(dt, nb, uv, K, R_init, w, betas_init, beta_prior, depth_prior)
+    uv_, K_, R, w_, beta0, bprior, dprior = cast_inputs(dt, nb, uv, K, R_init, w, betas_init, beta_prior, depth_prior)
     fz = _use_fused(uv, K, R_init, w, betas_init, beta_prior, depth_prior,
                     *(x for x in (w_beta, w_pose, w_depth) if isinstance(x, torch.Tensor)))
     loop_args = (uv_, K_, R, w_, beta0, bprior, dprior, w_beta, w_pose, w_depth)

@@ -1,8 +1,8 @@
-"""Pure-torch moments of :mod:`pliks_ref.structured` (differentiable; CPU and CUDA): sparse matmuls over the vertices.
+"""Pure-torch moments of :mod:`pliks_ref.fast` (differentiable; CPU and CUDA): sparse matmuls over the vertices.
 
-The reference for the fused numba kernels (``_structured_numba``) and the path autograd and CUDA take.
+The reference for the fused numba kernels (:mod:`pliks_ref.fast.numba_kernels`) and the path autograd and CUDA take.
 Shapes are vertex-major (``[n, B, ...]``) so that one sparse ``[m, n]`` matrix sums over vertices for
-the whole batch. Names and equations: :mod:`pliks_ref.structured`'s module docstring.
+the whole batch. Names and equations: :mod:`pliks_ref.fast.solver`'s module docstring.
 """
 from __future__ import annotations
 

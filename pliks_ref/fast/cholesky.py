@@ -1,4 +1,4 @@
-r"""Batched Jacobi-scaled Cholesky solves in numba for :mod:`pliks_ref.structured`'s fused path (CPU, no autograd).
+r"""Batched Jacobi-scaled Cholesky solves in numba for :mod:`pliks_ref.fast`'s fused path (CPU, no autograd).
 
 Why not ``torch.linalg.cholesky_ex``: its batched CPU loop runs one LAPACK call after the other on
 one thread (two threads make MKL oversubscribe: measured ~50x slower on 2 cores), so on a

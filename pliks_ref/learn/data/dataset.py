@@ -51,9 +51,9 @@ import numpy as np
 import torch
 from torch.utils.data import Dataset
 
-from ..camera import crop_intrinsics, split_inplane_rotation
-from ..rotations import axis_angle_to_matrix, matrix_to_axis_angle
-from ..synth import PRESETS, make_scenes
+from ...camera import crop_intrinsics, split_inplane_rotation
+from ...rotations import axis_angle_to_matrix, matrix_to_axis_angle
+from ...synth import PRESETS, make_scenes
 from .render import augment_image, clothing_colors, random_background, random_light, render_mesh
 
 __all__ = ["VERSION", "PRESET_NAMES", "LABEL_KEYS", "default_root", "dataset_name", "generate", "load_labels",
@@ -119,7 +119,7 @@ def _model():
     """The process's float64 training body model (``num_betas=11, kid=True``), loaded once."""
     global _MODEL
     if _MODEL is None:
-        from ..body_model import BodyModel
+        from ...body_model import BodyModel
         _MODEL = BodyModel.load(num_betas=11, kid=True, dtype=torch.float64)
     return _MODEL
 
@@ -398,7 +398,7 @@ def load_labels(path: str | os.PathLike) -> dict[str, np.ndarray]:
     p = Path(path)
     p = p / "labels.npz" if p.is_dir() else p
     if not p.exists():
-        raise FileNotFoundError(f"no labels at {p} (run pliks_ref.data.generate first)")
+        raise FileNotFoundError(f"no labels at {p} (run pliks_ref.learn.data.generate first)")
     with np.load(p) as z:
         return {k: z[k] for k in z.files}
 
@@ -425,7 +425,7 @@ class ImageDataset(Dataset):
         self.path = Path(path)
         why = _verify(self.path, checksum=verify)
         if why is not None:
-            raise FileNotFoundError(f"{why}; run pliks_ref.data.generate with the set's arguments again "
+            raise FileNotFoundError(f"{why}; run pliks_ref.learn.data.generate with the set's arguments again "
                                     f"(it re-renders a damaged or unfinished set)")
         self.labels = {k: torch.from_numpy(v) for k, v in load_labels(self.path).items()}
         self._images = None  # opened lazily (one memmap per DataLoader worker)

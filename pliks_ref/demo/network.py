@@ -14,11 +14,11 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from .metrics import mpjpe, pa_mpjpe, pve
+from ..metrics import mpjpe, pa_mpjpe, pve
 
 __all__ = ["SAMPLES_PATH", "CHECKPOINT_PATH", "load_samples", "image_to_mesh", "run"]
 
-_ROOT = Path(__file__).resolve().parent.parent / "data_samples"
+_ROOT = Path(__file__).resolve().parents[2] / "data_samples"  # the repository's data_samples/
 SAMPLES_PATH = _ROOT / "sample_images.npz"
 CHECKPOINT_PATH = _ROOT / "pliks_small.pt"
 
@@ -40,11 +40,11 @@ def image_to_mesh(net, model, batch: dict, size: int, w_beta: float, w_pose: flo
     """Network -> ARE -> PLIKS (known K) on a batch; returns the stages and per-image errors (mm).
 
     Returns:
-        dict ``are`` / ``pliks`` (:class:`~pliks_ref.pipeline.StageOutput`), ``net`` outputs, ``gt``
-        (:func:`~pliks_ref.pipeline.targets`), ``errors``: mode -> metric -> ``[k]``.
+        dict ``are`` / ``pliks`` (:class:`~pliks_ref.learn.pipeline.StageOutput`), ``net`` outputs, ``gt``
+        (:func:`~pliks_ref.learn.pipeline.targets`), ``errors``: mode -> metric -> ``[k]``.
     """
-    from .evaluate import predict
-    from .pipeline import targets
+    from ..learn.evaluate import predict
+    from ..learn.pipeline import targets
 
     res = predict(net, model, batch, size, modes=("are", "known"), w_beta=w_beta, w_pose=w_pose)
     gt = targets(model, batch["pose"], batch["betas"], batch["transl"], batch["K"], size, net.vertex_ids)
@@ -60,8 +60,8 @@ def image_to_mesh(net, model, batch: dict, size: int, w_beta: float, w_pose: flo
 def _figure(model, batch, out, size, path: Path) -> Path:
     import matplotlib.pyplot as plt
 
-    from .data.render import render_mesh
-    from .viz import draw_mesh
+    from ..learn.data.render import render_mesh
+    from ..viz import draw_mesh
 
     k = batch["image"].shape[0]
     faces = model.faces.numpy()
@@ -98,7 +98,7 @@ def _figure(model, batch, out, size, path: Path) -> Path:
 def run(out_dir: str | Path = "outputs", ckpt: str | Path = CHECKPOINT_PATH,
         samples: str | Path = SAMPLES_PATH) -> tuple[Path | None, dict]:
     """Image -> mesh on the sample images; prints errors, writes the figure. Skips (returns None) without a checkpoint."""
-    from .evaluate import inference_params, load_checkpoint
+    from ..learn.evaluate import inference_params, load_checkpoint
 
     ckpt, samples = Path(ckpt), Path(samples)
     if not ckpt.exists() or not samples.exists():

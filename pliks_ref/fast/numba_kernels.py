@@ -1,10 +1,10 @@
-r"""Fused numba kernels of :mod:`pliks_ref.structured` (CPU, float64, no autograd; imported only if numba is installed).
+r"""Fused numba kernels of :mod:`pliks_ref.fast` (CPU, float64, no autograd; imported only if numba is installed).
 
-The same sums as the pure-torch code (``_moments_torch``, ``_refine_moments``, ``_assemble``,
+The same sums as the pure-torch code (``torch_moments._moments_torch``, ``solver._refine_moments``, ``solver._assemble``,
 ``_pose`` + the residual of ``solve``), in loops: ``prange`` over the batch, per body one pass
 over the vertices with the moments accumulated in place (no per-vertex tensors in memory). The
 parts that are plain GEMMs over the batch stay outside, in torch/MKL: the shaped vertices
-:math:`\bar x + \mathbf B\beta` (``structured._xg``, and the posing's rest mesh) and the refinement's
+:math:`\bar x + \mathbf B\beta` (``solver._xg``, and the posing's rest mesh) and the refinement's
 :math:`u_\beta = \sum_i \mathbf B_i^\top y_i`.
 Compiled on first use (~20 s) and cached next to this file (numba ``cache=True``: later
 processes load it in well under a second).
@@ -12,7 +12,7 @@ processes load it in well under a second).
 import numpy as np
 from numba import njit, prange
 
-from ._cholesky_numba import chol_resolve, chol_solve, padded  # noqa: F401  (the fused path's factorisations)
+from .cholesky import chol_resolve, chol_solve, padded  # noqa: F401  (the fused path's factorisations)
 
 FM = {"contract", "reassoc"}  # FMA contraction and reassociation (vectorised sums); no nnan/ninf
 
@@ -22,7 +22,7 @@ TILE = 64  # vertices per tile (the SIMD lanes of moments)
 
 @njit(cache=True)
 def _tmaps(R, b, T):  # pragma: no cover
-    """``T [24, 6, 12]`` of body ``b`` (``structured._tmaps``): omega rows eps_abc R_be, t rows delta_ac at e = 3."""
+    """``T [24, 6, 12]`` of body ``b`` (``solver._tmaps``): omega rows eps_abc R_be, t rows delta_ac at e = 3."""
     T[:, :, :] = 0.0
     for j in range(R.shape[1]):
         for a in range(3):
@@ -54,7 +54,7 @@ def _tile_rows(order, w, uv, K, b, t0, m, x, q, Rb):  # pragma: no cover
 
 @njit(parallel=True, cache=True, nogil=True)
 def assemble(S, V, BB, U, UB, R, pj, pl, u3, u4, N, rhs):  # pragma: no cover
-    """``N [B,P,P]``, ``rhs [B,P]`` (public order ``[omega, dbeta, t]``) from the moments (``structured._assemble``)."""
+    """``N [B,P,P]``, ``rhs [B,P]`` (public order ``[omega, dbeta, t]``) from the moments (``solver._assemble``)."""
     B, nb, npair = BB.shape[0], BB.shape[1], pj.shape[0]
     o_t = 72 + nb
     for b in prange(B):
@@ -106,8 +106,8 @@ def moments(xg, sdT, order, gptr, gjptr, gj, gpptr, gpid, gpa, gpb, woff, Wf, uv
             S, VU, BB, UB):  # pragma: no cover
     r"""Moments ``S [B,np,60]``, ``VU [B,24,4,3nb+3]`` (V, then U), ``BB [B,nb,nb]``, ``UB [B,nb]`` (zeroed on entry).
 
-    Vertices are grouped by their set of joints (``structured._groups``): the linearisation shape
-    ``xg [B, 3, n]`` (:math:`\tilde x = \bar x + \mathbf B\beta`, one GEMM for the batch, ``structured._xg``) and
+    Vertices are grouped by their set of joints (``solver._groups``): the linearisation shape
+    ``xg [B, 3, n]`` (:math:`\tilde x = \bar x + \mathbf B\beta`, one GEMM for the batch, ``solver._xg``) and
     ``sdT [3, nb, n]`` in group order (``order`` maps to the input vertices), group ``g`` is
     ``gptr[g]:gptr[g+1]`` with joints ``gj[gjptr[g]:gjptr[g+1]]``, pairs ``gpid`` (local joints
     ``gpa <= gpb``) and weights ``Wf[woff[g] + a * n_g + i]``; inner loops run over a tile of a
@@ -342,10 +342,10 @@ def moments(xg, sdT, order, gptr, gjptr, gj, gpptr, gpid, gpa, gpb, woff, Wf, uv
 @njit(parallel=True, cache=True, nogil=True)
 def pose_residual(Jt, Jsd, parents, vptr, vj, vw, Rw, beta, t0, ids, uv, w, K, verts, joints, transl,
                   res, zmin):  # pragma: no cover
-    r"""Pose the full mesh from world rotations and report the fit (``structured._pose`` + the residual of ``solve``).
+    r"""Pose the full mesh from world rotations and report the fit (``solver._pose`` + the residual of ``solve``).
 
     ``verts [B, N, 3]`` holds the shaped rest vertices :math:`\bar x + \mathbf B\beta` on entry (one GEMM,
-    ``structured._pose_residual``) and the posed ones on exit. Rest joints ``Jt + Jsd beta`` (the regressor applied to template and shape dirs), the chain
+    ``solver._pose_residual``) and the posed ones on exit. Rest joints ``Jt + Jsd beta`` (the regressor applied to template and shape dirs), the chain
     ``g_k = g_p + Rw_p (j_k - j_p)``, ``transl = t_0 - (j_0 - Rw_0 j_0)``, skinning transforms
     ``[Rw_k, g_k + transl - Rw_k j_k]``; then for the used vertices ``ids`` (``uv [B,n,2]``,
     ``w [B,n]`` or ``[B,0]``): the w-weighted RMS pixel error ``res [B]`` and the least depth ``zmin [B]``.
@@ -399,7 +399,7 @@ def pose_residual(Jt, Jsd, parents, vptr, vj, vw, Rw, beta, t0, ids, uv, w, K, v
 @njit(parallel=True, cache=True, fastmath=FM, nogil=True)
 def refine(xg, sdbg, order, gptr, gjptr, gj, woff, Wf, uv, w, K, R, omega, t, U, Y):  # pragma: no cover
     r"""``U [B,24,3,4]`` and ``Y [B,3,n]`` (:math:`y_i = \tilde R_{b,i}^\top Q_i X_i` in group order; ``u_beta =
-    sum_i B_i^T y_i`` is then one GEMM, ``structured._refine_moments``) of the linear-model vertices :math:`X_i(x)`:
+    sum_i B_i^T y_i`` is then one GEMM, ``solver._refine_moments``) of the linear-model vertices :math:`X_i(x)`:
     the refinement residual.
 
     Same vertex layout as :func:`moments` (joint-set groups, SIMD over a tile's vertices; ``xg [B, 3, n]`` the

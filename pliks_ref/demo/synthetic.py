@@ -1,11 +1,10 @@
-"""``make demo``: the embedded open body model, ARE + PLIKS on synthetic scenes, then image -> mesh.
+"""``make demo``, parts 1 and 2: the embedded open body model, then ARE + PLIKS on synthetic scenes.
 
 Part 1 poses and shapes the model and writes ``outputs/demo_body_model.png``. Part 2 generates
 AGORA-like scenes (wide FOV, off-centre people), gives ARE the back-projected 2D vertices at a
 fixed root depth (the paper's Table 2 protocol, no network yet), runs PLIKS for three passes
-from ARE's rotations, prints the errors per pass and writes ``outputs/demo_pliks.png``. Part 3
-(:mod:`pliks_ref.demo_network`) runs the shipped network checkpoint on the sample images in
-``data_samples/``: image -> ARE -> PLIKS -> mesh, errors per image, ``outputs/demo_image_to_mesh.png``.
+from ARE's rotations, prints the errors per pass and writes ``outputs/demo_pliks.png``. Part 3 is
+:mod:`pliks_ref.demo.network`; :func:`pliks_ref.demo.run` runs all three.
 """
 from __future__ import annotations
 
@@ -13,14 +12,16 @@ from pathlib import Path
 
 import torch
 
-from .are import estimate_rotations
-from .body_model import BodyModel
-from .camera import backproject, project
-from .metrics import mpjpe, pve
-from .pliks import solve
-from .poses import named_poses
-from .synth import make_scenes
-from .viz import draw_mesh, segment_colors
+from ..are import estimate_rotations
+from ..body_model import BodyModel
+from ..camera import backproject, project
+from ..metrics import mpjpe, pve
+from ..pliks import solve
+from ..poses import named_poses
+from ..synth import make_scenes
+from ..viz import draw_mesh, segment_colors
+
+__all__ = ["DEMO_POSES", "body_height", "body_model_figure", "pliks_figure"]
 
 DEMO_POSES = ("t_pose", "a_pose", "walk", "sit", "wave", "squat")
 
@@ -30,7 +31,7 @@ def body_height(verts: torch.Tensor) -> torch.Tensor:
     return verts[..., 1].amax(-1) - verts[..., 1].amin(-1)
 
 
-def _body_model_figure(model: BodyModel, out: Path) -> Path:
+def body_model_figure(model: BodyModel, out: Path) -> Path:
     import matplotlib.pyplot as plt
 
     print(f"model: {model.source}")
@@ -67,7 +68,7 @@ def _body_model_figure(model: BodyModel, out: Path) -> Path:
     return path
 
 
-def _pliks_figure(model: BodyModel, out: Path, n: int = 4, seed: int = 0) -> tuple[Path, dict]:
+def pliks_figure(model: BodyModel, out: Path, n: int = 4, seed: int = 0) -> tuple[Path, dict]:
     import matplotlib.pyplot as plt
 
     m64 = BodyModel.load(model.source, dtype=torch.float64)
@@ -122,28 +123,6 @@ def _pliks_figure(model: BodyModel, out: Path, n: int = 4, seed: int = 0) -> tup
 
 
 def _relative(R_world: torch.Tensor, parents) -> torch.Tensor:
-    from .are import world_to_relative
+    from ..are import world_to_relative
     return world_to_relative(R_world, parents)
 
-
-def run(model_path: str | None = None, out_dir: str = "outputs", network: bool = True) -> tuple[list[Path], dict]:
-    """Run the demo; returns the written figure paths and the error tables (mm).
-
-    ``network``: also run part 3, image -> mesh with the shipped checkpoint (open body model only,
-    since the checkpoint was trained with it; its errors are under the ``"image_to_mesh"`` key).
-    """
-    import matplotlib
-    matplotlib.use("Agg")
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
-    model = BodyModel.load(model_path, num_betas=11 if model_path is None else 10)
-    paths = [_body_model_figure(model, out)]
-    path, table = _pliks_figure(BodyModel.load(model_path), out)
-    paths.append(path)
-    if network and model_path is None:
-        from . import demo_network
-        p3, errors = demo_network.run(out_dir=out)
-        if p3 is not None:
-            paths.append(p3)
-            table["image_to_mesh"] = errors
-    return paths, table

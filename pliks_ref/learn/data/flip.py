@@ -14,7 +14,7 @@ For a left/right symmetric body model (the embedded open model is, to round-off:
 mirrored pose (:func:`pliks_ref.skeleton.mirror_pose`: left and right joints swap, axis-angle
 :math:`(\omega_x, -\omega_y, -\omega_z)`, the root included), the same shape, and the translation
 :math:`t' = M t`; joints swap sides, :math:`J'_k = M J_{m(k)}`. So every ground truth that
-:func:`pliks_ref.pipeline.targets` derives (vertices, uvd, 2D joints, rotations) follows from the
+:func:`pliks_ref.learn.pipeline.targets` derives (vertices, uvd, 2D joints, rotations) follows from the
 flipped ``pose``, ``transl`` and ``K``: vertex :math:`i` of the flipped image is vertex :math:`i` of
 the mirrored body, the network's left arm is the image's left arm, and no label is swapped by hand.
 
@@ -26,7 +26,7 @@ from __future__ import annotations
 
 import torch
 
-from ..skeleton import MIRROR_JOINTS, mirror_pose
+from ...skeleton import MIRROR_JOINTS, mirror_pose
 
 __all__ = ["flip_batch", "FULL_IMAGE_KEYS"]
 
@@ -39,7 +39,7 @@ def flip_batch(batch: dict, p: float = 0.5, generator: torch.Generator | None = 
     r"""Flip a random subset of a collated batch horizontally and mirror its labels (module docstring).
 
     Args:
-        batch: a collated :class:`~pliks_ref.data.ImageDataset` batch: ``image [B, 3, S, S]``,
+        batch: a collated :class:`~pliks_ref.learn.data.ImageDataset` batch: ``image [B, 3, S, S]``,
             ``pose [B, 24, 3]``, ``transl [B, 3]``, ``K [B, 3, 3]``; ``joints [B, 24, 3]`` and
             ``rotation [B]`` are mirrored when present.
         p: probability that a sample is flipped, in [0, 1].

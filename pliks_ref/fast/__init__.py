@@ -1,0 +1,18 @@
+"""The structured PLIKS solver: the normal equations from per-vertex moments, never building ``A`` (the default).
+
+One entry point, :func:`solve_structured`: what :func:`pliks_ref.pliks.solve` runs for ``method="structured"``
+(inputs validated there; same arguments). :func:`normal_equations` and :func:`solve_normal_equations` give one
+pass's :math:`A^\\top A, A^\\top b` and its solution, for comparison with :func:`pliks_ref.pliks.build_system`.
+
+The room, in reading order:
+
+* :mod:`.solver` – the algebra (module docstring: moments, assembly, refinement) and the Gauss-Newton passes;
+* :mod:`.plan` – which vertices touch which joints, built once per model and cached;
+* :mod:`.torch_moments` – the moments in pure torch (differentiable; CPU and CUDA);
+* :mod:`.numba_kernels`, :mod:`.cholesky` – the same sums and the factorisations fused in numba (CPU, no autograd).
+
+Shared with the dense solver, and imported from there only: :mod:`pliks_ref.solver_base`.
+"""
+from .solver import normal_equations, solve_normal_equations, solve_structured
+
+__all__ = ["solve_structured", "normal_equations", "solve_normal_equations"]
