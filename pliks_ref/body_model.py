@@ -58,12 +58,12 @@ def _validate_arrays(d: dict[str, np.ndarray], src: str) -> None:
         raise smpl_io.ModelFileError(f"{src}: key '{key}' must be {want}, got {got}")
 
     vt = np.asarray(d["v_template"])
-    if vt.ndim != 2 or vt.shape[1] != 3:
-        bad("v_template", "[N, 3]")
+    if vt.ndim != 2 or vt.shape[1] != 3 or vt.shape[0] < 1:
+        bad("v_template", "[N, 3] with N >= 1")
     N = vt.shape[0]
     sd = np.asarray(d["shapedirs"])
-    if sd.ndim != 3 or sd.shape[:2] != (N, 3):
-        bad("shapedirs", f"[{N}, 3, L]")
+    if sd.ndim != 3 or sd.shape[:2] != (N, 3) or sd.shape[2] < 1:
+        bad("shapedirs", f"[{N}, 3, L] with L >= 1")
     pd = np.asarray(d["posedirs"])
     if pd.ndim != 3 or pd.shape != (N, 3, 207):
         bad("posedirs", f"[{N}, 3, 207]")
@@ -75,8 +75,9 @@ def _validate_arrays(d: dict[str, np.ndarray], src: str) -> None:
     if kt.shape != (2, 24):
         bad("kintree_table", "[2, 24]")
     f = np.asarray(d["f"])
-    if f.ndim != 2 or f.shape[1] != 3 or not np.issubdtype(f.dtype, np.integer) or f.min() < 0 or f.max() >= N:
-        bad("f", f"[F, 3] integer vertex indices in [0, {N})")
+    if (f.ndim != 2 or f.shape[1] != 3 or f.shape[0] < 1 or not np.issubdtype(f.dtype, np.integer)
+            or f.min() < 0 or f.max() >= N):
+        bad("f", f"[F, 3] (F >= 1) integer vertex indices in [0, {N})")
     if "kid_shapedir" in d and np.shape(d["kid_shapedir"]) != (N, 3):
         bad("kid_shapedir", f"[{N}, 3]")
     for key in ("v_template", "shapedirs", "posedirs", "J_regressor", "weights") + (
