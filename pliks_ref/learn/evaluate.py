@@ -16,7 +16,9 @@ its standard error (std / sqrt(N): the sampling noise of the set). Two rows put 
   orientation, shape and root position, every other joint at zero rotation. What "no pose at all"
   scores on the same images; a network that sees must beat it by far.
 * ``pixels`` — the network's 2D error: median and 90th percentile over all used vertices of the
-  set (crop pixels), and the distal-limb mirror-confusion rate (:func:`pliks_ref.metrics.mirror_confusion`).
+  set (crop pixels), and the distal-limb mirror-confusion rate (:func:`pliks_ref.metrics.mirror_confusion`);
+  and its root-relative vertex depth error :math:`|d - d^{gt}|` (median, mm) beside two baselines on the same
+  vertices, :math:`d = 0` and the zero-pose oracle's depths (``depth_mm``, ``depth_zero_mm``, ``depth_oracle_mm``).
 """
 from __future__ import annotations
 
@@ -113,7 +115,8 @@ def evaluate(net, model, loader, size: int, modes=MODES, w_beta: float = 10.0, m
         loader: iterable of collated batches (images and ground truth).
         max_batches: stop after this many batches.
         oracle: add the ``oracle`` row (:func:`zero_pose_oracle`) and the ``pixels`` entry
-            (``median``, ``p90`` pixel error over all used vertices, ``mirror`` confusion rate).
+            (``median``, ``p90`` pixel error over all used vertices, ``mirror`` confusion rate, the median
+            depth errors ``depth_mm`` / ``depth_zero_mm`` / ``depth_oracle_mm``).
 
     Returns:
         dict mode -> dict metric -> mean (mm), ``<metric>_se`` standard error, and ``n``; with
@@ -123,7 +126,7 @@ def evaluate(net, model, loader, size: int, modes=MODES, w_beta: float = 10.0, m
     net.eval()
     rows = tuple(modes) + (("oracle",) if oracle else ())
     per = {m: {"mpjpe": [], "pa_mpjpe": [], "pve": [], "mrpe": []} for m in rows}
-    px, mirror = [], []
+    px, mirror, dep = [], [], {"net": [], "zero": [], "oracle": []}
     seg = model.segments[net.vertex_ids]  # [n]
     for i, batch in enumerate(loader):
         if max_batches is not None and i >= max_batches:
@@ -138,6 +141,11 @@ def evaluate(net, model, loader, size: int, modes=MODES, w_beta: float = 10.0, m
             fin = torch.isfinite(uv).flatten(1).all(1)  # [B] (non-finite outputs are counted by the mode rows)
             px.append((uv[fin] - uv_gt[fin]).norm(dim=-1).flatten())
             mirror.append(mirror_confusion(uv[fin], uv_gt[fin], seg).float())
+            o = res["oracle"]
+            d_gt = gt["uvd"][fin][..., 2]  # [b, n] root-relative depth (m)
+            d_or = o.verts[fin][:, net.vertex_ids, 2] - o.joints[fin][:, :1, 2]  # [b, n]
+            for k, d in (("net", res["net"]["uvd"][fin][..., 2]), ("zero", torch.zeros_like(d_gt)), ("oracle", d_or)):
+                dep[k].append((d - d_gt).abs().flatten() * 1000)
         for m in rows:
             s = res[m]
             per[m]["mpjpe"].append(mpjpe(s.joints, gt["joints"]))
@@ -149,7 +157,8 @@ def evaluate(net, model, loader, size: int, modes=MODES, w_beta: float = 10.0, m
     if oracle:
         e = torch.cat(px).double()
         out["pixels"] = {"median": float(e.median()), "p90": float(torch.quantile(e, 0.9)),
-                         "mean": float(e.mean()), "mirror": float(torch.cat(mirror).mean()), "n": out["oracle"]["n"]}
+                         "mean": float(e.mean()), "mirror": float(torch.cat(mirror).mean()), "n": out["oracle"]["n"],
+                         **{f"depth{'' if k == 'net' else '_' + k}_mm": float(torch.cat(v).median()) for k, v in dep.items()}}
     return out
 
 
@@ -234,6 +243,9 @@ def format_table(result: dict) -> str:
         p = result["modes"]["pixels"]
         lines.append(f"\npixel error {p['median']:.2f} px median, {p['p90']:.2f} px p90; "
                      f"mirror confusion {100 * p['mirror']:.1f} % (oracle: zero body pose, GT root and shape)")
+        if "depth_mm" in p:  # records written before the depth entry lack it
+            lines.append(f"vertex depth error {p['depth_mm']:.0f} mm median (d = 0: {p['depth_zero_mm']:.0f} mm, "
+                         f"zero-pose oracle: {p['depth_oracle_mm']:.0f} mm)")
     return "\n".join(lines)
 
 

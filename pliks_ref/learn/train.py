@@ -85,6 +85,7 @@ class TrainConfig:
     flip: float = 0.0
     pose_spread: float = 0.5
     max_heading: float = math.pi
+    init_from: str = ""  # start (not resume) from this run's network weights (train.load_init); "" = from scratch
 
     @property
     def epochs(self) -> int:
@@ -100,13 +101,21 @@ CONFIGS = {
                         per_segment=40, batch_size=16, epochs_pre=8, epochs_stab=1, epochs_pliks=1, lr_pre=3e-3,
                         lr_pliks=5e-4, flip=0.5, pose_spread=0.3, max_heading=1.0,
                         loss_weights=dict(LOSS_WEIGHTS, heatmap=1.0)),
-    # the shipped checkpoint (issue 11's learning study, docs/results/training.md): ~60 minutes on 2 CPU cores;
-    # the bf16 backbone and the heatmap loss L_H moved the pixels at equal time; flips (p = 0.5) were not measured alone
+    # the shipped checkpoint (v3; docs/results/training.md): small_v2's network fine-tuned with the depth heatmap
+    # (depth_range: its vertex depths were no better than d = 0) and the layout input of psi_d; ~45 min on 2 CPU cores
     "small": TrainConfig(name="small", image_size=128, n_train=20000, n_val=256, backbone="hrnet",
-                         backbone_kw=dict(width=16, stem_width=16, modules=(1, 1), blocks=1, kernel=1, bf16=True),
-                         per_segment=40, batch_size=32, epochs_pre=9, epochs_stab=1, epochs_pliks=2,
-                         lr_pre=2e-3, lr_pliks=2e-4, flip=0.5,
+                         backbone_kw=dict(width=16, stem_width=16, modules=(1, 1), blocks=1, kernel=1, bf16=True,
+                                          depth_range=1.0, layout=256),
+                         per_segment=40, batch_size=32, epochs_pre=7, epochs_stab=1, epochs_pliks=1,
+                         lr_pre=1e-3, lr_pliks=2e-4, flip=0.5, init_from="runs/small_v2/model.pt",
                          loss_weights=dict(LOSS_WEIGHTS, heatmap=1.0)),
+    # v2 (2026-12-15, ~60 min on 2 CPU cores): the bf16 backbone and the heatmap loss L_H moved the pixels at equal
+    # time; flips (p = 0.5) were not measured alone. The first step of `small`.
+    "small_v2": TrainConfig(name="small_v2", image_size=128, n_train=20000, n_val=256, backbone="hrnet",
+                            backbone_kw=dict(width=16, stem_width=16, modules=(1, 1), blocks=1, kernel=1, bf16=True),
+                            per_segment=40, batch_size=32, epochs_pre=9, epochs_stab=1, epochs_pliks=2,
+                            lr_pre=2e-3, lr_pliks=2e-4, flip=0.5,
+                            loss_weights=dict(LOSS_WEIGHTS, heatmap=1.0)),
     # the previous shipped recipe (58 min, 2026-12-13), kept for the study's baseline rows
     "small_v1": TrainConfig(name="small_v1", image_size=128, n_train=20000, n_val=256, backbone="hrnet",
                             backbone_kw=dict(width=16, stem_width=16, modules=(1, 1), blocks=1, kernel=1),
@@ -340,6 +349,11 @@ def train(config: str | TrainConfig = "tiny", out_dir: str | Path | None = None,
         net.load_state_dict(ck["network"])
         opt.load_state_dict(ck["optimizer"])
         start_epoch, t_used = ck["epoch"], ck.get("seconds", 0.0)
+    elif cfg.init_from:
+        if not Path(cfg.init_from).is_file():
+            raise FileNotFoundError(f"config {cfg.name!r} starts from {cfg.init_from}, which does not exist: train that "
+                                    f"run first (docs/results/training.md gives the commands)")
+        load_init(net, cfg.init_from)
     ddp = torch.nn.parallel.DistributedDataParallel(net) if world > 1 else net
     train_loader, sampler, val_loader = _loaders(cfg, rank, world, progress)
     steps = len(train_loader)
@@ -393,7 +407,7 @@ def train(config: str | TrainConfig = "tiny", out_dir: str | Path | None = None,
                    **{k: v / max(count, 1) for k, v in sorted(sums.items())},
                    **{f"val_{m}_{k}": val[m][k] for m in val if m != "pixels"
                       for k in ("mpjpe", "pa_mpjpe", "pve", "mrpe")},
-                   **{f"val_px_{k}": val["pixels"][k] for k in ("median", "p90", "mirror")}}
+                   **{f"val_px_{k}": val["pixels"][k] for k in ("median", "p90", "mirror", "depth_mm")}}
             _append_csv(log_path, row)
             ck = {"network": net.state_dict(), "optimizer": opt.state_dict(), "epoch": epoch + 1,
                   "config": _plain(asdict(cfg)), "seconds": t_used}
