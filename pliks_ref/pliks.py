@@ -63,7 +63,8 @@ from .fast import solve_structured
 from .lbs import blend_shapes, lbs
 from .rotations import axis_angle_to_matrix, matrix_to_axis_angle, skew
 from .solver_base import (J, PliksResult, cast_inputs, few_threads, model_arrays, num_unknowns, regulariser_rows,
-                          root_rest_joint, singular_error, unpack, validate_inputs)
+                          root_rest_joint, singular_error, unpack, validate_inputs,
+                          RankDeficientError, rank_cause)
 
 __all__ = ["PliksResult", "num_unknowns", "unpack", "build_system", "linear_model_verts",
            "solve_least_squares", "solve"]
@@ -309,9 +310,23 @@ def solve(model, uv: torch.Tensor, K: torch.Tensor, R_init: torch.Tensor, w: tor
         e = lambda *s: uv.new_zeros((0,) + s)  # noqa: E731
         return PliksResult(pose=e(J, 3), R_world=e(J, 3, 3), betas=e(model.num_betas), transl=e(3),
                            verts=e(model.num_verts, 3), joints=e(J, 3), t=e(J, 3), residuals=e(iters))
-    if method == "structured":  # A never built (pliks_ref/fast/); the dense loop below is the reference
-        return solve_structured(model, uv, K, R_init, w, betas_init, w_beta, beta_prior, w_pose, depth_prior, w_depth,
-                                iters, vertex_ids, linearize, linear_model, depth_target, solve_dtype, check_front)
+    try:
+        if method == "structured":  # A never built (pliks_ref/fast/); the dense loop below is the reference
+            return solve_structured(model, uv, K, R_init, w, betas_init, w_beta, beta_prior, w_pose, depth_prior,
+                                    w_depth, iters, vertex_ids, linearize, linear_model, depth_target, solve_dtype,
+                                    check_front)
+        return _solve_dense(model, uv, K, R_init, w, betas_init, w_beta, beta_prior, w_pose, depth_prior, w_depth,
+                            iters, method, vertex_ids, linearize, linear_model, depth_target, solve_dtype, check_front)
+    except RankDeficientError as e:  # name the cause (zero weights on a joint, scaling, a rigid shape space)
+        if e.cause is not None:
+            raise
+        cause = rank_cause(model, w, e.batch, vertex_ids, linear_model, w_beta)
+        raise RankDeficientError(e.batch, cause) from None
+
+
+def _solve_dense(model, uv, K, R_init, w, betas_init, w_beta, beta_prior, w_pose, depth_prior, w_depth, iters, method,
+                 vertex_ids, linearize, linear_model, depth_target, solve_dtype, check_front) -> PliksResult:
+    """:func:`solve`'s dense path (``A`` built, :func:`solve_least_squares`); inputs already validated."""
     out_dtype, dt = uv.dtype, solve_dtype
     B, n = uv.shape[:2]
     nb = model.num_betas

@@ -22,7 +22,7 @@ from .camera import check_intrinsics
 
 __all__ = ["J", "PliksResult", "num_unknowns", "unpack", "model_arrays", "root_rest_joint", "positive",
            "regulariser_rows", "ROTATION_TOL", "check_tensor", "check_rotations", "check_weight", "validate_inputs",
-           "cast_inputs", "one_torch_thread", "few_threads", "singular_error"]
+           "cast_inputs", "one_torch_thread", "few_threads", "singular_error", "RankDeficientError", "rank_cause"]
 
 J = 24
 
@@ -263,10 +263,85 @@ def few_threads(A: torch.Tensor):
     return one_torch_thread(A.device.type == "cpu")
 
 
-def singular_error(bad: list[int]) -> ValueError:
-    """The error for a rank-deficient system (names the batch elements ``bad``)."""
-    return ValueError(f"linear system is rank deficient for batch elements {bad} (some unknowns have no or "
-                      f"dependent equations: e.g. a joint none of whose weighted vertices has confidence > 0, or "
-                      f"all-zero w); give those joints' vertices weight (w_pose / w_beta only constrain rotations "
-                      f"and shape, never a joint's free translation)")
+class RankDeficientError(ValueError):
+    """The PLIKS system is rank deficient for some batch elements (``batch``); the message names the cause."""
 
+    def __init__(self, batch: list[int], cause: str | None = None):
+        self.batch = list(batch)
+        self.cause = cause
+        super().__init__(f"linear system is rank deficient for batch elements {self.batch}: " + (cause or (
+            "some unknowns have no or dependent equations (e.g. a joint none of whose weighted vertices has "
+            "confidence > 0, or all-zero w); give those joints' vertices weight (w_pose / w_beta only constrain "
+            "rotations and shape, never a joint's free translation)")))
+
+
+def singular_error(bad: list[int]) -> RankDeficientError:
+    """The error for a rank-deficient system (names the batch elements ``bad``; :func:`rank_cause` adds why)."""
+    return RankDeficientError(bad)
+
+
+def rank_cause(model, w, bad: list[int], vertex_ids=None, linear_model: str = "blended", w_beta=0.0) -> str | None:
+    r"""Why the PLIKS system of batch element ``bad[0]`` (and the others) is rank deficient, in words.
+
+    Checked in order, each naming what to change:
+
+    1. **Zero weights on a joint**: joint :math:`k`'s 6 unknowns (:math:`\omega_k`, :math:`t_k`) need at least
+       3 vertices with skinning weight :math:`W_{ik} > 0` *and* confidence :math:`w_i > 0`.
+    2. **Scaling**: the confidences are so small (or so spread) that :math:`w_i^2` underflows in the normal
+       equations: largest :math:`w < 10^{-100}`, or positive :math:`w` spanning more than 100 orders of magnitude.
+    3. **A shape space holding rigid motions** (only without a shape prior, ``w_beta = 0``): some combination of
+       the shape directions moves every segment rigidly, which the joints' free rotations and translations absorb.
+       Tested as the smallest singular value of the shape directions after projecting out, per segment (argmax
+       skinning weight), the span of :math:`\{e_x, e_y, e_z, [x]_\times e_x, [x]_\times e_y, [x]_\times e_z\}`,
+       relative to the largest: below :math:`10^{-6}`.
+
+    Args:
+        model: body model; w: ``[B, n]`` confidences or None; bad: the rank-deficient batch elements.
+        vertex_ids, linear_model, w_beta: as given to :func:`pliks_ref.pliks.solve`.
+
+    Returns:
+        the cause as a sentence, or None when none of the three is found.
+    """
+    idx = slice(None) if vertex_ids is None else torch.as_tensor(vertex_ids)
+    Wskin = model.weights[idx].double()  # [n, 24]
+    if linear_model == "segment":
+        Wskin = torch.nn.functional.one_hot(model.segments[idx], J).double()
+    names = getattr(model, "joint_names", None) or [str(k) for k in range(J)]
+    for b in bad:
+        wb = torch.ones(Wskin.shape[0], dtype=torch.float64) if w is None else w[b].detach().double().cpu()
+        count = ((Wskin.cpu() > 0) & (wb[:, None] > 0)).sum(0)  # [24] usable vertices per joint
+        starved = [k for k in range(J) if count[k] < 3]
+        if starved:
+            return (f"joint(s) {[names[k] for k in starved]} of batch element {b} have fewer than 3 vertices with "
+                    f"skinning weight > 0 and confidence w > 0 ({[int(count[k]) for k in starved]}); their rotation "
+                    f"and free translation are undetermined: give those vertices weight, or drop the joint's unknowns")
+        pos = wb[wb > 0]
+        if pos.numel() and (float(pos.max()) < 1e-100 or float(pos.max() / pos.min()) > 1e100):
+            return (f"the confidences w of batch element {b} are badly scaled (largest {float(pos.max()):.3g}, "
+                    f"smallest positive {float(pos.min()):.3g}): w^2 underflows in the normal equations; scale w to "
+                    f"about 1 (only its ratios matter)")
+    if not positive(w_beta):
+        X = model.v_template[idx].double().cpu()  # [n, 3]
+        S = model.shapedirs[idx].double().cpu()  # [n, 3, L]
+        seg = model.segments[idx].cpu()
+        resid = torch.empty_like(S)
+        for k in range(J):
+            m = seg == k
+            if not bool(m.any()):
+                continue
+            x = X[m]  # [m, 3]
+            eye = torch.eye(3, dtype=torch.float64).expand(x.shape[0], 3, 3)
+            rot = torch.stack([torch.linalg.cross(torch.eye(3, dtype=torch.float64)[a].expand_as(x), x)
+                               for a in range(3)], -1)  # [m, 3, 3]: columns e_a x x
+            Rb = torch.cat([eye, rot], -1).reshape(-1, 6)  # [3m, 6] rigid motions of the segment
+            Sk = S[m].reshape(-1, S.shape[-1])  # [3m, L]
+            coef = torch.linalg.lstsq(Rb, Sk).solution  # [6, L]
+            resid[m] = (Sk - Rb @ coef).reshape(-1, 3, S.shape[-1])
+        sv_all = torch.linalg.svdvals(S.reshape(-1, S.shape[-1]))
+        sv = torch.linalg.svdvals(resid.reshape(-1, S.shape[-1]))
+        if float(sv.min()) < 1e-6 * float(sv_all.max()):
+            return (f"the shape space holds a rigid motion: a combination of the shape directions moves every segment "
+                    f"rigidly (singular value {float(sv.min() / sv_all.max()):.2e} of the largest after removing "
+                    f"each segment's rigid motions), which the joints' free rotations and translations absorb; "
+                    f"use w_beta > 0 (a shape prior) or a shape space without rigid motions")
+    return None
