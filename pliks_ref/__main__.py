@@ -77,7 +77,7 @@ def main(argv: list[str] | None = None) -> int:
     e.add_argument("--table", action="store_true", help="also print a Markdown table")
     e.add_argument("--w-beta", type=float, default=None, help="PLIKS shape regulariser (default: the checkpoint's)")
     e.add_argument("--w-pose", type=float, default=None, help="PLIKS pose regulariser (default: the checkpoint's)")
-    a = sub.add_parser("ablation", help="eval on the wide and narrow held-out sets, every mode (paper Table 6 pattern)")
+    a = sub.add_parser("ablation", help="eval on the wide and narrow held-out sets, every mode (paper Table 7 pattern)")
     a.add_argument("--ckpt", required=True)
     a.add_argument("--n", type=int, default=500)
     a.add_argument("--seed", type=int, default=1000)

@@ -1,4 +1,4 @@
-r"""ARE, the Approximate Rotation Estimator (paper Sec. 3.2, Eqs. 4-5): per-segment weighted Kabsch.
+r"""ARE, the Approximate Rotation Estimator (paper Sec. 3.2, Eqs. 3-4): per-segment weighted Kabsch.
 
 For each of the 24 segments :math:`s_k` (vertices whose largest blend weight is joint ``k``),
 find the world rotation taking the shaped rest-pose segment
@@ -9,7 +9,7 @@ find the world rotation taking the shaped rest-pose segment
         \big\| R (x_i - \bar x^k) - (X_i - \bar X^k) \big\|^2, \qquad
     a_i = w_i\, (\max_j \mathcal W_{ij})^{p}
 
-solved by the SVD of the weighted covariance (Eq. 4). Relative rotations follow from Eq. 5,
+solved by the SVD of the weighted covariance (Eq. 3). Relative rotations follow from Eq. 4,
 :math:`\hat R_k = \tilde R_{p(k)}^{-1} \tilde R_k`.
 
 Choices the paper leaves open (keyword options of :func:`estimate_rotations`):
@@ -69,7 +69,7 @@ def kabsch(X: torch.Tensor, Y: torch.Tensor, w: torch.Tensor | None = None, weig
 
     with :math:`\bar x = \sum w_i x_i / \sum w_i` (``weighted_centroid=True``) or the plain mean.
     The determinant fix returns a proper rotation even when the best orthogonal map is a
-    reflection (paper Eq. 4 writes :math:`C` with the roles of U and V swapped, i.e. its
+    reflection (paper Eq. 3 writes :math:`C` with the roles of U and V swapped, i.e. its
     :math:`VU^\top` is the same rotation for :math:`C^\top`).
 
     Differentiable (SVD). Sets whose total weight is zero get the identity, with zero (not NaN)
@@ -133,7 +133,7 @@ def kabsch_naive(X: torch.Tensor, Y: torch.Tensor, w: torch.Tensor | None = None
 
 
 def world_to_relative(R_world: torch.Tensor, parents: Sequence[int]) -> torch.Tensor:
-    r"""World rotations to relative (parent-frame) rotations, paper Eq. 5.
+    r"""World rotations to relative (parent-frame) rotations, paper Eq. 4.
 
     .. math::
         \hat R_k = \tilde R_{p(k)}^{\top}\, \tilde R_k, \qquad \hat R_{root} = \tilde R_{root}
@@ -156,7 +156,7 @@ def world_to_relative(R_world: torch.Tensor, parents: Sequence[int]) -> torch.Te
 
 
 def relative_to_world(R_rel: torch.Tensor, parents: Sequence[int]) -> torch.Tensor:
-    r"""Relative rotations to world rotations along the kinematic tree (inverse of Eq. 5).
+    r"""Relative rotations to world rotations along the kinematic tree (inverse of Eq. 4).
 
     .. math::
         \tilde R_k = \tilde R_{p(k)}\, \hat R_k, \qquad \tilde R_{root} = \hat R_{root}
@@ -192,7 +192,7 @@ def _segment_weights(model, vertex_ids: torch.Tensor | None, w: torch.Tensor | N
 def estimate_rotations(model, verts: torch.Tensor, betas: torch.Tensor | None = None, w: torch.Tensor | None = None,
                        vertex_ids: torch.Tensor | None = None, weighted_centroid: bool = True,
                        blend_power: float = 2.0, return_valid: bool = False):
-    r"""ARE: world rotation of every segment from predicted 3D vertices (paper Eq. 4).
+    r"""ARE: world rotation of every segment from predicted 3D vertices (paper Eq. 3).
 
     .. math::
         \tilde R_k = \mathrm{Kabsch}\big(x^k \to X^k;\ w^k (\mathcal W^k)^p\big), \quad

@@ -1,4 +1,4 @@
-r"""Pinhole cameras: projection, crop-aware intrinsics, back-projection (paper Eq. 3).
+r"""Pinhole cameras: projection, crop-aware intrinsics, back-projection (paper Eq. 2).
 
 Conventions: OpenCV camera frame (x right, y down, z forward, metres), pixel coordinates
 ``(u, v)`` with ``u`` to the right and ``v`` down, integer values at pixel centres (the
@@ -18,7 +18,7 @@ triangular K' times a rotation about the optical axis), i.e. a rotated crop is t
 camera rolled about its z axis. :func:`project` and PLIKS' DLT rows use the general form, so
 either :math:`\hat K` or ``(K', rotate the points by R_z)`` gives the same pixels.
 
-Derived in ``notebooks/02_are_kabsch.ipynb`` §7 (crop intrinsics, rotated crops, Eq. 3).
+Derived in ``notebooks/02_are_kabsch.ipynb`` §7 (crop intrinsics, rotated crops, Eq. 2).
 """
 from __future__ import annotations
 
@@ -98,7 +98,7 @@ def project(points: torch.Tensor, K: torch.Tensor, eps: float = 0.0) -> torch.Te
 
 
 def backproject(uvd: torch.Tensor, K: torch.Tensor, depth_offset: torch.Tensor | float = 0.0) -> torch.Tensor:
-    r"""Lift pixels with root-relative depth to camera-frame points (paper Eq. 3).
+    r"""Lift pixels with root-relative depth to camera-frame points (paper Eq. 2).
 
     .. math::
         X = K^{-1} \begin{bmatrix} u & v & 1 \end{bmatrix}^\top \cdot (d + c_d)

@@ -91,7 +91,7 @@ def test_kabsch_bad_input():
         kabsch(X, X, torch.ones(3, dtype=torch.float64))
 
 
-# ---------------------------------------------------------------- world <-> relative (Eq. 5)
+# ---------------------------------------------------------------- world <-> relative (Eq. 4)
 @pytest.mark.parametrize("shape", BATCH_SHAPES)
 def test_world_relative_round_trip(toy64, shape):
     g = torch.Generator().manual_seed(5)

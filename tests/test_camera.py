@@ -41,7 +41,7 @@ def test_project_matches_numpy(shape, dtype):
 def test_backproject_inverts_project(shape, dtype):
     X, K = _data(shape, dtype, seed=1)
     c_d = torch.full(shape, 4.0, dtype=dtype)
-    uvd = torch.cat([project(X, K), X[..., 2:] - c_d[..., None, None]], -1)  # Eq. 3: root-relative depth
+    uvd = torch.cat([project(X, K), X[..., 2:] - c_d[..., None, None]], -1)  # Eq. 2: root-relative depth
     torch.testing.assert_close(backproject(uvd, K, c_d), X, atol=_tol(dtype), rtol=_tol(dtype))
     torch.testing.assert_close(backproject(uvd, K, 4.0), X, atol=_tol(dtype), rtol=_tol(dtype))
 

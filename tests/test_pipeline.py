@@ -46,7 +46,7 @@ def test_targets_match_scene(kid_model, scene):
 
 
 def test_lift_mesh_inverts_projection(scene):
-    """With the true K, Eq. 3 lifts the ground-truth uvd back onto the vertices exactly."""
+    """With the true K, Eq. 2 lifts the ground-truth uvd back onto the vertices exactly."""
     sc, ids, gt, cam = scene
     f = sc.K_crop[:, 0, 0]
     cam_true = cam.clone()

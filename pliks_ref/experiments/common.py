@@ -2,7 +2,7 @@ r"""Shared pieces of the paper experiments: the Table 2 ARE protocol, error metr
 
 The **ARE-at-7 m protocol** (paper Sec. 4.1): the network's outputs are pixel-aligned vertices
 :math:`(u_i, v_i, d_i)` in the crop (:math:`d_i` root-relative depth) which PLIKS lifts with the
-crop intrinsics :math:`\hat K` and a root depth :math:`c_d` (Eq. 3). With the ground truth for
+crop intrinsics :math:`\hat K` and a root depth :math:`c_d` (Eq. 2). With the ground truth for
 ``(u, v, d)`` and the root depth *fixed* to :math:`c_d = 7` m for every image,
 
 .. math::
@@ -55,7 +55,7 @@ def load_model(num_betas: int = 10) -> BodyModel:
 
 
 def lift_uvd(uv: torch.Tensor, d: torch.Tensor, K_crop: torch.Tensor, depth=7.0) -> torch.Tensor:
-    r"""Crop pixels ``uv`` with root-relative depths ``d``, lifted at root depth ``depth`` (Eq. 3).
+    r"""Crop pixels ``uv`` with root-relative depths ``d``, lifted at root depth ``depth`` (Eq. 2).
 
     Args:
         uv: ``[B, N, 2]`` crop pixels.

@@ -1,4 +1,4 @@
-r"""Experiment 4, appendix "inference modification": dynamic (kid) shape and the translation constraint.
+r"""Experiment 4, appendix Sec. 3.2 ("Inference Modification"): dynamic (kid) shape and the translation constraint.
 
 **Dynamic shape.** Children (the open model with its kid direction, ``num_betas=11``; kid factor
 uniform in [0, 1], betas N(0, 1)) seen under narrow-FOV cameras; PLIKS gets their crop

@@ -1,4 +1,4 @@
-r"""Experiment 3, appendix figure "focal length": PLIKS with an assumed focal length instead of the true one.
+r"""Experiment 3, appendix Fig. 1 ("Focal Length", appendix Sec. 2.2): PLIKS with an assumed focal length instead of the true one.
 
 Protocol: the Table 2 inputs (GT crop pixels ``uv``, GT root-relative depths, ARE at 7 m with GT
 betas) but the crop intrinsics built from an *assumed* full-image focal :math:`f_a` (principal

@@ -1,4 +1,4 @@
-r"""Experiment 2, appendix Table "regulariser": the shape regulariser :math:`\omega_\beta` under vertex noise.
+r"""Experiment 2, appendix Table 1 ("Regularizer", appendix Sec. 2.1): the shape regulariser :math:`\omega_\beta` under vertex noise.
 
 Protocol: the Table 2 protocol (:mod:`.table2`) on the narrow (3DPW-like) set, with i.i.d. noise
 uniform in :math:`\pm a` (a = 10, 20, 30 mm) added to every coordinate of the GT 3D vertices

@@ -1,4 +1,4 @@
-"""Learning the network end to end, with ARE and PLIKS in the loop (paper Sec. 3.2, appendix; notebook 06).
+"""Learning the network end to end, with ARE and PLIKS in the loop (paper Sec. 3.2, appendix Sec. 1; notebook 06).
 
 The room, in the order of a run:
 

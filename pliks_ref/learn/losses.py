@@ -12,7 +12,7 @@ r"""Training losses of the paper's appendix (Eq. 1): :math:`L = \omega_1 L_\thet
 
 Default weights (1, 0.05, 4, 8, 4) as in the paper. Every term is a batch mean (a scalar).
 
-Our addition, off by default (weight ``heatmap`` = 0): :math:`L_H`, a cross-entropy on Eq. 2's
+Our addition, off by default (weight ``heatmap`` = 0): :math:`L_H`, a cross-entropy on Eq. 1's
 marginal heatmaps (:func:`heatmap_loss`, the 1D-classification loss of SimCC): it gives every bin of
 :math:`P^u, P^v` a gradient, where :math:`L_M` through the soft-argmax gives the logits only the
 first moment's. Measured in ``docs/results/training.md`` (the learning study).
@@ -89,7 +89,7 @@ def heatmap_loss(logits: torch.Tensor, coord: torch.Tensor, sigma: float = 1.0) 
 
 
 def weighted_sum(terms: dict[str, torch.Tensor], weights: dict[str, float] | None = None) -> torch.Tensor:
-    r""":math:`\sum_k \omega_k L_k` over the terms present (Eq. 1).
+    r""":math:`\sum_k \omega_k L_k` over the terms present (appendix Eq. 1).
 
     Args:
         terms: dict of scalar losses with keys among ``pose, betas, j2d, j3d, mesh``.

@@ -12,7 +12,7 @@ coordinates, confidences :math:`w`, a shape :math:`\tilde\beta` and a weak-persp
   :math:`u = s X_x + t_x,\ v = s X_y + t_y`; under a pinhole of focal :math:`f` (pixels) at the
   crop centre this is the depth :math:`c_d = 2 f / (s S)` (:func:`weak_perspective_depth`).
 
-Then (paper Eq. 3) the mesh is lifted with a *fixed* camera :math:`K_f` (focal 1000 px for a
+Then (paper Eq. 2) the mesh is lifted with a *fixed* camera :math:`K_f` (focal 1000 px for a
 224 crop, scaled to ``S``, principal point at the centre):
 
 .. math::
@@ -20,12 +20,12 @@ Then (paper Eq. 3) the mesh is lifted with a *fixed* camera :math:`K_f` (focal 1
 
 ARE (:func:`pliks_ref.are.estimate_rotations`) turns :math:`X` into world rotations
 :math:`\tilde R`; **ARE-only** output poses the body with :math:`\tilde R, \tilde\beta` and puts
-its root on the ray of :math:`(t_x, t_y)` at depth :math:`c_d` (weak perspective, Table 6 row 1).
+its root on the ray of :math:`(t_x, t_y)` at depth :math:`c_d` (weak perspective, Table 7 row 1).
 **PLIKS** (:func:`pliks_ref.pliks.solve`) refines :math:`\tilde R, \tilde\beta` from the pixels
 :math:`u_{px}` and :math:`w` under the intrinsics it is given: the crop's known :math:`\hat K`
 (``"known"``), a full-image guess :math:`f = \sqrt{W^2 + H^2}` cropped like the image
 (``"fov"``), or a near-orthographic :math:`K` (``"weak"``, focal 5000 px per 224): the ablation
-rows of the paper's Table 6 (:func:`solver_intrinsics`).
+rows of the paper's Table 7 (:func:`solver_intrinsics`).
 
 Regulariser weights are given in *pixel units*: the image rows of the DLT system have residual
 :math:`w_i Z_i \delta u_i` (metres x pixels), so :func:`regulariser_scale` multiplies a weight
@@ -48,7 +48,7 @@ __all__ = ["FIXED_FOCAL_224", "WEAK_FOCAL_224", "MODES", "fixed_intrinsics", "to
            "weak_perspective_depth", "weak_perspective_project", "lift_mesh", "regulariser_scale",
            "solver_intrinsics", "targets", "are_stage", "pliks_stage", "StageOutput"]
 
-FIXED_FOCAL_224 = 1000.0  # paper Eq. 3: "an intrinsic matrix with fixed focal length of 1000" (224 crops)
+FIXED_FOCAL_224 = 1000.0  # paper Eq. 2: "an intrinsic matrix with fixed focal length of 1000" (224 crops)
 WEAK_FOCAL_224 = 5000.0   # a near-orthographic camera (the weak-perspective convention of SPIN-like codes)
 MODES = ("are", "weak", "fov", "known")
 
@@ -59,7 +59,7 @@ def fixed_intrinsics(size: int, focal_224: float = FIXED_FOCAL_224, batch: int |
 
     Args:
         size: crop side S (pixels).
-        focal_224: focal length for a 224 crop (default 1000, paper Eq. 3).
+        focal_224: focal length for a 224 crop (default 1000, paper Eq. 2).
         batch: if given, expand to ``[batch, 3, 3]``.
 
     Returns:
@@ -109,7 +109,7 @@ def weak_perspective_project(X: torch.Tensor, cam: torch.Tensor) -> torch.Tensor
 
 
 def lift_mesh(uvd: torch.Tensor, cam: torch.Tensor, size: int, K: torch.Tensor | None = None) -> torch.Tensor:
-    r"""Network mesh in the camera frame, paper Eq. 3: :math:`X = K^{-1}[u_{px}, v_{px}, 1]^\top (d + c_d)`.
+    r"""Network mesh in the camera frame, paper Eq. 2: :math:`X = K^{-1}[u_{px}, v_{px}, 1]^\top (d + c_d)`.
 
     Args:
         uvd: ``[B, n, 3]`` normalised (u, v) and root-relative depth d (metres).
@@ -151,7 +151,7 @@ def regulariser_scale(w: torch.Tensor, K: torch.Tensor, cam: torch.Tensor, size:
 def solver_intrinsics(mode: str, K: torch.Tensor, size: int, K_full: torch.Tensor | None = None,
                       bbox_center: torch.Tensor | None = None, bbox_size: torch.Tensor | None = None,
                       rotation: torch.Tensor | None = None) -> torch.Tensor:
-    r"""The crop intrinsics PLIKS is given in each ablation row (paper Table 6).
+    r"""The crop intrinsics PLIKS is given in each ablation row (paper Table 7).
 
     * ``"known"``: the crop's true :math:`\hat K` (``K``);
     * ``"fov"``: the full image's size from ``K_full`` (:math:`W = 2 c_x`, :math:`H = 2 c_y`), focal
@@ -230,7 +230,7 @@ class StageOutput:
 
 def are_stage(model, uvd: torch.Tensor, w: torch.Tensor, betas: torch.Tensor, cam: torch.Tensor, size: int,
               vertex_ids: torch.Tensor) -> StageOutput:
-    r"""ARE only (weak perspective): lift (Eq. 3), Kabsch per segment (Eq. 4), pose the body with :math:`\tilde\beta`.
+    r"""ARE only (weak perspective): lift (Eq. 2), Kabsch per segment (Eq. 3), pose the body with :math:`\tilde\beta`.
 
     The root goes on the fixed camera's ray through :math:`(t_x, t_y)` at depth :math:`c_d`;
     ``joints2d`` is the weak-perspective projection (used by :math:`L_{2d}` in pre-training).
@@ -259,7 +259,7 @@ def are_stage(model, uvd: torch.Tensor, w: torch.Tensor, betas: torch.Tensor, ca
 def pliks_stage(model, uvd: torch.Tensor, w: torch.Tensor, betas: torch.Tensor, cam: torch.Tensor, size: int,
                 vertex_ids: torch.Tensor, R_init: torch.Tensor, K: torch.Tensor, w_beta: float = 0.1,
                 w_pose: float = 0.0, method: str = "structured", iters: int = 1) -> StageOutput:
-    r"""PLIKS refinement (Eqs. 8-9) of the ARE rotations from the predicted pixels under the intrinsics ``K``.
+    r"""PLIKS refinement (Eqs. 6-7) of the ARE rotations from the predicted pixels under the intrinsics ``K``.
 
     .. math::
         \min\ \sum_i w_i^2 \|(\hat K_{0:2} - u_i e_3^\top) X_i\|^2 + \lambda\,\omega_\beta \|\beta - \tilde\beta\|^2
