@@ -1,4 +1,5 @@
-# pliks_ref: the README's two commands are `make demo` and `make test`.
+# pliks_ref: the README's two commands are `make demo` and `make test`; `make notebooks` re-executes the
+# notebooks in place with their figures (commit the result).
 PYTHON ?= python3
 VENV   := .venv
 STAMP  := $(VENV)/.installed-stamp
@@ -6,7 +7,7 @@ PY     := $(VENV)/bin/python
 export VTK_DEFAULT_OPENGL_WINDOW := vtkEGLRenderWindow
 export MPLBACKEND := Agg
 
-.PHONY: demo test lab open-model clean-venv
+.PHONY: demo test notebooks notebooks-check lab open-model clean-venv
 
 # (Re)create the environment when it is missing or environment.txt / pyproject.toml changed.
 $(STAMP): environment.txt pyproject.toml
@@ -17,8 +18,19 @@ $(STAMP): environment.txt pyproject.toml
 	$(PY) -m ipykernel install --sys-prefix --name python3 >/dev/null
 	touch $(STAMP)
 
+# Writes outputs/demo_*.png and copies them to docs/figures/ (the README shows them).
 demo: $(STAMP)
-	$(PY) -m pliks_ref demo
+	$(PY) -m pliks_ref demo --figures docs/figures
+
+# Execute every notebook in place with outputs and inline PNG figures (tools/execute_notebooks.py overrides
+# MPLBACKEND=Agg for the kernels), record each one's source hash, and write docs/figures/nb_NN.png.
+# NOTEBOOKS=notebooks/03_linearised_rotation.ipynb runs only those.
+notebooks: $(STAMP)
+	$(PY) tools/execute_notebooks.py --timeout 900 $(NOTEBOOKS)
+
+# No execution: are the committed notebooks executed, fresh and within the size budget?
+notebooks-check:
+	$(PYTHON) tools/execute_notebooks.py --check
 
 # Unit tests and every notebook (nbmake) in one pytest run.
 test: $(STAMP)
