@@ -57,6 +57,8 @@ def main(argv: list[str] | None = None) -> int:
     d = sub.add_parser("demo", help="figures of the body model, ARE + PLIKS, and image -> mesh")
     d.add_argument("--model", default=None, help="SMPL-format .pkl/.npz (default: the embedded open model)")
     d.add_argument("--out", default="outputs", help="output folder")
+    d.add_argument("--figures", default=None, metavar="DIR",
+                   help="also copy the figures here (make demo: docs/figures, shown by the README)")
     t = sub.add_parser("train", help="train a config end to end (ARE + PLIKS in the loop)")
     t.add_argument("--config", default="tiny", help="tiny | small | full")
     t.add_argument("--out", default=None, help="output folder (default runs/<config>)")
@@ -87,7 +89,7 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     _check_args(parser, args)
     if args.cmd == "demo":
-        demo.run(model_path=args.model, out_dir=args.out)
+        demo.run(model_path=args.model, out_dir=args.out, figures_dir=args.figures)
     elif args.cmd == "train":
         from .learn.train import train
         from .learn.train import parse_overrides

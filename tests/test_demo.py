@@ -7,9 +7,10 @@ from pliks_ref.demo import network as demo_network
 
 
 def test_demo_writes_figures_and_pliks_converges(tmp_path):
-    paths, table = demo.run(out_dir=str(tmp_path), network=False)
+    paths, table = demo.run(out_dir=str(tmp_path), network=False, figures_dir=tmp_path / "figures")
     assert [p.name for p in paths] == ["demo_body_model.png", "demo_pliks.png"]
     assert all(p.stat().st_size > 10_000 for p in paths)
+    assert all((tmp_path / "figures" / p.name).read_bytes() == p.read_bytes() for p in paths)  # make demo's copies
     are, p1, p2, p3 = (table[k] for k in ("ARE (7 m, GT betas)", "PLIKS, 1 pass", "PLIKS, 2 passes", "PLIKS, 3 passes"))
     assert 5 < are["mpjpe"] < 100 and math.isnan(are["mrpe"])
     assert p1["mpjpe"] < are["mpjpe"] / 3
