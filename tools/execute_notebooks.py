@@ -1,7 +1,8 @@
 """Execute the notebooks in place, with their figures, for committing (``make notebooks``).
 
 Each notebook runs top to bottom in a fresh ``python3`` kernel (nbclient), in ``notebooks/`` as its working
-directory, with the **inline** matplotlib backend (the Makefile exports ``MPLBACKEND=Agg``, under which a
+directory, ``PYTHONPATH`` starting with this repository (so the kernel imports this checkout's ``pliks_ref``
+even when the venv's editable install points to another one), with the **inline** matplotlib backend (the Makefile exports ``MPLBACKEND=Agg``, under which a
 notebook shows no figure: the kernel gets ``MPLBACKEND=module://matplotlib_inline.backend_inline``) and
 figures as PNG at ``--dpi``. Then the volatile parts are stripped so that a re-run on another machine changes
 only what the code printed or drew:
@@ -192,6 +193,8 @@ def execute(path: Path, timeout: int, dpi: int) -> dict:
         rc = Path(tmp) / "matplotlibrc"
         rc.write_text(f"figure.dpi: {dpi}\nsavefig.dpi: figure\n")
         env = dict(os.environ, MPLBACKEND=INLINE, MATPLOTLIBRC=str(rc), PYTHONHASHSEED="0")
+        # the kernels import this repository's pliks_ref, whichever checkout the venv's editable install points to
+        env["PYTHONPATH"] = os.pathsep.join([str(ROOT)] + [q for q in [os.environ.get("PYTHONPATH")] if q])
         os.environ["MPLBACKEND"] = INLINE  # for kernel managers that ignore ``env``
         client = NotebookClient(nb, timeout=timeout, kernel_name="python3", record_timing=False,
                                 resources={"metadata": {"path": str(path.parent)}})
