@@ -1,4 +1,4 @@
-r"""PLIKS, the Pseudo-Linear Inverse Kinematic Solver (paper Sec. 3.2, Eqs. 6-9).
+r"""PLIKS, the Pseudo-Linear Inverse Kinematic Solver (paper Sec. 3.2, Eqs. 5-7).
 
 Given image points :math:`u_i = (u_i, v_i)` of (a subset of) the body's vertices, confidences
 :math:`w_i`, intrinsics :math:`\hat K` and initial world rotations :math:`\tilde R_j` (from ARE),
@@ -11,8 +11,8 @@ free translation :math:`t_j` per joint from the **linear model**
     \qquad \tilde x_i = \bar x_i + \mathbf B_i \beta_{lin}
 
 (``linear_model="blended"``, the official code; ``"segment"`` uses only vertex i's own segment
-k, i.e. the weights replaced by one-hot segment weights: the paper's Eq. 8 read literally).
-Each vertex gives two DLT rows (Eq. 9), linear in the unknowns
+k, i.e. the weights replaced by one-hot segment weights: the paper's Eq. 6 read literally).
+Each vertex gives two DLT rows (Eq. 7), linear in the unknowns
 :math:`x = [\omega_{0..23}\ (72),\ \delta\beta\ (n_\beta),\ t_{0..23}\ (72)]`:
 
 .. math::
@@ -75,7 +75,7 @@ def build_system(model, uv: torch.Tensor, K: torch.Tensor, R_world: torch.Tensor
                  w_beta=0.0, beta_prior: torch.Tensor | None = None, w_pose=0.0,
                  depth_prior: torch.Tensor | None = None, w_depth=0.0,
                  depth_target: str = "joint") -> tuple[torch.Tensor, torch.Tensor]:
-    r"""The PLIKS linear system :math:`A x = b` (paper Eqs. 8-9) around ``(R_world, betas)``.
+    r"""The PLIKS linear system :math:`A x = b` (paper Eqs. 6-7) around ``(R_world, betas)``.
 
     .. math::
         A_{2i+r} = w_i\, q_{ir}^\top M_i, \quad b_{2i+r} = -w_i\, q_{ir}^\top c_i, \qquad
@@ -248,7 +248,7 @@ def solve(model, uv: torch.Tensor, K: torch.Tensor, R_init: torch.Tensor, w: tor
           vertex_ids: torch.Tensor | None = None, linearize: str = "current", linear_model: str = "blended",
           depth_target: str = "joint", solve_dtype: torch.dtype = torch.float64,
           check_front: bool = True) -> PliksResult:
-    r"""PLIKS: pose, shape and translation from 2D vertices by (iterated) linear least squares (Eqs. 8-9).
+    r"""PLIKS: pose, shape and translation from 2D vertices by (iterated) linear least squares (Eqs. 6-7).
 
     .. math::
         \min_{\omega, \delta\beta, t}\ \sum_i w_i^2 \big\|(\hat K_{0:2} - u_i e_3^\top) X_i(\omega, \delta\beta, t)\big\|^2

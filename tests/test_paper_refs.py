@@ -20,11 +20,7 @@ REFS = paper_refs.load_map()
 
 #: Files owned by a concurrent change (not edited here) that still carry old citations; the fixes are listed in
 #: that change's report. strict: once a file is fixed its xfail turns into a failure, so remove it from this list.
-PENDING = {
-    "README.md", "docs/results.md", "docs/results/training.md", "pliks_ref/pliks.py",
-    "pliks_ref/learn/evaluate.py", "pliks_ref/learn/train.py", "pliks_ref/learn/models/heads.py",
-    "pliks_ref/learn/models/network.py",
-}
+PENDING = {"docs/results/training.md"}
 FILES = paper_refs.scanned_files()
 
 

@@ -1,4 +1,4 @@
-r"""Evaluate a trained network end to end on a rendered held-out set, in each ablation mode (paper Table 6).
+r"""Evaluate a trained network end to end on a rendered held-out set, in each ablation mode (paper Table 7).
 
 ``python -m pliks_ref eval --ckpt PATH --set narrow|wide --n N --seed S`` renders (or reuses from
 the cache) ``N`` images of the preset with :func:`pliks_ref.data.generate` (no crop jitter), runs
@@ -253,7 +253,7 @@ def format_table(result: dict) -> str:
 def run_ablation(ckpt: str, n: int = 500, seed: int = 1000, sets=("wide", "narrow"), out: str | None = None,
                  command: str = "", progress: bool = True, w_beta: float | None = None,
                  w_pose: float | None = None) -> dict:
-    """The Table 6 pattern: :func:`run_eval` on each held-out set, every mode; optionally written as JSON to ``out``.
+    """The Table 7 pattern: :func:`run_eval` on each held-out set, every mode; optionally written as JSON to ``out``.
 
     Returns:
         ``{"command", "ckpt", "n", "seed", "sets": {set: run_eval result}, "margin": {set: 1 - known/are MPJPE}}``.

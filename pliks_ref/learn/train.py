@@ -16,7 +16,7 @@ Loss (appendix Eq. 1, :mod:`pliks_ref.losses`): :math:`L_M` on the network's :ma
 :math:`L_\theta, L_\beta, L_{2d}, L_{3d}` on the ARE body (weak-perspective 2D) in every phase, plus
 the same four on the PLIKS body (perspective 2D with the crop's :math:`\hat K`) once PLIKS is in
 the loop. Keeping the ARE terms keeps the ARE-only baseline of the same network trained (the
-Table 6 ablation evaluates both on one network).
+Table 7 ablation evaluates both on one network).
 
 Our additions (config fields, off in ``small_v1``): the heatmap loss :math:`L_H` on the marginal heatmaps
 (``loss_weights["heatmap"]``, ``heatmap_sigma``; :func:`pliks_ref.losses.heatmap_loss`), horizontal flips with

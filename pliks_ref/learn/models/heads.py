@@ -1,4 +1,4 @@
-r"""Mesh regressor (paper Eq. 2 + GCN) and parameter regressor heads.
+r"""Mesh regressor (paper Eq. 1 + GCN) and parameter regressor heads.
 
 Mesh regressor, with ``F [B, C, h, h]`` (``h = S/4``, rows = v, columns = u) and ``n`` vertices:
 
@@ -25,7 +25,7 @@ Soft-argmax skip (our choice, default on, after I2L-MeshNet): with bin centres
 Two optional levers (issue 11's learning study; off by default, zero-initialised so that a network
 trained without them loads and starts from the same output):
 
-* ``pixel_aligned`` (our addition, after PyMAF-style feature sampling): Eq. 2's depth sees only the
+* ``pixel_aligned`` (our addition, after PyMAF-style feature sampling): Eq. 1's depth sees only the
   globally pooled :math:`\mathrm{avg}_{u,v} F` (measured on the v2 network: 141 mm median vertex depth
   error). The features at each vertex's predicted pixel, :math:`f_k = F(u_k, v_k)` (bilinear; the
   position detached), pass a shared layer and a per-vertex linear read-out that corrects all three
@@ -97,7 +97,7 @@ class GraphConv(nn.Module):
 
 
 class MeshHead(nn.Module):
-    """Per-vertex ``uvd`` and weights ``w`` from a stride-4 feature map (Eq. 2 + 3-layer GCN)."""
+    """Per-vertex ``uvd`` and weights ``w`` from a stride-4 feature map (Eq. 1 + 3-layer GCN)."""
 
     def __init__(self, in_channels: int, num_verts: int, h: int, kernel: int = 3,
                  gcn_channels: tuple[int, int] = (64, 32), soft_argmax: bool = True,

@@ -1,4 +1,4 @@
-r"""``PliksNet``: encoder + mesh regressor + parameter regressor (paper Sec. 3.2, Fig. 3).
+r"""``PliksNet``: encoder + mesh regressor + parameter regressor (paper Sec. 3.2, Fig. 2).
 
 .. code-block:: python
 
@@ -129,7 +129,7 @@ class PliksNet(nn.Module):
             dict with ``uvd [B, n, 3]`` (u, v normalised crop coords in [-1, 1], d root-relative
             depth in metres), ``w [B, n]`` in (0, 1), ``betas [B, num_betas]``, ``cam [B, 3]``
             (s, tx, ty; see :class:`~pliks_ref.models.heads.ParamRegressor`), and the marginal
-            heatmap logits ``logits_u``, ``logits_v``, ``logits_d [B, n, S/4]`` (Eq. 2's :math:`P^u, P^v, P^d`).
+            heatmap logits ``logits_u``, ``logits_v``, ``logits_d [B, n, S/4]`` (Eq. 1's :math:`P^u, P^v, P^d`).
         """
         S = self.image_size
         if not isinstance(image, torch.Tensor) or image.dim() != 4 or tuple(image.shape[1:]) != (3, S, S):
