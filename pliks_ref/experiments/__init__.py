@@ -10,6 +10,9 @@ call the same functions (the notebook with small ``n``).
 * :mod:`.constraints` – appendix: dynamic (kid) shape and the translation (depth) constraint.
 * :mod:`.baselines` – iterative 2D fits (Adam, L-BFGS) and smplfitter vs PLIKS.
 
+:mod:`.multiview` (multi-view PLIKS: error vs number of views under pixel noise) is not in :data:`NAMES`: it
+prints its table from its own CLI, ``python -m pliks_ref.experiments.multiview --n N --seed S``.
+
 Not experiments themselves: :mod:`.iterative_fit` (the SMPLify-style iterative fit that :mod:`.baselines` and
 ``benchmarks/bench_solver.py`` compare PLIKS with) and :mod:`.common` (scenes, ARE init, errors, tables).
 """

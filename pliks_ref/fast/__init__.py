@@ -9,10 +9,14 @@ The room, in reading order:
 * :mod:`.solver` – the algebra (module docstring: moments, assembly, refinement) and the Gauss-Newton passes;
 * :mod:`.plan` – which vertices touch which joints, built once per model and cached;
 * :mod:`.torch_moments` – the moments in pure torch (differentiable; CPU and CUDA);
-* :mod:`.numba_kernels`, :mod:`.cholesky` – the same sums and the factorisations fused in numba (CPU, no autograd).
+* :mod:`.numba_kernels`, :mod:`.cholesky` – the same sums and the factorisations fused in numba (CPU, no autograd);
+* :mod:`.views` (+ its numba kernel :mod:`.views_kernels`) – multi-view PLIKS (:mod:`pliks_ref.multiview`): the C
+  views' single-view moments rotated into one world system and summed; :func:`solve_views_structured`.
 
 Shared with the dense solver, and imported from there only: :mod:`pliks_ref.solver_base`.
 """
 from .solver import normal_equations, solve_normal_equations, solve_structured
+from .views import rotate_unknowns, solve_views_structured, views_normal_equations
 
-__all__ = ["solve_structured", "normal_equations", "solve_normal_equations"]
+__all__ = ["solve_structured", "normal_equations", "solve_normal_equations", "solve_views_structured",
+           "views_normal_equations", "rotate_unknowns"]

@@ -1,0 +1,238 @@
+r"""Multi-view structured PLIKS: C calibrated views' single-view moments, rotated into one world system and summed.
+
+The structured half of :mod:`pliks_ref.multiview` (which validates the inputs, holds the dense reference and the
+camera helpers, and calls :func:`solve_views_structured`). The reduction (derived in :mod:`pliks_ref.multiview`'s
+docstring): view c's rows are the single-view rows around :math:`R'_j = R_c \tilde R_j` in the unknowns
+:math:`x' = T_c x + s_c`, :math:`T_c = \mathrm{blockdiag}(I_{24} \otimes R_c, I_{n_\beta}, I_{24} \otimes R_c)`,
+:math:`s_c` = :math:`t_c` in every :math:`t_j` slot, plus the defect :math:`(1 - \sum_j \mathcal W_{ij}) t_c` of
+each vertex. So, with :math:`(N'_c, r'_c)` this package's normal equations of the single-view system of view c
+(moments and assembly of :mod:`.solver`, on all ``B*C`` views at once, fused numba or pure torch):
+
+.. math::
+    N = \sum_c T_c^\top N'_c T_c, \qquad A^\top b = \sum_c T_c^\top (r'_c - N'_c s_c + e_c), \qquad
+    e_c = -\textstyle\sum_i M'^\top_i Q_{ci} (1 - \sum_j \mathcal W_{ij}) t_c
+
+and the refinement residual :math:`A^\top (b - A x) = \sum_c T_c^\top (\mathrm{refine}'_c(T_c x + s_c) + e_c)` is
+formed from the camera-frame vertices themselves (:mod:`.solver`'s refinement moments), not as a difference of
+sums (that cancels ~8 digits: :math:`A'^\top b'` and the :math:`t_c` term are each ~1e8 times the residual).
+:math:`e_c` (0 for weights summing to 1 exactly, and for ``linear_model="segment"``) is one pass over the
+vertices: numba (:mod:`.views_kernels`) or torch GEMMs.
+"""
+from __future__ import annotations
+
+import torch
+
+from ..are import world_to_relative
+from ..rotations import axis_angle_to_matrix, matrix_to_axis_angle
+from ..solver_base import (J, PliksResult, few_threads, model_arrays, num_unknowns, regulariser_rows, singular_error,
+                           unpack)
+from .plan import _np, _plan
+from .solver import (_assemble, _glue_threads, _kernels, _moments, _pose, _refine_moments, _rhs_public, _tmaps,
+                     _use_fused, _xg, VB_BUDGET)
+
+__all__ = ["views_normal_equations", "solve_views_structured", "rotate_unknowns"]
+
+
+def rotate_unknowns(M: torch.Tensor, Rc: torch.Tensor, nb: int, transpose: bool) -> torch.Tensor:
+    r"""``T_c M`` (``transpose``: :math:`T_c^\top M`) for ``M [BC, P, ...]``: :math:`R_c` on each 3-row omega / t block.
+
+    ``Rc [BC, 3, 3]``; the ``delta beta`` rows are unchanged (exact: entries of T are copied, not summed, for
+    :math:`R_c = I`).
+    """
+    eq = "bca,bjc...->bja..." if transpose else "bac,bjc...->bja..."  # (R^T v)_a = R_ca v_c; (R v)_a = R_ac v_c
+    om = torch.einsum(eq, Rc, M[:, :3 * J].unflatten(1, (J, 3))).flatten(1, 2)  # [BC, 72, ...]
+    tt = torch.einsum(eq, Rc, M[:, 3 * J + nb:].unflatten(1, (J, 3))).flatten(1, 2)  # [BC, 72, ...]
+    return torch.cat([om, M[:, 3 * J:3 * J + nb], tt], 1)
+
+
+def _shift(tc: torch.Tensor, nb: int) -> torch.Tensor:
+    """``s_c [BC, P]``: zero but :math:`t_j = t_c` for every joint (the constant part of :math:`x' = T_c x + s_c`)."""
+    s = tc.new_zeros(tc.shape[0], num_unknowns(nb))
+    s[:, 3 * J + nb:] = tc.repeat(1, J)  # [BC, 72]: (joint, axis) order
+    return s
+
+
+def _defect_rhs(model, plan, vertex_ids, linear_model, uv, K, Rv, beta, w, tc, fz) -> torch.Tensor | None:
+    r"""``[BC, P]``: :math:`-\sum_i M'^\top_i Q_i \delta_i t_c`, :math:`\delta_i = 1 - \sum_j \mathcal W_{ij}`, or None.
+
+    The shifted unknowns :math:`t'_j = R_c t_j + t_c` put :math:`\sum_j \mathcal W_{ij} t_c` into vertex i, not
+    :math:`t_c`; this term adds the difference back (float32 SMPL weights miss 1 by ~3e-8). With
+    :math:`y_i = \delta_i Q_i t_c`: :math:`U_j = \sum_i \mathcal W_{ij}\, y_i \otimes h_i`,
+    :math:`u_\beta = \sum_i \mathbf B_i^\top \tilde R_{b,i}^\top y_i` (``fz``: the numba kernel
+    :func:`pliks_ref.fast.views_kernels.defect_moments`; else torch GEMMs over the vertices, chunked over the views).
+    """
+    W = model_arrays(model, vertex_ids, linear_model, uv.dtype)[2].to(uv.device)  # [n, 24]
+    defect = 1.0 - W.sum(1)  # [n]
+    if not bool((defect != 0).any()):
+        return None
+    BC, n = uv.shape[:2]
+    nb = plan.sd.shape[-1]
+    if fz:
+        from .views_kernels import defect_moments
+        U, ub = torch.empty(BC, J, 3, 4, dtype=uv.dtype), torch.empty(BC, nb, dtype=uv.dtype)
+        w_ = torch.zeros(BC, 0, dtype=uv.dtype) if w is None else w  # [BC, 0]: all ones
+        defect_moments(plan.vptr, plan.vj, plan.vw, _np(defect), _np(plan.tmpl), _np(plan.sd), _np(beta), _np(uv),
+                       _np(w_), _np(K), _np(tc), _np(Rv), U.numpy(), ub.numpy())
+        return _rhs_public(_tmaps(Rv), U, ub)
+    bc = max(1, 4 * VB_BUDGET // max(n, 1))
+    parts = []
+    for s in range(0, BC, bc):
+        sl = slice(s, s + bc)
+        u, Kc, t_, b = uv[sl], K[sl], tc[sl], uv[sl].shape[0]
+        qt = (Kc @ t_[..., None])[:, None, :2, 0] - u * t_[:, None, 2:]  # [b, n, 2]: (K_r - u_r e3)^T t_c
+        e3 = torch.tensor([0.0, 0.0, 1.0], dtype=uv.dtype, device=uv.device)
+        y = torch.bmm(qt, Kc[:, :2, :]) - (u * qt).sum(-1, keepdim=True) * e3  # sum_r (K_r - u_r e3) q_r^T t_c
+        y = y * (defect if w is None else defect * w[sl] ** 2)[..., None]  # [b, n, 3]: delta_i Q_i t_c
+        x = plan.tmpl + torch.einsum("ncl,bl->bnc", plan.sd, beta[sl])  # [b, n, 3]
+        yh = torch.cat([(y[..., :, None] * x[..., None, :]), y[..., :, None]], -1)  # [b, n, 3, 4]: y (x) h
+        U = (W.T @ yh.transpose(0, 1).reshape(n, -1)).view(J, b, 3, 4).transpose(0, 1)  # [b, 24, 3, 4]
+        Rb = (W @ Rv[sl].transpose(0, 1).reshape(J, -1)).view(n, b, 3, 3).transpose(0, 1)  # [b, n, 3, 3]
+        z = Rb[..., 0, :] * y[..., 0:1] + Rb[..., 1, :] * y[..., 1:2] + Rb[..., 2, :] * y[..., 2:3]  # Rb^T y
+        ub = z.reshape(b, -1) @ plan.sd.reshape(-1, nb)  # [b, nb]: sum_i B_i^T Rb_i^T y_i
+        parts.append(_rhs_public(_tmaps(Rv[sl]), U, ub))
+    return torch.cat(parts)
+
+
+def _flat_views(uv, K, R_cam, t_cam, w, R, betas):
+    """The ``B*C`` single-view systems (view index fastest): uv, K, R_c, t_c, w, :math:`R_c \\tilde R`, betas."""
+    B, C = uv.shape[:2]
+    Rv = (R_cam[:, :, None] @ R[:, None]).flatten(0, 1)  # [BC, 24, 3, 3]: R_c R_j
+    fl = lambda x: None if x is None else x.flatten(0, 1)  # noqa: E731
+    return fl(uv), fl(K), fl(R_cam), fl(t_cam), fl(w), Rv, betas.repeat_interleave(C, 0)
+
+
+def views_normal_equations(model, uv, K, R_cam, t_cam, R_world, betas=None, w=None, vertex_ids=None,
+                           linear_model="blended", fused: bool | None = None, _ctx: dict | None = None):
+    r"""``(N [B, P, P], rhs [B, P])`` of the image rows of all views, structured (module docstring).
+
+    .. math::
+        N = \sum_c T_c^\top N'_c T_c, \qquad rhs = \sum_c T_c^\top (rhs'_c - N'_c s_c + e_c)
+
+    with :math:`s_c` = :func:`_shift` (:math:`t_c` in every :math:`t_j` slot: :math:`\sum_j \mathcal W_{ij} t_c`)
+    and :math:`e_c` = :func:`_defect_rhs` (the rest, :math:`(1 - \sum_j \mathcal W_{ij}) t_c`); together
+    :math:`-N'_c s_c + e_c = -\sum_i M'^\top_i Q_{ci} t_c`.
+
+    Args:
+        model: body model; uv ``[B, C, n, 2]``; K, R_cam ``[B, C, 3, 3]``; t_cam ``[B, C, 3]``;
+        R_world: ``[B, 24, 3, 3]`` linearisation rotations; betas: ``[B, nb]`` linearisation shape (None: zeros);
+        w: ``[B, C, n]`` or None; vertex_ids, linear_model: as in :func:`pliks_ref.pliks.build_system`;
+        fused: None = numba when possible, False = pure torch.
+
+    Returns:
+        ``(N, rhs)``, regulariser rows not included (equal to ``A^T A, A^T b`` of
+        :func:`pliks_ref.multiview.build_system`'s image rows).
+    """
+    B, C = uv.shape[:2]
+    dt, nb = uv.dtype, model.num_betas
+    P = num_unknowns(nb)
+    betas = torch.zeros(B, nb, dtype=dt, device=uv.device) if betas is None else betas.to(dt)
+    uvf, Kf, Rcf, tcf, wf, Rv, bv = _flat_views(uv, K.to(dt), R_cam.to(dt), t_cam.to(dt), w, R_world.to(dt), betas)
+    plan = _plan(model, vertex_ids, linear_model, dt)
+    fz = _use_fused(uvf, Kf, Rv, bv, wf, tcf) if fused is None else fused
+    xg = _xg(plan, bv) if fz else None
+    Nv, rv = _assemble(plan, _moments(plan, uvf, Kf, Rv, bv, wf, fz, xg), Rv, fz)  # [BC, P, P], [BC, P]
+    sv = _shift(tcf, nb)  # [BC, P]
+    ev = _defect_rhs(model, plan, vertex_ids, linear_model, uvf, Kf, Rv, bv, wf, tcf, fz)  # [BC, P] or None
+    rv = rv - (Nv @ sv[..., None])[..., 0] + (0 if ev is None else ev)
+    Nc = rotate_unknowns(Nv, Rcf, nb, True).transpose(1, 2)  # (T^T N')^T
+    Nc = rotate_unknowns(Nc, Rcf, nb, True).transpose(1, 2)  # T^T N' T
+    rhs = rotate_unknowns(rv[..., None], Rcf, nb, True)[..., 0]  # [BC, P]
+    if _ctx is not None:  # what the refinement step reuses
+        _ctx.update(plan=plan, fz=fz, xg=xg, flat=(uvf, Kf, Rcf, tcf, wf, Rv, bv), sv=sv, ev=ev)
+    return Nc.view(B, C, P, P).sum(1), rhs.view(B, C, P).sum(1)
+
+
+def _solve_pass(model, uv, K, R_cam, t_cam, R, betas, w, vertex_ids, linear_model, w_beta, bprior, w_pose, fused):
+    """One pass's ``x [B, P]``: Jacobi-scaled Cholesky of the structured N, one step of iterative refinement."""
+    ctx: dict = {}
+    N, rhs = views_normal_equations(model, uv, K, R_cam, t_cam, R, betas, w, vertex_ids, linear_model, fused, ctx)
+    B, C = uv.shape[:2]
+    nb, P = model.num_betas, N.shape[-1]
+    Ar, br = regulariser_rows(model, R, betas, P, w_beta, bprior, w_pose)
+    if Ar is not None:
+        N = N + Ar.transpose(1, 2) @ Ar
+        rhs = rhs + (Ar.transpose(1, 2) @ br[..., None])[..., 0]
+    d2 = torch.diagonal(N, dim1=-2, dim2=-1)  # [B, P]
+    if (d2 <= 0).any():
+        raise singular_error((d2 <= 0).any(-1).nonzero().flatten().tolist())
+    fz = ctx["fz"]
+    if fz:  # numba factorisation, as pliks_ref.fast.solver._solve_ne
+        kn = _kernels()
+        L, d = torch.empty(B, kn.padded(P), kn.padded(P), dtype=N.dtype), torch.empty(B, P, dtype=N.dtype)
+        x, info = torch.empty(B, P, dtype=N.dtype), torch.empty(B, dtype=torch.int64)
+        kn.chol_solve(N.detach().contiguous().numpy(), rhs.contiguous().numpy(), L.numpy(), d.numpy(), x.numpy(),
+                      info.numpy())
+    else:
+        d = d2.sqrt()
+        with few_threads(N):
+            L, info = torch.linalg.cholesky_ex(N / (d[:, :, None] * d[:, None, :]))
+    if (info != 0).any():
+        raise singular_error((info != 0).nonzero().flatten().tolist())
+    if not fz:
+        with few_threads(N):
+            x = torch.cholesky_solve((rhs / d)[..., None], L)[..., 0] / d
+    # refinement: A^T (b - A x) = sum_c T_c^T (A'^T (b' - A' (T_c x + s_c)) + e_c), the residual of the
+    # camera-frame vertices X^c formed per vertex (summing A'^T b' and the t_c term apart would cancel ~8 digits)
+    uvf, Kf, Rcf, tcf, wf, Rv, bv = ctx["flat"]
+    xv = rotate_unknowns(x.repeat_interleave(C, 0)[..., None], Rcf, nb, False)[..., 0] + ctx["sv"]  # [BC, P]
+    U, ub = _refine_moments(ctx["plan"], uvf, Kf, Rv, bv, wf, xv, fz, ctx["xg"])
+    rv = _rhs_public(_tmaps(Rv), U, ub) + (0 if ctx["ev"] is None else ctx["ev"])  # [BC, P]
+    r = rotate_unknowns(rv[..., None], Rcf, nb, True)[..., 0].view(B, C, P).sum(1)
+    if Ar is not None:
+        r = r + (Ar.transpose(1, 2) @ (br - (Ar @ x[..., None])[..., 0])[..., None])[..., 0]
+    if fz:
+        kn.chol_resolve(L.numpy(), d.numpy(), r.contiguous().numpy(), x.numpy())  # x += N^-1 r, in place
+    else:
+        with few_threads(N):
+            x = x + torch.cholesky_solve((r / d)[..., None], L)[..., 0] / d
+    if not torch.isfinite(x).all():
+        raise singular_error((~torch.isfinite(x)).any(-1).nonzero().flatten().tolist())
+    return x
+
+
+def solve_views_structured(model, uv, K, R_cam, t_cam, R_init, w=None, betas_init=None, w_beta=0.0, beta_prior=None,
+                           w_pose=0.0, iters=3, vertex_ids=None, linearize="current", linear_model="blended",
+                           solve_dtype=torch.float64, check_front=True, fused=None, step=None) -> PliksResult:
+    r"""The passes of :func:`pliks_ref.multiview.solve` (inputs validated there; same arguments, rigs with a batch dim).
+
+    Each pass solves the summed normal equations (:func:`_solve_pass`), or calls ``step(uv, K, R_cam, t_cam, R,
+    betas, w, beta_prior) -> x [B, P]`` when given (the dense reference, :func:`pliks_ref.multiview.solve_naive`),
+    then updates :math:`\tilde R \leftarrow \mathrm{Rodrigues}(\omega)\tilde R`, :math:`\beta` and poses the body.
+    """
+    B, C, n = uv.shape[:3]
+    dt, out_dtype, nb = solve_dtype, uv.dtype, model.num_betas
+    uv_, K_, Rc, tc, R = uv.to(dt), K.to(dt), R_cam.to(dt), t_cam.to(dt), R_init.to(dt)
+    w_ = None if w is None else w.to(dt)
+    bprior = None if beta_prior is None else beta_prior.to(dt)
+    beta0 = torch.zeros(B, nb, dtype=dt, device=uv.device) if betas_init is None else betas_init.to(dt)
+    structured = step is None
+    if structured:
+        def step(uv_, K_, Rc, tc, R, b_lin, w_, bprior):  # noqa: F811
+            return _solve_pass(model, uv_, K_, Rc, tc, R, b_lin, w_, vertex_ids, linear_model, w_beta, bprior,
+                               w_pose, fused)
+    fz = _use_fused(uv_, K_, Rc, tc, R, w_, beta0, bprior) if fused is None else fused
+    idx = slice(None) if vertex_ids is None else vertex_ids
+    betas, residuals = beta0, []
+    with _glue_threads(fz and structured):
+        for _ in range(iters):
+            b_lin = betas if linearize == "current" else beta0
+            x = step(uv_, K_, Rc, tc, R, b_lin, w_, bprior)
+            omega, dbeta, t = unpack(x, nb)
+            R = axis_angle_to_matrix(omega) @ R  # exact rotation update
+            betas = b_lin + dbeta
+            verts, joints, transl = _pose(model, R, betas, t[:, 0], dt)
+            Xc = torch.einsum("bcij,bnj->bcni", Rc, verts[:, idx]) + tc[:, :, None]  # [B, C, n, 3] camera frames
+            z = Xc[..., 2]
+            seen = z <= 0 if w_ is None else (z <= 0) & (w_ > 0)
+            if check_front and seen.any():
+                bad = seen.any(-1).nonzero().tolist()
+                raise ValueError(f"the solved body has vertices with w > 0 behind a camera (z <= 0) at (batch "
+                                 f"element, view) {bad}: uv, K, R_cam, t_cam and R_init are inconsistent")
+            p = torch.einsum("bcij,bcnj->bcni", K_, Xc)  # [B, C, n, 3]
+            err2 = ((p[..., :2] / z.abs().clamp_min(1e-12)[..., None] - uv_) ** 2).sum(-1)  # [B, C, n]
+            ms = err2.mean((1, 2)) if w_ is None else (w_ * err2).sum((1, 2)) / w_.sum((1, 2))
+            residuals.append(ms.clamp_min(1e-300).sqrt())
+    cast = lambda v: v.to(out_dtype)  # noqa: E731
+    return PliksResult(pose=cast(matrix_to_axis_angle(world_to_relative(R, model.parents))), R_world=cast(R),
+                       betas=cast(betas), transl=cast(transl), verts=cast(verts), joints=cast(joints), t=cast(t),
+                       residuals=cast(torch.stack(residuals, -1)))
