@@ -1,0 +1,475 @@
+r"""Temporal PLIKS: T frames of one person (one shared shape) from one camera per frame, with smoothness rows.
+
+Frame :math:`f` has the single-view unknowns of :mod:`pliks_ref.pliks` except the shape: a rotation correction
+:math:`\omega_f \in \mathbb R^{72}` and free per-joint translations :math:`t_f \in \mathbb R^{72}` (frame-local,
+144), while one :math:`\delta\beta \in \mathbb R^{n_\beta}` is shared by all frames (a person keeps their shape).
+Each frame contributes its DLT image rows (Eq. 7, around its own :math:`\tilde R_f` and the shared
+:math:`\beta_{lin}`), optionally its pose-stabilisation rows :math:`\sqrt{\omega_\theta}\,\omega_f`; the shape
+prior :math:`\sqrt{\omega_\beta}(\beta_{lin} + \delta\beta - \beta_{prior})` appears once.
+
+**Rotation smoothness.** We penalise the chordal distance of neighbouring frames' world rotations,
+:math:`\lambda_\theta \sum_{f \ge 1}\sum_j \|R_{f,j} - R_{f-1,j}\|_F^2`. After linearisation
+:math:`R_{f,j} \approx (I + [\omega_{f,j}]_\times)\tilde R_{f,j}`, so its rows (9 per joint and frame pair) are
+
+.. math::
+    \sqrt{\lambda_\theta}\,\mathrm{vec}\big((I + [\omega_{f}]_\times)\tilde R_{f} - (I + [\omega_{f-1}]_\times)
+    \tilde R_{f-1}\big) = \sqrt{\lambda_\theta}\,\big(G_f\,\omega_f - G_{f-1}\,\omega_{f-1}
+    + \mathrm{vec}(\tilde R_f - \tilde R_{f-1})\big),\qquad G\,\omega := \mathrm{vec}([\omega]_\times \tilde R)
+
+(per joint; :math:`G = [\mathrm{vec}([e_0]_\times\tilde R), \mathrm{vec}([e_1]_\times\tilde R),
+\mathrm{vec}([e_2]_\times\tilde R)] \in \mathbb R^{9\times 3}`, linear in :math:`\omega` because
+:math:`[\cdot]_\times` is). Right-hand side :math:`-\sqrt{\lambda_\theta}\,\mathrm{vec}(\tilde R_f - \tilde R_{f-1})`.
+Note :math:`G^\top G = \sum_k [\tilde R_{:k}]_\times^\top[\tilde R_{:k}]_\times = 3I - \tilde R\tilde R^\top = 2I`.
+At a fixed point of the passes (:math:`\omega = 0`) the linear rows have the gradient of the nonlinear chordal
+term, so the iteration converges to a stationary point of image + smoothness objective.
+
+**Translation smoothness** :math:`\lambda_t \sum_{f\ge 1}\|t_f - t_{f-1}\|^2`, on the free translations themselves
+(they are re-solved every pass, not increments, so the rows are :math:`\sqrt{\lambda_t}(t_{f,j} - t_{f-1,j}) = 0`).
+``transl_joints="all"`` (default) smooths all 24 joints' :math:`t_j`, ``"root"`` only :math:`t_0`. Why all: the
+:math:`t_j` are the translations of each segment's rigid skinning transform, :math:`p_j - R_j J_j`; for a body
+moving smoothly every one moves smoothly, and the image rows couple each :math:`t_j` with its :math:`\omega_j`
+(translation-rotation ambiguity of a small segment under noise), so leaving 69 of them free lets per-frame noise
+into the rotations through the coupling. Only :math:`t_0` reaches the posed output (``transl``); ``"root"``
+is the weaker prior that leaves limbs' translations to the images.
+
+**Structure and solver.** Ordering the unknowns :math:`[y_0, \dots, y_{T-1}, \delta\beta]` with
+:math:`y_f = [\omega_f, t_f]`, the normal matrix is block tridiagonal in frames with a dense border:
+
+.. math::
+    N = \begin{bmatrix} A_0 & B_1^\top & & C_0\\ B_1 & A_1 & \ddots & C_1\\ & \ddots & \ddots & \vdots\\
+    C_0^\top & C_1^\top & \cdots & D\end{bmatrix},\qquad
+    A_f = N^{img}_{f,yy} + \text{smoothness},\ C_f = N^{img}_{f,y\beta},\ D = \textstyle\sum_f N^{img}_{f,\beta\beta}
+    + \omega_\beta I
+
+where :math:`N^{img}_f` is the single-view structured normal matrix of frame f (:func:`pliks_ref.fast.normal_equations`;
+its :math:`\beta` rows/columns go to the border) and :math:`B_f` (frame f vs f-1) is block diagonal: per joint
+:math:`-\lambda_\theta G_f^\top G_{f-1}` on :math:`\omega` and :math:`-\lambda_t I_3` on :math:`t`.
+After Jacobi scaling, a block Cholesky along the chain (block Thomas) carries the border as extra columns:
+
+.. math::
+    S_0 = A_0,\ \ S_f = A_f - B_f S_{f-1}^{-1} B_f^\top,\quad \hat C_0 = C_0,\ \ \hat C_f = C_f - B_f S_{f-1}^{-1}
+    \hat C_{f-1},\qquad \hat D = D - \textstyle\sum_f \hat C_f^\top S_f^{-1}\hat C_f
+
+(the same recursions on the right-hand side), :math:`\delta\beta = \hat D^{-1}\hat r_\beta`, then back
+substitution :math:`y_f = S_f^{-1}(\hat r_f - \hat C_f\,\delta\beta - B_{f+1}^\top y_{f+1})`. One step of iterative
+refinement with the normal-equation residual follows (as the single-view solver). Cost
+:math:`O(T\,(144^3 + 144^2 n_\beta))`, memory :math:`O(T\,144^2)`: linear in T; the dense
+:math:`(144T + n_\beta)^2` matrix is never formed. :func:`solve_naive` builds the dense stacked system (small T).
+
+Not supported: the depth prior, per-frame shape, ``method=`` choices.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+
+from . import pliks
+from .are import world_to_relative
+from .camera import check_intrinsics
+from .fast import normal_equations
+from .lbs import lbs
+from .rotations import axis_angle_to_matrix, matrix_to_axis_angle, skew
+from .solver_base import (J, PliksResult, RankDeficientError, check_rotations, check_tensor, check_weight, positive,
+                          rank_cause, root_rest_joint)
+
+__all__ = ["solve", "solve_naive", "rotation_rows", "smoothness_blocks", "chain_solve", "validate_inputs",
+           "TemporalResult"]
+
+NL = 6 * J  # frame-local unknowns [omega (72), t (72)]
+POSE_CHUNK = 64  # frames posed at once (bounds the [T, N, 3, 4] skinning temporaries)
+
+
+@dataclass
+class TemporalResult(PliksResult):
+    """:class:`~pliks_ref.solver_base.PliksResult` with batch dimension T (frames); ``betas [T, nb]`` rows identical.
+
+    Extra attribute ``beta [nb]``: the one shared shape.
+    """
+
+    beta: torch.Tensor = None
+
+
+def _local_index(nb: int, device=None) -> torch.Tensor:
+    """Indices of ``[omega, t]`` (144) in the public single-view order ``[omega, dbeta, t]``."""
+    return torch.cat([torch.arange(3 * J), torch.arange(3 * J + nb, 6 * J + nb)]).to(device)
+
+
+# ---------------------------------------------------------------- smoothness
+def rotation_rows(R: torch.Tensor) -> torch.Tensor:
+    r"""``G [T, 24, 9, 3]`` with :math:`\mathrm{vec}([\omega]_\times R) = G\,\omega` (row-major vec), per joint.
+
+    Args:
+        R: ``[T, 24, 3, 3]`` linearisation rotations.
+
+    Returns:
+        ``[T, 24, 9, 3]``: column c is :math:`\mathrm{vec}([e_c]_\times R)`.
+    """
+    E = skew(torch.eye(3, dtype=R.dtype, device=R.device))  # [3, 3, 3]: [e_c]x
+    M = torch.einsum("cab,tjbk->tjakc", E, R)  # [T, 24, 3, 3, 3]: ([e_c]x R)_{ak}
+    return M.reshape(*R.shape[:2], 9, 3)
+
+
+def smoothness_blocks(R: torch.Tensor, lambda_pose: float, lambda_transl: float, transl_joints: str = "all"):
+    r"""The smoothness rows' normal-equation terms (module docstring), per joint 3x3 blocks.
+
+    .. math::
+        \text{diag}_f \mathrel{+}= \lambda_\theta G_f^\top G_f\ (\text{pairs } f\pm1),\quad
+        \text{off}_f = -\lambda_\theta G_f^\top G_{f-1},\quad
+        r_f \mathrel{+}= \lambda_\theta G_f^\top d_f,\ r_{f-1} \mathrel{-}= \lambda_\theta G_{f-1}^\top d_f,\
+        d_f = -\mathrm{vec}(\tilde R_f - \tilde R_{f-1})
+
+    and :math:`\pm\lambda_t I_3` on the smoothed translations.
+
+    Args:
+        R: ``[T, 24, 3, 3]``; lambda_pose, lambda_transl: weights >= 0; transl_joints: ``"all"`` or ``"root"``.
+
+    Returns:
+        ``(diag [T, 48, 3, 3], off [T-1, 48, 3, 3], rhs [T, 144])``: blocks 0-23 are the joints' omega, 24-47 their t;
+        ``off[f-1]`` couples frame f (rows) with frame f-1 (columns).
+    """
+    T, dt, dev = R.shape[0], R.dtype, R.device
+    diag = R.new_zeros(T, 2 * J, 3, 3)
+    off = R.new_zeros(max(T - 1, 0), 2 * J, 3, 3)
+    rhs = R.new_zeros(T, 2 * J, 3)
+    if T < 2:
+        return diag, off, rhs.reshape(T, NL)
+    G = rotation_rows(R)  # [T, 24, 9, 3]
+    GtG = G.transpose(-1, -2) @ G  # [T, 24, 3, 3] (= 2 I)
+    lp, lt = float(lambda_pose), float(lambda_transl)
+    d = -(R[1:] - R[:-1]).reshape(T - 1, J, 9)  # [T-1, 24, 9]
+    eye = torch.eye(3, dtype=dt, device=dev)
+    tmask = torch.ones(J, dtype=dt, device=dev) if transl_joints == "all" else torch.eye(J, dtype=dt, device=dev)[0]
+    pair = torch.zeros(T, dtype=dt, device=dev)  # number of neighbours of each frame
+    pair[1:] += 1
+    pair[:-1] += 1
+    diag[:, :J] = lp * pair[:, None, None, None] * GtG  # each neighbour pair adds G_f^T G_f
+    diag[:, J:] = lt * pair[:, None, None, None] * tmask[None, :, None, None] * eye
+    off[:, :J] = -lp * G[1:].transpose(-1, -2) @ G[:-1]  # [T-1, 24, 3, 3]
+    off[:, J:] = -lt * tmask[None, :, None, None] * eye
+    rhs[1:, :J] += lp * (G[1:].transpose(-1, -2) @ d[..., None])[..., 0]
+    rhs[:-1, :J] -= lp * (G[:-1].transpose(-1, -2) @ d[..., None])[..., 0]
+    return diag, off, rhs.reshape(T, NL)
+
+
+def _blockdiag(blocks: torch.Tensor) -> torch.Tensor:
+    """``[..., 48, 3, 3]`` per-block 3x3 matrices -> dense ``[..., 144, 144]`` block-diagonal matrices."""
+    lead = blocks.shape[:-3]
+    out = blocks.new_zeros(*lead, 2 * J, 3, 2 * J, 3)
+    ar = torch.arange(2 * J, device=blocks.device)
+    out[..., ar, :, ar, :] = blocks.movedim(-3, 0) if lead else blocks  # advanced dims first: [48, ..., 3, 3]
+    return out.reshape(*lead, NL, NL)
+
+
+# ---------------------------------------------------------------- the chain solver
+def _factor(A, Boff, C, D):
+    """Block Cholesky of the bordered block-tridiagonal matrix (module docstring); returns the factors.
+
+    Args:
+        A: ``[T, m, m]``; Boff: ``[T-1, m, m]`` (``Boff[f-1]`` = frame f rows, f-1 columns); C: ``[T, m, nb]``;
+        D: ``[nb, nb]``.
+
+    Returns:
+        ``(L [T, m, m] Cholesky factors of S_f, Ch [T, m, nb] the carried border, LD [nb, nb], bad frames)``.
+    """
+    T = A.shape[0]
+    Ls, Chs, bad = [], [], []
+    L, info = torch.linalg.cholesky_ex(A[0])
+    Ls.append(L), Chs.append(C[0])
+    bad += [0] if int(info) else []
+    for f in range(1, T):
+        rhs = torch.cat([Boff[f - 1].transpose(0, 1), Chs[-1]], 1)  # [m, m + nb]
+        Wx = torch.linalg.solve_triangular(Ls[-1], rhs, upper=False)  # L^-1 [B^T | Ch]
+        W = Wx[:, :A.shape[1]]
+        S = A[f] - W.transpose(0, 1) @ W
+        Chs.append(C[f] - W.transpose(0, 1) @ Wx[:, A.shape[1]:])
+        L, info = torch.linalg.cholesky_ex(S)
+        Ls.append(L)
+        if int(info):
+            bad.append(f)
+    L, Ch = torch.stack(Ls), torch.stack(Chs)
+    X = torch.linalg.solve_triangular(L, Ch, upper=False)  # [T, m, nb]: L_f^-1 Ch_f
+    Dh = D - torch.einsum("tmk,tml->kl", X, X)  # Schur complement on beta
+    LD, info = torch.linalg.cholesky_ex(Dh)
+    return L, Ch, LD, bad, int(info)
+
+
+def _chain_apply(factors, Boff, r, rz):
+    """Solve with the factors of :func:`_factor`: ``r [T, m]`` frame right-hand sides, ``rz [nb]`` -> ``(y, z)``."""
+    L, Ch, LD = factors[:3]
+    T = L.shape[0]
+    rh = [r[0]]
+    for f in range(1, T):  # r^_f = r_f - B_f S_{f-1}^-1 r^_{f-1}
+        s = torch.cholesky_solve(rh[-1][:, None], L[f - 1])[:, 0]
+        rh.append(r[f] - Boff[f - 1] @ s)
+    rh = torch.stack(rh)  # [T, m]
+    Sr = torch.cholesky_solve(rh[..., None], L)[..., 0]  # [T, m]: S_f^-1 r^_f
+    z = torch.cholesky_solve((rz - torch.einsum("tmk,tm->k", Ch, Sr))[:, None], LD)[:, 0]  # [nb]
+    u = rh - Ch @ z  # [T, m]
+    ys = [torch.cholesky_solve(u[-1][:, None], L[-1])[:, 0]]
+    for f in range(T - 2, -1, -1):
+        ys.append(torch.cholesky_solve((u[f] - Boff[f].transpose(0, 1) @ ys[-1])[:, None], L[f])[:, 0])
+    return torch.stack(ys[::-1]), z
+
+
+def _chain_matvec(A, Boff, C, D, y, z):
+    """``N [y; z]`` of the bordered block-tridiagonal matrix: ``(N_yy y + C z [T, m], C^T y + D z [nb])``."""
+    out = (A @ y[..., None])[..., 0] + C @ z
+    if A.shape[0] > 1:
+        out = out.clone()
+        out[1:] = out[1:] + (Boff @ y[:-1, :, None])[..., 0]
+        out[:-1] = out[:-1] + (Boff.transpose(-1, -2) @ y[1:, :, None])[..., 0]
+    return out, torch.einsum("tmk,tm->k", C, y) + D @ z
+
+
+def chain_solve(A, Boff, C, D, r, rz):
+    r"""Solve the bordered block-tridiagonal SPD system (module docstring) by block Thomas + Schur on the border.
+
+    Jacobi-scaled (:math:`d = \sqrt{\mathrm{diag}\,N}`), one step of iterative refinement.
+
+    Args:
+        A: ``[T, m, m]`` diagonal blocks; Boff: ``[T-1, m, m]`` sub-diagonal blocks (frame f rows, f-1 columns);
+        C: ``[T, m, nb]`` border; D: ``[nb, nb]``; r: ``[T, m]``, rz: ``[nb]`` right-hand sides.
+
+    Returns:
+        ``(y [T, m], z [nb])``.
+
+    Raises:
+        RankDeficientError: naming the frames whose pivot block is not positive definite.
+    """
+    dy = torch.diagonal(A, dim1=-2, dim2=-1)  # [T, m]
+    dz = torch.diagonal(D)
+    if (dy <= 0).any() or (dz <= 0).any():
+        raise RankDeficientError((dy <= 0).any(-1).nonzero().flatten().tolist() or [0],
+                                 "an unknown has no equation (zero diagonal of the normal matrix)")
+    dy, dz = dy.sqrt(), dz.sqrt()
+    As = A / (dy[:, :, None] * dy[:, None, :])
+    Bs = Boff / (dy[1:, :, None] * dy[:-1, None, :])
+    Cs = C / (dy[:, :, None] * dz)
+    Ds = D / (dz[:, None] * dz)
+    factors = _factor(As, Bs, Cs, Ds)
+    if factors[3] or factors[4]:
+        raise RankDeficientError(factors[3] or [0], None if factors[3] else "the shared-shape Schur complement is "
+                                 "singular (use w_beta > 0 for a shape space that holds rigid motions)")
+    y, z = _chain_apply(factors, Bs, r / dy, rz / dz)
+    ry, rzz = _chain_matvec(As, Bs, Cs, Ds, y, z)
+    y2, z2 = _chain_apply(factors, Bs, r / dy - ry, rz / dz - rzz)
+    y, z = (y + y2) / dy, (z + z2) / dz
+    if not (torch.isfinite(y).all() and torch.isfinite(z).all()):
+        raise RankDeficientError((~torch.isfinite(y)).any(-1).nonzero().flatten().tolist() or [0])
+    return y, z
+
+
+# ---------------------------------------------------------------- input checks
+def validate_inputs(model, uv, K, R_init, w, betas_init, beta_prior, lambda_pose, lambda_transl, w_beta, w_pose,
+                    iters, vertex_ids, linearize, linear_model, transl_joints) -> None:
+    """Every check of :func:`solve`'s arguments; raises ``ValueError`` / ``TypeError`` naming the argument and shape."""
+    if not isinstance(uv, torch.Tensor) or uv.dim() != 3 or uv.shape[-1] != 2:
+        raise ValueError(f"uv must have shape [T, n, 2] (T frames), got "
+                         f"{list(getattr(uv, 'shape', [])) or type(uv).__name__}")
+    T, n = uv.shape[:2]
+    N, nb = model.num_verts, model.num_betas
+    if T < 1:
+        raise ValueError("uv must hold at least one frame (T >= 1)")
+    if vertex_ids is not None:
+        if not isinstance(vertex_ids, torch.Tensor) or vertex_ids.dim() != 1 or vertex_ids.is_floating_point():
+            raise ValueError("vertex_ids must be a 1-D integer tensor of vertex indices")
+        if vertex_ids.numel() and (vertex_ids.min() < 0 or vertex_ids.max() >= N):
+            raise ValueError(f"vertex_ids must be in [0, {N})")
+        if vertex_ids.unique().numel() != vertex_ids.numel():
+            raise ValueError("vertex_ids must not repeat a vertex")
+    n_exp = N if vertex_ids is None else vertex_ids.numel()
+    check_tensor("uv", uv, (T, n_exp, 2), "T frames, n = number of model vertices or of vertex_ids, 2")
+    check_tensor("K", K, (T, 3, 3), "T, 3, 3 intrinsics per frame (or one [3, 3])")
+    check_intrinsics(K)
+    check_tensor("R_init", R_init, (T, J, 3, 3), "T, 24, 3, 3 world rotations per frame")
+    check_rotations("R_init", R_init)
+    if w is not None:
+        check_tensor("w", w, (T, n), "T, n confidences per frame and vertex")
+        if (w < 0).any():
+            raise ValueError("w must be >= 0")
+        dead = (w.sum(-1) <= 0).nonzero().flatten().tolist()
+        if dead:
+            raise ValueError(f"w is all zero for frames {dead}: nothing constrains their per-joint translations t")
+    for name, x in (("betas_init", betas_init), ("beta_prior", beta_prior)):
+        if x is not None:
+            check_tensor(name, x, (nb,), f"num_betas={nb}: one shape shared by all frames")
+    for name, x in (("lambda_pose", lambda_pose), ("lambda_transl", lambda_transl), ("w_beta", w_beta),
+                    ("w_pose", w_pose)):
+        if isinstance(x, torch.Tensor) and x.dim() > 0:
+            raise ValueError(f"{name} must be a float >= 0 (one weight for the sequence), got a tensor of shape "
+                             f"{list(x.shape)}")
+        check_weight(name, x, T)
+    if not isinstance(iters, int) or iters < 1:
+        raise ValueError(f"iters must be an int >= 1, got {iters!r}")
+    if linearize not in ("current", "template"):
+        raise ValueError(f"linearize must be 'current' or 'template', got {linearize!r}")
+    if linear_model not in ("blended", "segment"):
+        raise ValueError(f"linear_model must be 'blended' or 'segment', got {linear_model!r}")
+    if transl_joints not in ("all", "root"):
+        raise ValueError(f"transl_joints must be 'all' or 'root', got {transl_joints!r}")
+    if 2 * n < NL:
+        raise ValueError(f"{n} vertices give {2 * n} equations per frame for its {NL} frame-local unknowns "
+                         f"(omega, t); use more vertices")
+
+
+# ---------------------------------------------------------------- the passes
+def _pose(model, R_world, betas, t0, dtype):
+    """Posed model (no pose blend shapes) per frame, in chunks: ``(verts [T, N, 3], joints [T, 24, 3], transl)``."""
+    j0, _ = root_rest_joint(model, betas)  # [T, 3]
+    transl = t0 - (j0 - (R_world[:, 0] @ j0[..., None])[..., 0])  # [T, 3]
+    R_rel = world_to_relative(R_world, model.parents)  # [T, 24, 3, 3]
+    verts, joints = [], []
+    for s in range(0, R_world.shape[0], POSE_CHUNK):
+        sl = slice(s, s + POSE_CHUNK)
+        out = lbs(betas[sl], R_rel[sl], model.v_template.to(dtype), model.shapedirs.to(dtype), None,
+                  model.J_regressor.to(dtype), model.parents, model.weights.to(dtype), transl[sl])
+        verts.append(out.verts), joints.append(out.joints)
+    return torch.cat(verts), torch.cat(joints), transl, R_rel
+
+
+def _fast_step(model, uv, K, R, b_lin, w, vertex_ids, linear_model, w_beta, bprior, w_pose, lp, lt, tj):
+    """One pass's ``(omega [T, 24, 3], dbeta [nb], t [T, 24, 3])``: structured frames + block Thomas + Schur."""
+    T, nb = uv.shape[0], model.num_betas
+    loc, bsl = _local_index(nb, uv.device), slice(3 * J, 3 * J + nb)
+    Nf, rf = normal_equations(model, uv, K, R, b_lin.expand(T, nb), w, vertex_ids, linear_model, w_pose=w_pose)
+    A = Nf.index_select(1, loc).index_select(2, loc)  # [T, 144, 144]
+    C = Nf[:, loc, bsl]  # [T, 144, nb]: the border
+    D = Nf[:, bsl, bsl].sum(0) + float(w_beta) * torch.eye(nb, dtype=uv.dtype, device=uv.device)
+    rz = rf[:, bsl].sum(0) + float(w_beta) * (bprior - b_lin)
+    diag, off, rs = smoothness_blocks(R, lp, lt, tj)
+    y, z = chain_solve(A + _blockdiag(diag), _blockdiag(off), C, D, rf[:, loc] + rs, rz)
+    return y[:, :3 * J].reshape(T, J, 3), z, y[:, 3 * J:].reshape(T, J, 3)
+
+
+def _dense_system(model, uv, K, R, b_lin, w, vertex_ids, linear_model, w_beta, bprior, w_pose, lp, lt, tj):
+    """The dense stacked system ``(A [T M + R_s, 144 T + nb], b)`` of one pass; columns ``[y_0 .. y_{T-1}, dbeta]``."""
+    T, nb = uv.shape[0], model.num_betas
+    dt, dev = uv.dtype, uv.device
+    loc, bsl = _local_index(nb, dev), slice(3 * J, 3 * J + nb)
+    A1, b1 = pliks.build_system(model, uv, K, R, b_lin.expand(T, nb), w, vertex_ids, linear_model, w_pose=w_pose)
+    M, P = A1.shape[1], NL * T + nb
+    rows_A, rows_b = [], []
+    for f in range(T):  # image (+ pose) rows of frame f
+        Af = A1.new_zeros(M, P)
+        Af[:, NL * f:NL * (f + 1)] = A1[f][:, loc]
+        Af[:, NL * T:] = A1[f][:, bsl]
+        rows_A.append(Af), rows_b.append(b1[f])
+    G = rotation_rows(R)  # [T, 24, 9, 3]
+    for f in range(1, T):
+        if lp > 0:  # sqrt(lp) (G_f w_f - G_{f-1} w_{f-1}) = -sqrt(lp) vec(R_f - R_{f-1})
+            for j in range(J):
+                Ar = A1.new_zeros(9, P)
+                Ar[:, NL * f + 3 * j:NL * f + 3 * j + 3] = lp ** 0.5 * G[f, j]
+                Ar[:, NL * (f - 1) + 3 * j:NL * (f - 1) + 3 * j + 3] = -lp ** 0.5 * G[f - 1, j]
+                rows_A.append(Ar), rows_b.append(-lp ** 0.5 * (R[f, j] - R[f - 1, j]).reshape(9))
+        if lt > 0:  # sqrt(lt) (t_fj - t_{f-1,j}) = 0
+            for j in (range(J) if tj == "all" else [0]):
+                Ar = A1.new_zeros(3, P)
+                c = 3 * J + 3 * j
+                Ar[:, NL * f + c:NL * f + c + 3] = lt ** 0.5 * torch.eye(3, dtype=dt, device=dev)
+                Ar[:, NL * (f - 1) + c:NL * (f - 1) + c + 3] = -lt ** 0.5 * torch.eye(3, dtype=dt, device=dev)
+                rows_A.append(Ar), rows_b.append(A1.new_zeros(3))
+    if positive(w_beta):
+        Ar = A1.new_zeros(nb, P)
+        Ar[:, NL * T:] = float(w_beta) ** 0.5 * torch.eye(nb, dtype=dt, device=dev)
+        rows_A.append(Ar), rows_b.append(float(w_beta) ** 0.5 * (bprior - b_lin))
+    return torch.cat(rows_A), torch.cat(rows_b)
+
+
+def _naive_step(model, uv, K, R, b_lin, w, vertex_ids, linear_model, w_beta, bprior, w_pose, lp, lt, tj):
+    """One pass of :func:`solve_naive`: the dense stacked system and :func:`pliks_ref.pliks.solve_least_squares`."""
+    T, nb = uv.shape[0], model.num_betas
+    A, b = _dense_system(model, uv, K, R, b_lin, w, vertex_ids, linear_model, w_beta, bprior, w_pose, lp, lt, tj)
+    x = pliks.solve_least_squares(A[None], b[None], "cholesky")[0]  # [144 T + nb]
+    y = x[:NL * T].reshape(T, NL)  # [T, 144]
+    return y[:, :3 * J].reshape(T, J, 3), x[NL * T:], y[:, 3 * J:].reshape(T, J, 3)
+
+
+def _run(model, uv, K, R_init, w, betas_init, lambda_pose, lambda_transl, w_beta, beta_prior, w_pose, iters,
+         vertex_ids, linearize, linear_model, transl_joints, solve_dtype, check_front, step) -> TemporalResult:
+    """Validate, then the Gauss-Newton passes with ``step`` (fast or naive); rank errors get their cause."""
+    if isinstance(K, torch.Tensor) and K.shape == (3, 3) and isinstance(uv, torch.Tensor) and uv.dim() == 3:
+        K = K.expand(uv.shape[0], 3, 3)  # one camera for every frame
+    validate_inputs(model, uv, K, R_init, w, betas_init, beta_prior, lambda_pose, lambda_transl, w_beta, w_pose,
+                    iters, vertex_ids, linearize, linear_model, transl_joints)
+    if solve_dtype not in (torch.float32, torch.float64):
+        raise TypeError(f"solve_dtype must be torch.float32 or torch.float64, got {solve_dtype}")
+    dt, out_dtype, nb = solve_dtype, uv.dtype, model.num_betas
+    uv_, K_, R = uv.to(dt), K.to(dt), R_init.to(dt)
+    w_ = None if w is None else w.to(dt)
+    beta0 = uv_.new_zeros(nb) if betas_init is None else betas_init.to(dt)
+    bprior = uv_.new_zeros(nb) if beta_prior is None else beta_prior.to(dt)
+    idx = slice(None) if vertex_ids is None else vertex_ids
+    lp, lt, T = float(lambda_pose), float(lambda_transl), uv.shape[0]
+    beta, residuals = beta0, []
+    for _ in range(iters):
+        b_lin = beta if linearize == "current" else beta0
+        try:
+            omega, dbeta, t = step(model, uv_, K_, R, b_lin, w_, vertex_ids, linear_model, w_beta, bprior, w_pose,
+                                   lp, lt, transl_joints)
+        except RankDeficientError as e:
+            if e.cause is not None:
+                raise
+            raise RankDeficientError(e.batch, "(frames) " + (rank_cause(model, w, e.batch, vertex_ids, linear_model,
+                                                                        w_beta) or "")) from None
+        R = axis_angle_to_matrix(omega) @ R  # exact rotation update
+        beta = b_lin + dbeta
+        verts, joints, transl, R_rel = _pose(model, R, beta.expand(T, nb), t[:, 0], dt)
+        Xv = verts[:, idx]  # [T, n, 3]
+        z = Xv[..., 2]
+        if check_front and (z <= 0).any():
+            bad = (z <= 0).any(-1).nonzero().flatten().tolist()
+            raise ValueError(f"the solved body has vertices behind the camera (z <= 0) in frames {bad}: uv, K and "
+                             f"R_init are inconsistent")
+        uv_hat = (K_[:, None, :2] @ Xv[..., None])[..., 0] / z.abs().clamp_min(1e-12)[..., None]  # [T, n, 2]
+        err2 = ((uv_hat - uv_) ** 2).sum(-1)  # [T, n]
+        ms = err2.mean(-1) if w_ is None else (w_ * err2).sum(-1) / w_.sum(-1)
+        residuals.append(ms.clamp_min(1e-300).sqrt())
+    cast = lambda x: x.to(out_dtype)  # noqa: E731
+    return TemporalResult(pose=cast(matrix_to_axis_angle(R_rel)), R_world=cast(R), betas=cast(beta.expand(T, nb)),
+                          transl=cast(transl), verts=cast(verts), joints=cast(joints), t=cast(t),
+                          residuals=cast(torch.stack(residuals, -1)), beta=cast(beta))
+
+
+def solve(model, uv: torch.Tensor, K: torch.Tensor, R_init: torch.Tensor, w: torch.Tensor | None = None,
+          betas_init: torch.Tensor | None = None, lambda_pose: float = 0.0, lambda_transl: float = 0.0,
+          w_beta: float = 0.0, beta_prior: torch.Tensor | None = None, w_pose: float = 0.0, iters: int = 3,
+          vertex_ids: torch.Tensor | None = None, linearize: str = "current", linear_model: str = "blended",
+          transl_joints: str = "all", solve_dtype: torch.dtype = torch.float64,
+          check_front: bool = True) -> TemporalResult:
+    r"""Temporal PLIKS: per-frame pose and translation, one shared shape, smooth in time (module docstring).
+
+    .. math::
+        \min\ \sum_f \sum_i w_{fi}^2 \|(\hat K_{f,0:2} - u_{fi} e_3^\top) X_{fi}\|^2
+        + \lambda_\theta \sum_{f\ge1} \|R_f - R_{f-1}\|_F^2 + \lambda_t \sum_{f\ge1}\|t_f - t_{f-1}\|^2
+        + \omega_\beta \|\beta - \beta_{prior}\|^2 + \omega_\theta \sum_f \|\omega_f\|^2
+
+    Each pass: the frames' structured normal equations, the smoothness blocks, block Thomas along the frames
+    with a Schur complement on :math:`\delta\beta` (:func:`chain_solve`); updates as :func:`pliks_ref.pliks.solve`.
+    For T = 1 and :math:`\lambda = 0` it is ``pliks.solve`` with the same arguments.
+
+    Args:
+        model: :class:`~pliks_ref.body_model.BodyModel`.
+        uv: ``[T, n, 2]`` pixels of the used vertices per frame; K: ``[T, 3, 3]`` or one ``[3, 3]``.
+        R_init: ``[T, 24, 3, 3]`` initial world (camera-frame) rotations per frame.
+        w: ``[T, n]`` confidences (default ones). betas_init, beta_prior: ``[nb]`` (default zeros).
+        lambda_pose, lambda_transl: smoothness weights :math:`\lambda_\theta, \lambda_t` (floats >= 0).
+        w_beta: shape prior weight (once for the sequence); w_pose: per-frame stabilisation weight.
+        iters: passes; vertex_ids, linearize, linear_model, solve_dtype, check_front: as ``pliks.solve``.
+        transl_joints: ``"all"`` (smooth every joint's free translation) or ``"root"`` (module docstring).
+
+    Returns:
+        :class:`TemporalResult`: ``PliksResult`` fields with batch dimension T (``betas [T, nb]`` rows identical) and
+        ``beta [nb]``; ``residuals [T, iters]``.
+    """
+    return _run(model, uv, K, R_init, w, betas_init, lambda_pose, lambda_transl, w_beta, beta_prior, w_pose, iters,
+                vertex_ids, linearize, linear_model, transl_joints, solve_dtype, check_front, _fast_step)
+
+
+def solve_naive(model, uv, K, R_init, w=None, betas_init=None, lambda_pose=0.0, lambda_transl=0.0, w_beta=0.0,
+                beta_prior=None, w_pose=0.0, iters=3, vertex_ids=None, linearize="current", linear_model="blended",
+                transl_joints="all", solve_dtype=torch.float64, check_front=True) -> TemporalResult:
+    """:func:`solve` with the dense stacked system (:func:`_dense_system`, small T) and Cholesky: the reference."""
+    return _run(model, uv, K, R_init, w, betas_init, lambda_pose, lambda_transl, w_beta, beta_prior, w_pose, iters,
+                vertex_ids, linearize, linear_model, transl_joints, solve_dtype, check_front, _naive_step)
