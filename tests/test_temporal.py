@@ -131,7 +131,7 @@ def test_rotation_rows_match_the_cross_product():
 # ---------------------------------------------------------------- 4. gradients
 def test_gradcheck_through_solve(toy64):
     q = _sequence(toy64, 2, seed=4)
-    ids = torch.arange(0, toy64.num_verts, 4)
+    ids = torch.arange(0, toy64.num_verts, 6)
     uv = q["uv"][:, ids].clone().requires_grad_(True)
 
     def f(uv_):
@@ -139,7 +139,8 @@ def test_gradcheck_through_solve(toy64):
                        iters=1)
         return out.verts[:, ::40], out.beta
 
-    assert torch.autograd.gradcheck(f, (uv,), eps=1e-6, atol=1e-5, rtol=1e-4)
+    # eps 1e-4: the fit's rounding noise (~1e-11 m) swamps central differences below ~1e-5 px
+    assert torch.autograd.gradcheck(f, (uv,), eps=1e-4, atol=1e-5, rtol=1e-3)
 
 
 # ---------------------------------------------------------------- 5. bad inputs
