@@ -68,7 +68,7 @@ from . import pliks
 from .are import world_to_relative
 from .camera import check_intrinsics
 from .fast import normal_equations
-from .lbs import lbs
+from .lbs import blend_shapes, rigid_transforms, vertices_to_joints
 from .rotations import axis_angle_to_matrix, matrix_to_axis_angle, skew
 from .solver_base import (J, PliksResult, RankDeficientError, check_rotations, check_tensor, check_weight, positive,
                           rank_cause, root_rest_joint)
@@ -77,7 +77,7 @@ __all__ = ["solve", "solve_naive", "rotation_rows", "smoothness_blocks", "chain_
            "TemporalResult"]
 
 NL = 6 * J  # frame-local unknowns [omega (72), t (72)]
-POSE_CHUNK = 64  # frames posed at once (bounds the [T, N, 3, 4] skinning temporaries)
+POSE_CHUNK = 32  # frames skinned at once (bounds the [N, chunk, 3, 4] skinning temporaries)
 
 
 @dataclass
@@ -161,75 +161,84 @@ def _blockdiag(blocks: torch.Tensor) -> torch.Tensor:
     return out.reshape(*lead, NL, NL)
 
 
+def _bmv(Bk: torch.Tensor, v: torch.Tensor, transpose: bool = False) -> torch.Tensor:
+    """Block-diagonal ``Bk [k, 3, 3]`` (or its transpose) times ``v [3k]`` or ``[3k, c]``."""
+    M = Bk.transpose(-1, -2) if transpose else Bk
+    return (M @ v.reshape(Bk.shape[0], 3, -1)).reshape(v.shape)  # [k, 3, c] -> like v
+
+
 # ---------------------------------------------------------------- the chain solver
-def _factor(A, Boff, C, D):
-    """Block Cholesky of the bordered block-tridiagonal matrix (module docstring); returns the factors.
+def _factor(A, Bb, C, D):
+    r"""Block elimination of the bordered block-tridiagonal matrix (module docstring); returns the factors.
+
+    Per frame :math:`S_f = A_f - B_f S_{f-1}^{-1} B_f^\top` by Cholesky and its inverse (B is block diagonal, so
+    :math:`B S^{-1} B^\top` costs :math:`O(m^2)` given :math:`S^{-1}`; the inverse costs one :math:`m^3` per frame).
 
     Args:
-        A: ``[T, m, m]``; Boff: ``[T-1, m, m]`` (``Boff[f-1]`` = frame f rows, f-1 columns); C: ``[T, m, nb]``;
-        D: ``[nb, nb]``.
+        A: ``[T, m, m]``; Bb: ``[T-1, m/3, 3, 3]`` sub-diagonal blocks (``Bb[f-1]``: frame f rows, f-1 columns);
+        C: ``[T, m, nb]``; D: ``[nb, nb]``.
 
     Returns:
-        ``(L [T, m, m] Cholesky factors of S_f, Ch [T, m, nb] the carried border, LD [nb, nb], bad frames)``.
+        ``(Sinv [T, m, m], Ch [T, m, nb] the carried border, LD [nb, nb] Cholesky of the Schur complement,
+        bad frames, info of LD)``.
     """
-    T = A.shape[0]
-    Ls, Chs, bad = [], [], []
-    L, info = torch.linalg.cholesky_ex(A[0])
-    Ls.append(L), Chs.append(C[0])
-    bad += [0] if int(info) else []
-    for f in range(1, T):
-        rhs = torch.cat([Boff[f - 1].transpose(0, 1), Chs[-1]], 1)  # [m, m + nb]
-        Wx = torch.linalg.solve_triangular(Ls[-1], rhs, upper=False)  # L^-1 [B^T | Ch]
-        W = Wx[:, :A.shape[1]]
-        S = A[f] - W.transpose(0, 1) @ W
-        Chs.append(C[f] - W.transpose(0, 1) @ Wx[:, A.shape[1]:])
+    T, m = A.shape[:2]
+    k = m // 3
+    Sinvs, Chs, bad = [], [C[0]], []
+    S = A[0]
+    for f in range(T):
+        if f:
+            Bk, Sp = Bb[f - 1], Sinvs[-1]
+            X = (Bk @ Sp.view(k, 3, m)).view(k, 3, k, 3)  # [k, 3, k, 3]: (B S^-1)
+            BSB = (X.permute(2, 0, 1, 3).reshape(k, m, 3) @ Bk.transpose(-1, -2))  # [l, (k a), d]
+            S = A[f] - BSB.permute(1, 0, 2).reshape(m, m)  # [(k a), (l d)]
+            Chs.append(C[f] - X.reshape(m, m) @ Chs[-1])
         L, info = torch.linalg.cholesky_ex(S)
-        Ls.append(L)
         if int(info):
             bad.append(f)
-    L, Ch = torch.stack(Ls), torch.stack(Chs)
-    X = torch.linalg.solve_triangular(L, Ch, upper=False)  # [T, m, nb]: L_f^-1 Ch_f
-    Dh = D - torch.einsum("tmk,tml->kl", X, X)  # Schur complement on beta
+        Sinvs.append(torch.cholesky_inverse(L))
+    Sinv, Ch = torch.stack(Sinvs), torch.stack(Chs)
+    Dh = D - torch.einsum("tmk,tml->kl", Ch, Sinv @ Ch)  # Schur complement on beta
     LD, info = torch.linalg.cholesky_ex(Dh)
-    return L, Ch, LD, bad, int(info)
+    return Sinv, Ch, LD, bad, int(info)
 
 
-def _chain_apply(factors, Boff, r, rz):
+def _chain_apply(factors, Bb, r, rz):
     """Solve with the factors of :func:`_factor`: ``r [T, m]`` frame right-hand sides, ``rz [nb]`` -> ``(y, z)``."""
-    L, Ch, LD = factors[:3]
-    T = L.shape[0]
+    Sinv, Ch, LD = factors[:3]
+    T = Sinv.shape[0]
     rh = [r[0]]
     for f in range(1, T):  # r^_f = r_f - B_f S_{f-1}^-1 r^_{f-1}
-        s = torch.cholesky_solve(rh[-1][:, None], L[f - 1])[:, 0]
-        rh.append(r[f] - Boff[f - 1] @ s)
+        rh.append(r[f] - _bmv(Bb[f - 1], Sinv[f - 1] @ rh[-1]))
     rh = torch.stack(rh)  # [T, m]
-    Sr = torch.cholesky_solve(rh[..., None], L)[..., 0]  # [T, m]: S_f^-1 r^_f
+    Sr = (Sinv @ rh[..., None])[..., 0]  # [T, m]: S_f^-1 r^_f
     z = torch.cholesky_solve((rz - torch.einsum("tmk,tm->k", Ch, Sr))[:, None], LD)[:, 0]  # [nb]
     u = rh - Ch @ z  # [T, m]
-    ys = [torch.cholesky_solve(u[-1][:, None], L[-1])[:, 0]]
-    for f in range(T - 2, -1, -1):
-        ys.append(torch.cholesky_solve((u[f] - Boff[f].transpose(0, 1) @ ys[-1])[:, None], L[f])[:, 0])
+    ys = [Sinv[-1] @ u[-1]]
+    for f in range(T - 2, -1, -1):  # y_f = S_f^-1 (u_f - B_{f+1}^T y_{f+1})
+        ys.append(Sinv[f] @ (u[f] - _bmv(Bb[f], ys[-1], transpose=True)))
     return torch.stack(ys[::-1]), z
 
 
-def _chain_matvec(A, Boff, C, D, y, z):
+def _chain_matvec(A, Bb, C, D, y, z):
     """``N [y; z]`` of the bordered block-tridiagonal matrix: ``(N_yy y + C z [T, m], C^T y + D z [nb])``."""
     out = (A @ y[..., None])[..., 0] + C @ z
     if A.shape[0] > 1:
-        out = out.clone()
-        out[1:] = out[1:] + (Boff @ y[:-1, :, None])[..., 0]
-        out[:-1] = out[:-1] + (Boff.transpose(-1, -2) @ y[1:, :, None])[..., 0]
+        k = Bb.shape[1]
+        low = (Bb @ y[:-1].reshape(-1, k, 3, 1)).reshape(-1, 3 * k)  # [T-1, m]: B_f y_{f-1}
+        up = (Bb.transpose(-1, -2) @ y[1:].reshape(-1, k, 3, 1)).reshape(-1, 3 * k)  # B_{f+1}^T y_{f+1}
+        out = out + torch.cat([torch.zeros_like(low[:1]), low]) + torch.cat([up, torch.zeros_like(up[:1])])
     return out, torch.einsum("tmk,tm->k", C, y) + D @ z
 
 
-def chain_solve(A, Boff, C, D, r, rz):
+def chain_solve(A, Bb, C, D, r, rz):
     r"""Solve the bordered block-tridiagonal SPD system (module docstring) by block Thomas + Schur on the border.
 
     Jacobi-scaled (:math:`d = \sqrt{\mathrm{diag}\,N}`), one step of iterative refinement.
 
     Args:
-        A: ``[T, m, m]`` diagonal blocks; Boff: ``[T-1, m, m]`` sub-diagonal blocks (frame f rows, f-1 columns);
-        C: ``[T, m, nb]`` border; D: ``[nb, nb]``; r: ``[T, m]``, rz: ``[nb]`` right-hand sides.
+        A: ``[T, m, m]`` diagonal blocks; Bb: ``[T-1, m/3, 3, 3]`` the block-diagonal sub-diagonal blocks
+            (frame f rows, f-1 columns); C: ``[T, m, nb]`` border; D: ``[nb, nb]``; r: ``[T, m]``, rz: ``[nb]``.
 
     Returns:
         ``(y [T, m], z [nb])``.
@@ -237,6 +246,7 @@ def chain_solve(A, Boff, C, D, r, rz):
     Raises:
         RankDeficientError: naming the frames whose pivot block is not positive definite.
     """
+    T, m = A.shape[:2]
     dy = torch.diagonal(A, dim1=-2, dim2=-1)  # [T, m]
     dz = torch.diagonal(D)
     if (dy <= 0).any() or (dz <= 0).any():
@@ -244,7 +254,8 @@ def chain_solve(A, Boff, C, D, r, rz):
                                  "an unknown has no equation (zero diagonal of the normal matrix)")
     dy, dz = dy.sqrt(), dz.sqrt()
     As = A / (dy[:, :, None] * dy[:, None, :])
-    Bs = Boff / (dy[1:, :, None] * dy[:-1, None, :])
+    dk = dy.view(T, m // 3, 3)  # [T, k, 3]
+    Bs = Bb / (dk[1:, :, :, None] * dk[:-1, :, None, :])
     Cs = C / (dy[:, :, None] * dz)
     Ds = D / (dz[:, None] * dz)
     factors = _factor(As, Bs, Cs, Ds)
@@ -314,18 +325,31 @@ def validate_inputs(model, uv, K, R_init, w, betas_init, beta_prior, lambda_pose
 
 
 # ---------------------------------------------------------------- the passes
-def _pose(model, R_world, betas, t0, dtype):
-    """Posed model (no pose blend shapes) per frame, in chunks: ``(verts [T, N, 3], joints [T, 24, 3], transl)``."""
-    j0, _ = root_rest_joint(model, betas)  # [T, 3]
-    transl = t0 - (j0 - (R_world[:, 0] @ j0[..., None])[..., 0])  # [T, 3]
+def _pose(model, R_world, beta, t0, dtype):
+    r"""Posed model (no pose blend shapes) of every frame with the one shape ``beta [nb]``, skinned in chunks.
+
+    Rest shape and joints once (shared shape); per frame the chain (:func:`pliks_ref.lbs.rigid_transforms`,
+    :math:`transl = t_0 - (j_0 - R_0 j_0)`), then :math:`v_i = \sum_j \mathcal W_{ij} T_j [\tilde x_i; 1]` as one
+    GEMM ``W [N, 24] @ T [24, chunk 12]``.
+
+    Returns:
+        ``(verts [T, N, 3], joints [T, 24, 3], transl [T, 3], R_rel [T, 24, 3, 3])``.
+    """
+    T = R_world.shape[0]
+    j0, _ = root_rest_joint(model, beta[None])  # [1, 3]
+    transl = t0 - (j0 - (R_world[:, 0] @ j0[0, :, None])[..., 0])  # [T, 3]
     R_rel = world_to_relative(R_world, model.parents)  # [T, 24, 3, 3]
-    verts, joints = [], []
-    for s in range(0, R_world.shape[0], POSE_CHUNK):
-        sl = slice(s, s + POSE_CHUNK)
-        out = lbs(betas[sl], R_rel[sl], model.v_template.to(dtype), model.shapedirs.to(dtype), None,
-                  model.J_regressor.to(dtype), model.parents, model.weights.to(dtype), transl[sl])
-        verts.append(out.verts), joints.append(out.joints)
-    return torch.cat(verts), torch.cat(joints), transl, R_rel
+    v = model.v_template.to(dtype) + blend_shapes(beta[None], model.shapedirs.to(dtype))[0]  # [N, 3]
+    jr = vertices_to_joints(model.J_regressor.to(dtype), v[None])  # [1, 24, 3]
+    joints, Tm = rigid_transforms(R_rel, jr.expand(T, J, 3), model.parents, transl)  # [T, 24, 3], [T, 24, 4, 4]
+    W = model.weights.to(dtype)  # [N, 24]
+    verts = []
+    for s in range(0, T, POSE_CHUNK):
+        Tc = Tm[s:s + POSE_CHUNK, :, :3, :]  # [c, 24, 3, 4]
+        c = Tc.shape[0]
+        Bl = (W @ Tc.permute(1, 0, 2, 3).reshape(J, c * 12)).view(-1, c, 3, 4)  # [N, c, 3, 4] = sum_j W_ij T_j
+        verts.append(((Bl[..., :3] @ v[:, None, :, None])[..., 0] + Bl[..., 3]).transpose(0, 1))  # [c, N, 3]
+    return torch.cat(verts), joints, transl, R_rel
 
 
 def _fast_step(model, uv, K, R, b_lin, w, vertex_ids, linear_model, w_beta, bprior, w_pose, lp, lt, tj):
@@ -338,7 +362,7 @@ def _fast_step(model, uv, K, R, b_lin, w, vertex_ids, linear_model, w_beta, bpri
     D = Nf[:, bsl, bsl].sum(0) + float(w_beta) * torch.eye(nb, dtype=uv.dtype, device=uv.device)
     rz = rf[:, bsl].sum(0) + float(w_beta) * (bprior - b_lin)
     diag, off, rs = smoothness_blocks(R, lp, lt, tj)
-    y, z = chain_solve(A + _blockdiag(diag), _blockdiag(off), C, D, rf[:, loc] + rs, rz)
+    y, z = chain_solve(A + _blockdiag(diag), off, C, D, rf[:, loc] + rs, rz)
     return y[:, :3 * J].reshape(T, J, 3), z, y[:, 3 * J:].reshape(T, J, 3)
 
 
@@ -415,7 +439,7 @@ def _run(model, uv, K, R_init, w, betas_init, lambda_pose, lambda_transl, w_beta
                                                                         w_beta) or "")) from None
         R = axis_angle_to_matrix(omega) @ R  # exact rotation update
         beta = b_lin + dbeta
-        verts, joints, transl, R_rel = _pose(model, R, beta.expand(T, nb), t[:, 0], dt)
+        verts, joints, transl, R_rel = _pose(model, R, beta, t[:, 0], dt)
         Xv = verts[:, idx]  # [T, n, 3]
         z = Xv[..., 2]
         if check_front and (z <= 0).any():

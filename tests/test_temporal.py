@@ -107,11 +107,17 @@ def test_chain_solve_equals_dense_inverse():
     for f in range(T):
         for h in range(max(f - 1, 0), min(f + 2, T)):
             mask[f * m:(f + 1) * m, h * m:(h + 1) * m] = True
+    for f in range(1, T):  # the frame couplings are block diagonal in 3x3 blocks
+        blk = torch.block_diag(*[torch.ones(3, 3)] * (m // 3)).bool()
+        mask[f * m:(f + 1) * m, (f - 1) * m:f * m] = blk
+        mask[(f - 1) * m:f * m, f * m:(f + 1) * m] = blk
     mask[T * m:], mask[:, T * m:] = True, True
     N = N * mask + P * torch.eye(P, dtype=f64)  # still SPD (diagonally dominant enough)
     r = torch.randn(P, generator=g, dtype=f64)
     A = torch.stack([N[f * m:(f + 1) * m, f * m:(f + 1) * m] for f in range(T)])
-    B = torch.stack([N[f * m:(f + 1) * m, (f - 1) * m:f * m] for f in range(1, T)])
+    k = torch.arange(m // 3)
+    B = torch.stack([N[f * m:(f + 1) * m, (f - 1) * m:f * m].reshape(m // 3, 3, m // 3, 3)[k, :, k, :]
+                     for f in range(1, T)])  # [T-1, 48, 3, 3]
     C = torch.stack([N[f * m:(f + 1) * m, T * m:] for f in range(T)])
     y, z = tp.chain_solve(A, B, C, N[T * m:, T * m:], r[:T * m].view(T, m), r[T * m:])
     x = torch.linalg.solve(N, r)
