@@ -357,7 +357,9 @@ def _fast_step(model, uv, K, R, b_lin, w, vertex_ids, linear_model, w_beta, bpri
     T, nb = uv.shape[0], model.num_betas
     loc, bsl = _local_index(nb, uv.device), slice(3 * J, 3 * J + nb)
     Nf, rf = normal_equations(model, uv, K, R, b_lin.expand(T, nb), w, vertex_ids, linear_model, w_pose=w_pose)
-    A = Nf.index_select(1, loc).index_select(2, loc)  # [T, 144, 144]
+    o, tt = slice(0, 3 * J), slice(3 * J + nb, 6 * J + nb)
+    A = torch.cat([torch.cat([Nf[:, o, o], Nf[:, o, tt]], 2), torch.cat([Nf[:, tt, o], Nf[:, tt, tt]], 2)], 1)
+    # A [T, 144, 144]: the (omega, t) rows and columns (slices: index_select on dim 2 was 10x slower)
     C = Nf[:, loc, bsl]  # [T, 144, nb]: the border
     D = Nf[:, bsl, bsl].sum(0) + float(w_beta) * torch.eye(nb, dtype=uv.dtype, device=uv.device)
     rz = rf[:, bsl].sum(0) + float(w_beta) * (bprior - b_lin)
