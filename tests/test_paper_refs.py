@@ -20,7 +20,7 @@ REFS = paper_refs.load_map()
 
 #: Files owned by a concurrent change (not edited here) that still carry old citations; the fixes are listed in
 #: that change's report. strict: once a file is fixed its xfail turns into a failure, so remove it from this list.
-PENDING = {"docs/results/training.md"}
+PENDING: set[str] = set()
 FILES = paper_refs.scanned_files()
 
 
