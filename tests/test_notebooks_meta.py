@@ -101,7 +101,8 @@ def test_freshness_check_reports_an_edited_cell(tmp_path):
 
 def test_check_reports_missing_and_disordered_outputs(tmp_path):
     nb = json.loads(NOTEBOOKS[0].read_text(encoding="utf-8"))
-    stripped = copy.deepcopy(nb)  # as committed before issue 12: no outputs
+    stripped = copy.deepcopy(nb)  # as committed before issue 12: no outputs, no source hash
+    stripped["metadata"].pop("pliks_ref", None)
     for c in stripped["cells"]:
         if c["cell_type"] == "code":
             c["outputs"], c["execution_count"] = [], None

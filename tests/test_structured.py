@@ -274,8 +274,8 @@ def test_rank_deficient_names_the_cause(toy, method):
     s, uv, R, betas, w = _inputs(toy, 2)
     w = w.clone()
     w[1, toy.weights[:, 5] > 0] = 0.0  # joint 5 unseen
-    with pytest.raises(RankDeficientError, match=rf"\[1\]: joint\(s\) \['{toy.joint_names[5]}'\] of batch element 1 "
-                                                 r"have fewer than 3 vertices") as e:
+    with pytest.raises(RankDeficientError, match=rf"\[1\]: joint\(s\) \[[^]]*'{toy.joint_names[5]}'[^]]*\] of batch "
+                                                 r"element 1 have fewer than 3 vertices") as e:
         solve(toy, uv, s.K_crop, R, w=w, method=method)
     assert e.value.batch == [1] and isinstance(e.value, ValueError)
     # scaling: w^2 underflows in the normal equations (float64)
@@ -289,7 +289,7 @@ def test_rank_cause_detects_a_rigid_shape_space():
     from pliks_ref.solver_base import rank_cause
 
     arrays = toy_model_arrays(num_betas=4)
-    model = BodyModel(arrays, dtype=f64)
+    model = BodyModel(arrays, num_betas=4, dtype=f64)
     w = torch.ones(1, model.num_verts, dtype=f64)
     assert rank_cause(model, w, [0]) is None  # the toy's quadratic shape fields hold no rigid motion
     rigid = dict(arrays)
@@ -297,7 +297,7 @@ def test_rank_cause_detects_a_rigid_shape_space():
     sd[:, :, 2] = 0.0
     sd[:, 0, 2] = 0.01  # beta_2 translates the whole body along x: absorbed by the joints' free translations
     rigid["shapedirs"] = sd
-    m2 = BodyModel(rigid, dtype=f64)
+    m2 = BodyModel(rigid, num_betas=4, dtype=f64)
     msg = rank_cause(m2, w, [0])
     assert msg is not None and msg.startswith("the shape space holds a rigid motion")
     assert rank_cause(m2, w, [0], w_beta=1.0) is None  # a shape prior removes it
