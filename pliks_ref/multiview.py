@@ -52,8 +52,8 @@ import torch
 from . import pliks
 from .camera import check_intrinsics
 from .fast import rotate_unknowns, solve_views_structured, views_normal_equations
-from .solver_base import (J, ROTATION_TOL, PliksResult, RankDeficientError, check_rotations, check_tensor, check_weight,
-                          num_unknowns, positive, rank_cause, regulariser_rows)
+from .solver_base import (J, ROTATION_TOL, PliksResult, RankDeficientError, check_rotations, check_tensor,
+                          check_vertex_ids, check_weight, num_unknowns, positive, rank_cause, regulariser_rows)
 
 __all__ = ["solve", "solve_naive", "build_system", "normal_equations", "world_rotations", "are_init",
            "look_at", "project_views", "validate_inputs"]
@@ -174,14 +174,7 @@ def validate_inputs(model, uv, K, R_cam, t_cam, R_init, w, betas_init, beta_prio
     N, nb = model.num_verts, model.num_betas
     if C < 1:
         raise ValueError("uv must hold at least one view (C >= 1)")
-    if vertex_ids is not None:
-        if not isinstance(vertex_ids, torch.Tensor) or vertex_ids.dim() != 1 or vertex_ids.is_floating_point():
-            raise ValueError("vertex_ids must be a 1-D integer tensor of vertex indices")
-        if vertex_ids.numel() and (vertex_ids.min() < 0 or vertex_ids.max() >= N):
-            raise ValueError(f"vertex_ids must be in [0, {N})")
-        if vertex_ids.unique().numel() != vertex_ids.numel():
-            raise ValueError("vertex_ids must not repeat a vertex")
-    n_exp = N if vertex_ids is None else vertex_ids.numel()
+    n_exp = check_vertex_ids(vertex_ids, N)
     check_tensor("uv", uv, (B, C, n_exp, 2), "B, C views, n = number of model vertices or of vertex_ids, 2")
     check_tensor("K", K, (B, C, 3, 3), "B, C, 3, 3 intrinsics per view (or one rig [C, 3, 3])")
     check_intrinsics(K)

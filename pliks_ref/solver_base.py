@@ -22,7 +22,8 @@ from .camera import check_intrinsics
 
 __all__ = ["J", "PliksResult", "num_unknowns", "unpack", "model_arrays", "root_rest_joint", "positive",
            "regulariser_rows", "ROTATION_TOL", "check_tensor", "check_rotations", "check_weight", "validate_inputs",
-           "cast_inputs", "one_torch_thread", "few_threads", "singular_error", "RankDeficientError", "rank_cause"]
+           "cast_inputs", "one_torch_thread", "few_threads", "singular_error", "RankDeficientError", "rank_cause",
+           "check_vertex_ids"]
 
 J = 24
 
@@ -178,6 +179,23 @@ def check_weight(name: str, weight, B: int) -> None:
         raise ValueError(f"{name} must be a finite float >= 0 or a [B={B}] tensor of them, got {weight!r}")
 
 
+def check_vertex_ids(vertex_ids, num_verts: int) -> int:
+    """Check ``vertex_ids`` (None, or a 1-D integer tensor of distinct indices in ``[0, num_verts)``); returns ``n``.
+
+    Returns:
+        the number of used vertices: ``num_verts`` for None, else ``len(vertex_ids)``.
+    """
+    if vertex_ids is None:
+        return num_verts
+    if not isinstance(vertex_ids, torch.Tensor) or vertex_ids.dim() != 1 or vertex_ids.is_floating_point():
+        raise ValueError("vertex_ids must be a 1-D integer tensor of vertex indices")
+    if vertex_ids.numel() and (vertex_ids.min() < 0 or vertex_ids.max() >= num_verts):
+        raise ValueError(f"vertex_ids must be in [0, {num_verts})")
+    if vertex_ids.unique().numel() != vertex_ids.numel():
+        raise ValueError("vertex_ids must not repeat a vertex")
+    return vertex_ids.numel()
+
+
 def validate_inputs(model, uv, K, R_init, w, betas_init, beta_prior, depth_prior, w_beta, w_pose, w_depth, iters,
                     method, vertex_ids, linearize, linear_model, depth_target) -> None:
     """Every check of :func:`pliks_ref.pliks.solve`'s arguments (its docstring lists them); raises naming it."""
@@ -185,14 +203,7 @@ def validate_inputs(model, uv, K, R_init, w, betas_init, beta_prior, depth_prior
         raise ValueError(f"uv must have shape [B, n, 2], got {list(getattr(uv, 'shape', [])) or type(uv).__name__}")
     B, n = uv.shape[:2]
     N, nb = model.num_verts, model.num_betas
-    if vertex_ids is not None:
-        if not isinstance(vertex_ids, torch.Tensor) or vertex_ids.dim() != 1 or vertex_ids.is_floating_point():
-            raise ValueError("vertex_ids must be a 1-D integer tensor of vertex indices")
-        if vertex_ids.numel() and (vertex_ids.min() < 0 or vertex_ids.max() >= N):
-            raise ValueError(f"vertex_ids must be in [0, {N})")
-        if vertex_ids.unique().numel() != vertex_ids.numel():
-            raise ValueError("vertex_ids must not repeat a vertex")
-    n_exp = N if vertex_ids is None else vertex_ids.numel()
+    n_exp = check_vertex_ids(vertex_ids, N)
     check_tensor("uv", uv, (B, n_exp, 2), "B, n = number of model vertices or of vertex_ids, 2")
     check_tensor("K", K, (B, 3, 3), "B, 3, 3")
     check_intrinsics(K)

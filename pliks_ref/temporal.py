@@ -70,8 +70,8 @@ from .camera import check_intrinsics
 from .fast import normal_equations
 from .lbs import blend_shapes, rigid_transforms, vertices_to_joints
 from .rotations import axis_angle_to_matrix, matrix_to_axis_angle, skew
-from .solver_base import (J, PliksResult, RankDeficientError, check_rotations, check_tensor, check_weight, positive,
-                          rank_cause, root_rest_joint)
+from .solver_base import (J, PliksResult, RankDeficientError, check_rotations, check_tensor, check_vertex_ids,
+                          check_weight, positive, rank_cause, root_rest_joint)
 
 __all__ = ["solve", "solve_naive", "rotation_rows", "smoothness_blocks", "chain_solve", "validate_inputs",
            "TemporalResult"]
@@ -282,14 +282,7 @@ def validate_inputs(model, uv, K, R_init, w, betas_init, beta_prior, lambda_pose
     N, nb = model.num_verts, model.num_betas
     if T < 1:
         raise ValueError("uv must hold at least one frame (T >= 1)")
-    if vertex_ids is not None:
-        if not isinstance(vertex_ids, torch.Tensor) or vertex_ids.dim() != 1 or vertex_ids.is_floating_point():
-            raise ValueError("vertex_ids must be a 1-D integer tensor of vertex indices")
-        if vertex_ids.numel() and (vertex_ids.min() < 0 or vertex_ids.max() >= N):
-            raise ValueError(f"vertex_ids must be in [0, {N})")
-        if vertex_ids.unique().numel() != vertex_ids.numel():
-            raise ValueError("vertex_ids must not repeat a vertex")
-    n_exp = N if vertex_ids is None else vertex_ids.numel()
+    n_exp = check_vertex_ids(vertex_ids, N)
     check_tensor("uv", uv, (T, n_exp, 2), "T frames, n = number of model vertices or of vertex_ids, 2")
     check_tensor("K", K, (T, 3, 3), "T, 3, 3 intrinsics per frame (or one [3, 3])")
     check_intrinsics(K)
