@@ -52,8 +52,9 @@ import torch
 from . import pliks
 from .camera import check_intrinsics
 from .fast import rotate_unknowns, solve_views_structured, views_normal_equations
-from .solver_base import (J, ROTATION_TOL, PliksResult, RankDeficientError, check_rotations, check_tensor,
-                          check_vertex_ids, check_weight, num_unknowns, positive, rank_cause, regulariser_rows)
+from .solver_base import (J, ROTATION_TOL, PliksResult, RankDeficientError, check_confidences, check_pass_options,
+                          check_rotations, check_tensor, check_vertex_ids, check_weight, num_unknowns, positive,
+                          rank_cause, regulariser_rows)
 
 __all__ = ["solve", "solve_naive", "build_system", "normal_equations", "world_rotations", "are_init",
            "look_at", "project_views", "validate_inputs"]
@@ -191,10 +192,7 @@ def validate_inputs(model, uv, K, R_cam, t_cam, R_init, w, betas_init, beta_prio
     check_tensor("R_init", R_init, (B, J, 3, 3), "B, 24, 3, 3 world rotations")
     check_rotations("R_init", R_init)
     if w is not None:
-        check_tensor("w", w, (B, C, n), "B, C, n confidences per view and vertex")
-        if (w < 0).any():
-            raise ValueError("w must be >= 0")
-        dead = (w.sum((1, 2)) <= 0).nonzero().flatten().tolist()
+        dead = check_confidences(w, (B, C, n), "B, C, n confidences per view and vertex")
         if dead:
             raise ValueError(f"w is all zero (in every view) for batch elements {dead}: nothing constrains the "
                              f"per-joint translations t")
@@ -203,12 +201,7 @@ def validate_inputs(model, uv, K, R_cam, t_cam, R_init, w, betas_init, beta_prio
             check_tensor(name, x, (B, nb), f"B, num_betas={nb}")
     for name, x in (("w_beta", w_beta), ("w_pose", w_pose)):
         check_weight(name, x, B)
-    if not isinstance(iters, int) or iters < 1:
-        raise ValueError(f"iters must be an int >= 1, got {iters!r}")
-    if linearize not in ("current", "template"):
-        raise ValueError(f"linearize must be 'current' or 'template', got {linearize!r}")
-    if linear_model not in ("blended", "segment"):
-        raise ValueError(f"linear_model must be 'blended' or 'segment', got {linear_model!r}")
+    check_pass_options(iters, linearize, linear_model)
     rows = 2 * n * C + (nb if positive(w_beta) else 0) + (3 * J if positive(w_pose) else 0)
     if rows < num_unknowns(nb):
         raise ValueError(f"{n} vertices in {C} views give {rows} equations for {num_unknowns(nb)} unknowns; use more "

@@ -23,7 +23,7 @@ from .camera import check_intrinsics
 __all__ = ["J", "PliksResult", "num_unknowns", "unpack", "model_arrays", "root_rest_joint", "positive",
            "regulariser_rows", "ROTATION_TOL", "check_tensor", "check_rotations", "check_weight", "validate_inputs",
            "cast_inputs", "one_torch_thread", "few_threads", "singular_error", "RankDeficientError", "rank_cause",
-           "check_vertex_ids"]
+           "check_vertex_ids", "check_confidences", "check_pass_options"]
 
 J = 24
 
@@ -179,6 +179,28 @@ def check_weight(name: str, weight, B: int) -> None:
         raise ValueError(f"{name} must be a finite float >= 0 or a [B={B}] tensor of them, got {weight!r}")
 
 
+def check_confidences(w: torch.Tensor, shape: tuple, desc: str) -> list[int]:
+    """Check the confidences ``w`` (shape ``shape``, ``desc`` for the message; all >= 0).
+
+    Returns:
+        the indices (along dim 0: batch elements or frames) whose confidences are all zero, for the caller's error.
+    """
+    check_tensor("w", w, shape, desc)
+    if (w < 0).any():
+        raise ValueError("w must be >= 0")
+    return (w.flatten(1).sum(-1) <= 0).nonzero().flatten().tolist()
+
+
+def check_pass_options(iters, linearize: str, linear_model: str) -> None:
+    """Check the options every PLIKS solver shares: ``iters >= 1``, ``linearize``, ``linear_model``."""
+    if not isinstance(iters, int) or iters < 1:
+        raise ValueError(f"iters must be an int >= 1, got {iters!r}")
+    if linearize not in ("current", "template"):
+        raise ValueError(f"linearize must be 'current' or 'template', got {linearize!r}")
+    if linear_model not in ("blended", "segment"):
+        raise ValueError(f"linear_model must be 'blended' or 'segment', got {linear_model!r}")
+
+
 def check_vertex_ids(vertex_ids, num_verts: int) -> int:
     """Check ``vertex_ids`` (None, or a 1-D integer tensor of distinct indices in ``[0, num_verts)``); returns ``n``.
 
@@ -210,10 +232,7 @@ def validate_inputs(model, uv, K, R_init, w, betas_init, beta_prior, depth_prior
     check_tensor("R_init", R_init, (B, J, 3, 3), "B, 24, 3, 3 world rotations")
     check_rotations("R_init", R_init)
     if w is not None:
-        check_tensor("w", w, (B, n), "B, n")
-        if (w < 0).any():
-            raise ValueError("w must be >= 0")
-        dead = (w.sum(-1) <= 0).nonzero().flatten().tolist()
+        dead = check_confidences(w, (B, n), "B, n")
         if dead:
             raise ValueError(f"w is all zero for batch elements {dead}: nothing constrains the per-joint "
                              f"translations t (regularisers only act on beta, omega and the root depth)")
@@ -226,14 +245,9 @@ def validate_inputs(model, uv, K, R_init, w, betas_init, beta_prior, depth_prior
         if depth_prior is None:
             raise ValueError("w_depth > 0 needs depth_prior, a [B] tensor of root depths (metres)")
         check_tensor("depth_prior", depth_prior, (B,), "B root depths in metres")
-    if not isinstance(iters, int) or iters < 1:
-        raise ValueError(f"iters must be an int >= 1, got {iters!r}")
+    check_pass_options(iters, linearize, linear_model)
     if method not in ("structured", "cholesky", "lstsq", "qr"):
         raise ValueError(f"method must be 'structured', 'cholesky', 'lstsq' or 'qr', got {method!r}")
-    if linearize not in ("current", "template"):
-        raise ValueError(f"linearize must be 'current' or 'template', got {linearize!r}")
-    if linear_model not in ("blended", "segment"):
-        raise ValueError(f"linear_model must be 'blended' or 'segment', got {linear_model!r}")
     if depth_target not in ("joint", "t"):
         raise ValueError(f"depth_target must be 'joint' or 't', got {depth_target!r}")
     rows = 2 * n + (nb if positive(w_beta) else 0) + (3 * J if positive(w_pose) else 0) + int(positive(w_depth))

@@ -70,8 +70,8 @@ from .camera import check_intrinsics
 from .fast import normal_equations
 from .lbs import blend_shapes, rigid_transforms, vertices_to_joints
 from .rotations import axis_angle_to_matrix, matrix_to_axis_angle, skew
-from .solver_base import (J, PliksResult, RankDeficientError, check_rotations, check_tensor, check_vertex_ids,
-                          check_weight, positive, rank_cause, root_rest_joint)
+from .solver_base import (J, PliksResult, RankDeficientError, check_confidences, check_pass_options, check_rotations,
+                          check_tensor, check_vertex_ids, check_weight, positive, rank_cause, root_rest_joint)
 
 __all__ = ["solve", "solve_naive", "rotation_rows", "smoothness_blocks", "chain_solve", "validate_inputs",
            "TemporalResult"]
@@ -289,10 +289,7 @@ def validate_inputs(model, uv, K, R_init, w, betas_init, beta_prior, lambda_pose
     check_tensor("R_init", R_init, (T, J, 3, 3), "T, 24, 3, 3 world rotations per frame")
     check_rotations("R_init", R_init)
     if w is not None:
-        check_tensor("w", w, (T, n), "T, n confidences per frame and vertex")
-        if (w < 0).any():
-            raise ValueError("w must be >= 0")
-        dead = (w.sum(-1) <= 0).nonzero().flatten().tolist()
+        dead = check_confidences(w, (T, n), "T, n confidences per frame and vertex")
         if dead:
             raise ValueError(f"w is all zero for frames {dead}: nothing constrains their per-joint translations t")
     for name, x in (("betas_init", betas_init), ("beta_prior", beta_prior)):
@@ -304,12 +301,7 @@ def validate_inputs(model, uv, K, R_init, w, betas_init, beta_prior, lambda_pose
             raise ValueError(f"{name} must be a float >= 0 (one weight for the sequence), got a tensor of shape "
                              f"{list(x.shape)}")
         check_weight(name, x, T)
-    if not isinstance(iters, int) or iters < 1:
-        raise ValueError(f"iters must be an int >= 1, got {iters!r}")
-    if linearize not in ("current", "template"):
-        raise ValueError(f"linearize must be 'current' or 'template', got {linearize!r}")
-    if linear_model not in ("blended", "segment"):
-        raise ValueError(f"linear_model must be 'blended' or 'segment', got {linear_model!r}")
+    check_pass_options(iters, linearize, linear_model)
     if transl_joints not in ("all", "root"):
         raise ValueError(f"transl_joints must be 'all' or 'root', got {transl_joints!r}")
     if 2 * n < NL:

@@ -264,14 +264,22 @@ def _system(model, plan, uv, K, R, betas, w, w_beta, beta_prior, w_pose, depth_p
     return N, rhs, Ar, br
 
 
-def _solve_ne(model, plan, uv, K, R, betas, w, w_beta, beta_prior, w_pose, depth_prior, w_depth, depth_target, fz):
-    xg = _xg(plan, betas) if fz else None  # the shaped vertices, shared by the moments and the refinement
-    N, rhs, Ar, br = _system(model, plan, uv, K, R, betas, w, w_beta, beta_prior, w_pose, depth_prior, w_depth,
-                             depth_target, fz, xg)
+def _factor_solve(N: torch.Tensor, rhs: torch.Tensor, fz: bool):
+    r"""Jacobi-scaled Cholesky of the normal equations and :math:`x = N^{-1} rhs`; the factor is kept for refinement.
+
+    With :math:`D = \mathrm{diag}(N)^{1/2}`: :math:`L L^\top = D^{-1} N D^{-1}`, :math:`x = D^{-1} (L L^\top)^{-1}
+    D^{-1} rhs`; numba (``fz``: the batch's factorisations spread over the threads) or torch.
+
+    Args:
+        N: ``[B, P, P]``; rhs: ``[B, P]``; fz: the numba kernels.
+
+    Returns:
+        ``(x [B, P], L, d [B, P])`` for :func:`_refine_solve`. Raises the rank-deficiency error naming the elements.
+    """
     d2 = torch.diagonal(N, dim1=-2, dim2=-1)  # [B, P]
     if (d2 <= 0).any():
         raise singular_error((d2 <= 0).any(-1).nonzero().flatten().tolist())
-    if fz:  # numba: factorisations spread over the threads, factor kept for the refinement's solve
+    if fz:
         kn = _kernels()
         B, P = rhs.shape
         L, d = torch.empty(B, kn.padded(P), kn.padded(P), dtype=N.dtype), torch.empty(B, P, dtype=N.dtype)
@@ -286,18 +294,36 @@ def _solve_ne(model, plan, uv, K, R, betas, w, w_beta, beta_prior, w_pose, depth
     if not fz:
         with few_threads(N):
             x = torch.cholesky_solve((rhs / d)[..., None], L)[..., 0] / d
-    U, ub = _refine_moments(plan, uv, K, R, betas, w, x, fz, xg)  # A^T (b - A x), image rows
-    r = _rhs_public(_tmaps(R), U, ub)
+    return x, L, d
+
+
+def _refine_solve(x: torch.Tensor, L: torch.Tensor, d: torch.Tensor, r: torch.Tensor, fz: bool,
+                  Ar: torch.Tensor | None = None, br: torch.Tensor | None = None) -> torch.Tensor:
+    """One step of iterative refinement, ``x + N^-1 r`` with :func:`_factor_solve`'s factor.
+
+    ``r [B, P]`` is the image rows' ``A^T (b - A x)``; the dense regulariser rows ``Ar [B, R, P]``, ``br [B, R]`` (or
+    None) add theirs here.
+    """
     if Ar is not None:
         r = r + (Ar.transpose(1, 2) @ (br - (Ar @ x[..., None])[..., 0])[..., None])[..., 0]
     if fz:
-        kn.chol_resolve(L.numpy(), d.numpy(), _np(r), x.numpy())  # x += N^-1 r, in place
+        _kernels().chol_resolve(L.numpy(), d.numpy(), _np(r), x.numpy())  # x += N^-1 r, in place
     else:
-        with few_threads(N):
+        with few_threads(x):
             x = x + torch.cholesky_solve((r / d)[..., None], L)[..., 0] / d
     if not torch.isfinite(x).all():
         raise singular_error((~torch.isfinite(x)).any(-1).nonzero().flatten().tolist())
     return x
+
+
+def _solve_ne(model, plan, uv, K, R, betas, w, w_beta, beta_prior, w_pose, depth_prior, w_depth, depth_target, fz):
+    xg = _xg(plan, betas) if fz else None  # the shaped vertices, shared by the moments and the refinement
+    N, rhs, Ar, br = _system(model, plan, uv, K, R, betas, w, w_beta, beta_prior, w_pose, depth_prior, w_depth,
+                             depth_target, fz, xg)
+    x, L, d = _factor_solve(N, rhs, fz)
+    U, ub = _refine_moments(plan, uv, K, R, betas, w, x, fz, xg)  # A^T (b - A x), image rows
+    r = _rhs_public(_tmaps(R), U, ub)
+    return _refine_solve(x, L, d, r, fz, Ar, br)
 
 
 # ---------------------------------------------------------------- the solver

@@ -24,11 +24,10 @@ import torch
 
 from ..are import world_to_relative
 from ..rotations import axis_angle_to_matrix, matrix_to_axis_angle
-from ..solver_base import (J, PliksResult, few_threads, model_arrays, num_unknowns, regulariser_rows, singular_error,
-                           unpack)
+from ..solver_base import J, PliksResult, model_arrays, num_unknowns, regulariser_rows, unpack
 from .plan import _np, _plan
-from .solver import (_assemble, _glue_threads, _kernels, _moments, _pose, _refine_moments, _rhs_public, _tmaps,
-                     _use_fused, _xg, VB_BUDGET)
+from .solver import (_assemble, _factor_solve, _glue_threads, _moments, _pose, _refine_moments, _refine_solve,
+                     _rhs_public, _tmaps, _use_fused, _xg, VB_BUDGET)
 
 __all__ = ["views_normal_equations", "solve_views_structured", "rotate_unknowns"]
 
@@ -152,25 +151,8 @@ def _solve_pass(model, uv, K, R_cam, t_cam, R, betas, w, vertex_ids, linear_mode
     if Ar is not None:
         N = N + Ar.transpose(1, 2) @ Ar
         rhs = rhs + (Ar.transpose(1, 2) @ br[..., None])[..., 0]
-    d2 = torch.diagonal(N, dim1=-2, dim2=-1)  # [B, P]
-    if (d2 <= 0).any():
-        raise singular_error((d2 <= 0).any(-1).nonzero().flatten().tolist())
     fz = ctx["fz"]
-    if fz:  # numba factorisation, as pliks_ref.fast.solver._solve_ne
-        kn = _kernels()
-        L, d = torch.empty(B, kn.padded(P), kn.padded(P), dtype=N.dtype), torch.empty(B, P, dtype=N.dtype)
-        x, info = torch.empty(B, P, dtype=N.dtype), torch.empty(B, dtype=torch.int64)
-        kn.chol_solve(N.detach().contiguous().numpy(), rhs.contiguous().numpy(), L.numpy(), d.numpy(), x.numpy(),
-                      info.numpy())
-    else:
-        d = d2.sqrt()
-        with few_threads(N):
-            L, info = torch.linalg.cholesky_ex(N / (d[:, :, None] * d[:, None, :]))
-    if (info != 0).any():
-        raise singular_error((info != 0).nonzero().flatten().tolist())
-    if not fz:
-        with few_threads(N):
-            x = torch.cholesky_solve((rhs / d)[..., None], L)[..., 0] / d
+    x, L, d = _factor_solve(N, rhs, fz)
     # refinement: A^T (b - A x) = sum_c T_c^T (A'^T (b' - A' (T_c x + s_c)) + e_c), the residual of the
     # camera-frame vertices X^c formed per vertex (summing A'^T b' and the t_c term apart would cancel ~8 digits)
     uvf, Kf, Rcf, tcf, wf, Rv, bv = ctx["flat"]
@@ -178,16 +160,7 @@ def _solve_pass(model, uv, K, R_cam, t_cam, R, betas, w, vertex_ids, linear_mode
     U, ub = _refine_moments(ctx["plan"], uvf, Kf, Rv, bv, wf, xv, fz, ctx["xg"])
     rv = _rhs_public(_tmaps(Rv), U, ub) + (0 if ctx["ev"] is None else ctx["ev"])  # [BC, P]
     r = rotate_unknowns(rv[..., None], Rcf, nb, True)[..., 0].view(B, C, P).sum(1)
-    if Ar is not None:
-        r = r + (Ar.transpose(1, 2) @ (br - (Ar @ x[..., None])[..., 0])[..., None])[..., 0]
-    if fz:
-        kn.chol_resolve(L.numpy(), d.numpy(), r.contiguous().numpy(), x.numpy())  # x += N^-1 r, in place
-    else:
-        with few_threads(N):
-            x = x + torch.cholesky_solve((r / d)[..., None], L)[..., 0] / d
-    if not torch.isfinite(x).all():
-        raise singular_error((~torch.isfinite(x)).any(-1).nonzero().flatten().tolist())
-    return x
+    return _refine_solve(x, L, d, r, fz, Ar, br)
 
 
 def solve_views_structured(model, uv, K, R_cam, t_cam, R_init, w=None, betas_init=None, w_beta=0.0, beta_prior=None,

@@ -225,7 +225,8 @@ def step_losses(net, model, batch: dict, cfg: TrainConfig, phase: str, w_beta: f
         dict with ``loss`` (scalar to back-propagate), ``mesh``, ``are_<term>`` and ``pliks_<term>``.
     """
     S = cfg.image_size
-    ids = net.module.vertex_ids if hasattr(net, "module") else net.vertex_ids
+    core = net.module if hasattr(net, "module") else net  # the PliksNet inside a DistributedDataParallel
+    ids = core.vertex_ids
     with torch.no_grad():
         gt = targets(model, batch["pose"], batch["betas"], batch["transl"], batch["K"], S, ids)
     out = net(batch["image"])
@@ -235,7 +236,7 @@ def step_losses(net, model, batch: dict, cfg: TrainConfig, phase: str, w_beta: f
     if lw.get("heatmap", 0.0) > 0:
         hm = [heatmap_loss(out["logits_u"], gt["uvd"][..., 0], cfg.heatmap_sigma),
               heatmap_loss(out["logits_v"], gt["uvd"][..., 1], cfg.heatmap_sigma)]
-        D = (net.module if hasattr(net, "module") else net).mesh_head.depth_range
+        D = core.mesh_head.depth_range
         if D:  # the depth heatmap P^d over [-D, D] (models.heads: depth_range)
             hm.append(heatmap_loss(out["logits_d"], gt["uvd"][..., 2] / D, cfg.heatmap_sigma))
         terms["heatmap"] = 0.5 * sum(hm)  # u and v as before; d (when on) weighs as one more axis
