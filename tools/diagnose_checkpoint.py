@@ -8,6 +8,8 @@ On a validation set (never a test seed), with the network's own outputs unless s
 * ``known GT uv ...``: PLIKS from the *ground-truth* pixels, linearised at the network's ARE rotations and
   betas (what PLIKS could give if only the pixels were exact);
 * ``known w=1``: the network's confidences replaced by ones;
+* ``oracle w`` (ARE and PLIKS): the confidences replaced by ``exp(-(e_i / 3 px)^2)`` of each vertex's *true*
+  pixel error ``e_i`` (what perfectly calibrated confidences could give);
 * ``known IRLS3``: 3 rounds of robust re-weighting, ``w_i <- w_i / sqrt(1 + (r_i / c)^2)`` with ``r_i`` the
   reprojection residual of the last fit and ``c`` 1.5x its median per body.
 
@@ -69,6 +71,11 @@ def main() -> None:
                     add(f"known wp{wp:g} it{it}", pliks(out, uvd, w, are.R_world, K, wp, it).joints, gt)
             add("known GT uv, it3", pliks(out, uvd_gt_uv, w, are.R_world, K, 0.0, 3).joints, gt)
             add("known w=1, wp1", pliks(out, uvd, torch.ones_like(w), are.R_world, K, 1.0).joints, gt)
+            w_or = torch.exp(-((uv - uv_gt).norm(dim=-1) / 3.0) ** 2).clamp_min(1e-3)  # [B, n] oracle confidences
+            are_or = are_stage(model, uvd, w_or, out["betas"], out["cam"], size, ids)
+            add("are oracle w", are_or.joints, gt)
+            for wp in (0.0, 1.0):
+                add(f"known oracle w, wp{wp:g}", pliks(out, uvd, w_or, are_or.R_world, K, wp).joints, gt)
             for wp in (0.0, 1.0):
                 ww = w
                 for _ in range(3):
