@@ -66,7 +66,7 @@ from .solver_base import (J, PliksResult, cast_inputs, few_threads, model_arrays
                           root_rest_joint, singular_error, unpack, validate_inputs,
                           RankDeficientError, rank_cause)
 
-__all__ = ["PliksResult", "num_unknowns", "unpack", "build_system", "linear_model_verts",
+__all__ = ["PliksResult", "num_unknowns", "unpack", "build_system", "linear_model_verts", "pose_from_solution",
            "solve_least_squares", "solve"]
 
 
@@ -229,11 +229,30 @@ def solve_least_squares(A: torch.Tensor, b: torch.Tensor, method: str = "cholesk
     return y if D is None else y * D
 
 
-def _pose_model(model, R_world, betas, t0, dtype):
-    """Posed model (no pose blend shapes) from world rotations, betas and the root's skinning translation.
+def pose_from_solution(model, R_world: torch.Tensor, betas: torch.Tensor, t0: torch.Tensor, dtype=None):
+    r"""The posed model (no pose blend shapes) of a PLIKS solution: world rotations, betas, root translation.
 
-    ``transl = t_0 - (j_0 - R_0 j_0)`` (the root's skinning transform is ``[R_0, j_0 - R_0 j_0 + transl]``).
+    The solution's root joint translation :math:`t_0` is the root's skinning translation; the model's
+    ``transl`` follows from it (paper Sec. 3.3):
+
+    .. math::
+        \mathrm{transl} = t_0 - (j_0 - R_0 j_0), \qquad R^{rel} = \mathrm{world\_to\_relative}(R)
+
+    (the root's skinning transform is :math:`[R_0,\; j_0 - R_0 j_0 + \mathrm{transl}]`, :math:`j_0` the rest root
+    joint of shape ``betas``).
+
+    Args:
+        model: body model.
+        R_world: ``[B, 24, 3, 3]`` world rotations.
+        betas: ``[B, nb]`` shape.
+        t0: ``[B, 3]`` the root joint's translation unknown :math:`t_0` (``unpack(x)[2][:, 0]``).
+        dtype: computation dtype (default ``R_world``'s).
+
+    Returns:
+        ``(out, R_rel [B, 24, 3, 3], transl [B, 3])``, ``out`` the :func:`pliks_ref.lbs.lbs` output
+        (``verts [B, N, 3]``, ``joints [B, 24, 3]``).
     """
+    dtype = R_world.dtype if dtype is None else dtype
     j0, _ = root_rest_joint(model, betas)  # [B, 3]
     transl = t0 - (j0 - (R_world[:, 0] @ j0[..., None])[..., 0])  # [B, 3]
     R_rel = world_to_relative(R_world, model.parents)  # [B, 24, 3, 3]
@@ -342,7 +361,7 @@ def _solve_dense(model, uv, K, R_init, w, betas_init, w_beta, beta_prior, w_pose
         omega, dbeta, t = unpack(x, nb)
         R = axis_angle_to_matrix(omega) @ R  # exact rotation update
         betas = b_lin + dbeta
-        out, R_rel, transl = _pose_model(model, R, betas, t[:, 0], dt)
+        out, R_rel, transl = pose_from_solution(model, R, betas, t[:, 0], dt)
         Xv = out.verts[:, idx]  # [B, n, 3]
         z = Xv[..., 2]
         if check_front and (z <= 0).any():

@@ -23,11 +23,28 @@ def test_lift_at_true_depth_is_exact(open_model64):
 
 
 def test_table2_small_meets_loose_bounds(open_model64):
-    r = table2.run(n=2, presets=("narrow",), variants=("7 m (paper)",))
+    r = table2.run(n=2, presets=("narrow",), variants=("paper",))
     are, p1, p2, p3 = (table2.get(r, "narrow", m) for m in ("ARE", "PLIKS 1 pass", "PLIKS 2 passes", "PLIKS 3 passes"))
     assert 5 < are < 80 and p1 < 15 and p2 < 0.5 and p3 < 0.01  # paper: 23.0 / 1.3
     assert are > p1 > p2 > p3
-    assert "| narrow | 7 m (paper) | ARE |" in r["markdown"]
+    assert "| narrow | paper | ARE |" in r["markdown"]
+
+
+def test_table2_paper_protocol_lifts_with_the_fixed_camera(open_model64):
+    """The paper's lift (Eq. 2's K_f, f = 1000 px on 224) differs from the true-K̂ variant, and the PLIKS rows'
+    ARE has no GT betas: its rotations differ from the ARE row's; the K̂ variant keeps the ARE row's."""
+    from pliks_ref.experiments.common import paper_lift_K
+
+    K = paper_lift_K(224, 2)
+    assert K.shape == (2, 3, 3) and K[0, 0, 0] == 1000 and K[0, 0, 2] == 112
+    assert paper_lift_K(112)[0, 0, 0] == 500  # the same field of view at any crop size
+    with pytest.raises(ValueError, match="crop_size"):
+        paper_lift_K(0)
+    r = table2.run(n=2, presets=("narrow",), variants=("paper", "K̂, 7 m"), passes=1)
+    rot = {(x["are_input"], x["method"]): x["are_rot_deg"] for x in r["rows"]}
+    assert rot[("paper", "ARE")] != rot[("K̂, 7 m", "ARE")]  # a different lift
+    assert rot[("paper", "PLIKS 1 pass")] != rot[("paper", "ARE")]  # initialised by ARE without GT betas
+    assert rot[("K̂, 7 m", "PLIKS 1 pass")] == rot[("K̂, 7 m", "ARE")]
 
 
 def test_regulariser_trades_shape_for_stability(open_model64):

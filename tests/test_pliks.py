@@ -9,7 +9,7 @@ from pliks_ref import BodyModel
 from pliks_ref.are import estimate_rotations
 from pliks_ref.camera import intrinsics_from_fov, project
 from pliks_ref.pliks_naive import build_system_naive
-from pliks_ref.pliks import (build_system, linear_model_verts, num_unknowns, solve,
+from pliks_ref.pliks import (build_system, linear_model_verts, num_unknowns, pose_from_solution, solve,
                              solve_least_squares, unpack)
 from pliks_ref.rotations import axis_angle_to_matrix, matrix_to_axis_angle, random_rotations, rotation_angle
 from pliks_ref.toy_model import toy_model_arrays
@@ -107,6 +107,17 @@ def test_linear_model_is_lbs_at_zero_omega(toy):
     torch.testing.assert_close(linear_model_verts(toy, s["R"], b_lin, x), s["out"].verts, atol=1e-12, rtol=0)
     om, db, t = unpack(x, 10)
     assert om.shape == (2, 24, 3) and db.shape == (2, 10) and t.shape == (2, 24, 3)
+
+
+def test_pose_from_solution_round_trip(toy):
+    """The root joint's skinning translation t_0 = transl + j_0 - R_0 j_0 (at the true world rotations and betas)
+    gives back the posed model, its relative pose and transl."""
+    s = scene(toy, 3, seed=2)
+    t0 = s["out"].T[:, 0, :3, 3]  # [B, 3] the root's skinning translation
+    out, R_rel, transl = pose_from_solution(toy, s["R"], s["betas"], t0)
+    torch.testing.assert_close(out.verts, s["out"].verts, atol=1e-12, rtol=0)
+    torch.testing.assert_close(transl, s["transl"], atol=1e-12, rtol=0)
+    torch.testing.assert_close(R_rel, axis_angle_to_matrix(s["pose"]), atol=1e-12, rtol=0)
 
 
 @pytest.mark.parametrize("method", ["cholesky", "lstsq", "qr"])

@@ -328,7 +328,7 @@ def _solve_ne(model, plan, uv, K, R, betas, w, w_beta, beta_prior, w_pose, depth
 
 # ---------------------------------------------------------------- the solver
 def _pose(model, R_world, betas, t0, dtype):
-    """``pliks_ref.pliks._pose_model`` with sparse skinning: ``(verts [B, N, 3], joints [B, 24, 3], transl)``."""
+    """``pliks_ref.pliks.pose_from_solution`` with sparse skinning: ``(verts [B, N, 3], joints [B, 24, 3], transl)``."""
     j0, _ = root_rest_joint(model, betas)  # [B, 3]
     transl = t0 - (j0 - (R_world[:, 0] @ j0[..., None])[..., 0])  # [B, 3]
     R_rel = world_to_relative(R_world, model.parents)  # [B, 24, 3, 3]
