@@ -29,7 +29,7 @@ from .camera import crop_intrinsics, intrinsics_from_fov, project
 from .poses import named_poses, sample_poses
 from .rotations import axis_angle_to_matrix, matrix_to_axis_angle
 
-__all__ = ["Scenes", "PRESETS", "make_scenes", "face_camera"]
+__all__ = ["Scenes", "PRESETS", "make_scenes", "face_camera", "synthetic_pose_correctives"]
 
 PRESETS = {
     "narrow": dict(image_size=(1920, 1080), fov_deg=(48.0, 52.0), depth=(2.0, 6.0), centre_spread=0.15),
@@ -198,3 +198,47 @@ def make_scenes(model, n: int, seed: int = 0, preset: str = "agora", poses: torc
                   joints=out.joints.to(dt), R_world=out.T[..., :3, :3].to(dt), t_joint=out.T[..., :3, 3].to(dt),
                   K=K.to(dt), bbox_center=center.to(dt), bbox_size=size.to(dt), K_crop=K_crop.to(dt), uv=uv.to(dt),
                   uv_full=uv_full.to(dt), image_size=(W, H), crop_size=crop_size)
+
+
+def synthetic_pose_correctives(model, mean_mm: float = 4.0, seed: int = 0, n_calib: int = 256) -> torch.Tensor:
+    r"""A *synthetic* pose-corrective field ``posedirs [N, 3, 207]`` of SMPL-like size, for a model that has none.
+
+    The open model ships ``posedirs = 0``, so the pose blend shapes :math:`B_P(\theta) = \mathcal P\,
+    \mathrm{vec}(R_{1..23} - I)` that the paper's linear model (Eq. 6) leaves out are invisible. This field
+    stands in for SMPL's (which cannot be shipped): feature :math:`p = 9(j - 1) + m` of joint :math:`j`
+    moves vertex :math:`i` along its rest normal :math:`n_i`,
+
+    .. math::
+        \mathcal P_{i,:,p} = s\, c_{jm}\, g_{ij}\, n_i, \qquad g_{ij} = 4\mathcal W_{ij}(1 - \mathcal W_{ij}) + 0.3\,\mathcal W_{ij},
+        \qquad c_{jm} \sim \mathcal N(0, 1),
+
+    largest on the blended vertices around joint :math:`j` (where SMPL's correctives are), and the scale
+    :math:`s` is set so that over ``n_calib`` poses of :func:`pliks_ref.poses.sample_poses` (spread 0.5,
+    the scenes' default) the mean corrective displacement is ``mean_mm``. It is not SMPL's field: only its
+    support and size are SMPL-like. Use it as ``model.posedirs.copy_(field)`` on a copy of the model.
+
+    Args:
+        model: body model (its weights, template and faces are used).
+        mean_mm: mean displacement :math:`\|B_P\|` over vertices and calibration poses (mm), > 0.
+        seed: seed of the coefficients :math:`c` and the calibration poses.
+        n_calib: calibration poses.
+
+    Returns:
+        ``[N, 3, 207]`` in the model's dtype and device.
+    """
+    from .lbs import pose_features
+
+    if not mean_mm > 0:
+        raise ValueError(f"mean_mm must be > 0 (millimetres), got {mean_mm}")
+    W, v, f = model.weights.double().cpu(), model.v_template.double().cpu(), model.faces.cpu()
+    fn = torch.linalg.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]], dim=-1)  # [F, 3] area-weighted
+    n = torch.zeros_like(v).index_add_(0, f.reshape(-1), fn.repeat_interleave(3, 0))  # [N, 3]
+    n = n / n.norm(dim=-1, keepdim=True).clamp_min(1e-12)
+    g = 4 * W[:, 1:] * (1 - W[:, 1:]) + 0.3 * W[:, 1:]  # [N, 23] support around each non-root joint
+    gen = torch.Generator().manual_seed(seed)
+    c = torch.randn(23, 9, generator=gen, dtype=torch.float64)  # [23, 9]
+    field = torch.einsum("nj,jm,nk->nkjm", g, c, n).reshape(len(v), 3, 207)  # [N, 3, 207]
+    pose = sample_poses(n_calib, seed=seed, spread=0.5, dtype=torch.float64)  # [n_calib, 24, 3]
+    feat = pose_features(axis_angle_to_matrix(pose))  # [n_calib, 207]
+    mean = torch.einsum("bp,nkp->bnk", feat, field).norm(dim=-1).mean()  # metres at s = 1
+    return (field * (mean_mm / 1000 / mean)).to(model.posedirs.dtype).to(model.posedirs.device)

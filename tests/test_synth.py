@@ -54,3 +54,33 @@ def test_caller_model_dtype_untouched(toy_arrays):
     m = BodyModel(toy_arrays)
     s = make_scenes(m, 2)
     assert m.dtype == torch.float32 and s.uv.dtype == torch.float32
+
+
+def test_synthetic_pose_correctives_size_and_support(open_model64):
+    """Calibrated to the requested mean displacement over sampled poses; zero where no non-root joint weighs in;
+    linear in the requested size; the posed body moves by B_P; a bad size is refused."""
+    import copy
+
+    from pliks_ref.lbs import pose_features
+    from pliks_ref.poses import sample_poses
+    from pliks_ref.rotations import axis_angle_to_matrix
+    from pliks_ref.synth import synthetic_pose_correctives
+
+    m = open_model64
+    f2 = synthetic_pose_correctives(m, mean_mm=2.0, seed=3)
+    assert f2.shape == (m.num_verts, 3, 207) and f2.dtype == m.posedirs.dtype
+    feat = pose_features(axis_angle_to_matrix(sample_poses(256, seed=3, spread=0.5, dtype=torch.float64)))
+    mean = torch.einsum("bp,nkp->bnk", feat, f2).norm(dim=-1).mean() * 1000
+    assert abs(mean.item() - 2.0) < 1e-9
+    torch.testing.assert_close(synthetic_pose_correctives(m, mean_mm=4.0, seed=3), 2 * f2)
+    root_only = m.weights[:, 1:].sum(-1) == 0
+    if root_only.any():
+        assert f2[root_only].abs().max() == 0
+    mp = copy.deepcopy(m)
+    mp.posedirs.copy_(f2)
+    a = make_scenes(m, 2, seed=1, preset="narrow", pose_blendshapes=True)
+    b = make_scenes(mp, 2, seed=1, preset="narrow", pose_blendshapes=True)
+    d = (a.verts - b.verts).norm(dim=-1)
+    assert d.max() > 1e-3 and d.mean() < 0.02
+    with pytest.raises(ValueError, match="mean_mm"):
+        synthetic_pose_correctives(m, mean_mm=0.0)
