@@ -26,7 +26,7 @@ from __future__ import annotations
 
 import torch
 
-__all__ = ["procrustes_align", "procrustes_align_naive", "mpjpe", "pa_mpjpe", "pve", "mrpe", "pck", "auc",
+__all__ = ["procrustes_align", "procrustes_align_naive", "mpjpe", "pa_mpjpe", "pve", "mrpe", "accel_error", "pck", "auc",
            "pixel_error", "mirror_confusion", "DISTAL_SEGMENTS"]
 
 #: Distal limb segments (SMPL joint index of the segment): knees, ankles, feet, elbows, wrists, hands.
@@ -130,6 +130,29 @@ def mrpe(pred_root: torch.Tensor, gt_root: torch.Tensor) -> dict[str, torch.Tens
         raise ValueError(f"pred_root and gt_root must be [B, 3]; got {list(pred_root.shape)}, {list(gt_root.shape)}")
     d = (pred_root - gt_root) * 1000
     return {"mrpe": d.norm(dim=-1), "x": d[:, 0].abs(), "y": d[:, 1].abs(), "z": d[:, 2].abs()}
+
+
+def accel_error(pred: torch.Tensor, gt: torch.Tensor, root: int | None = 0) -> torch.Tensor:
+    r"""Acceleration error of a joint sequence in mm/frame², ``[T - 2]`` (the video literature's jitter measure).
+
+    .. math::
+        e_f = \frac{1}{J}\sum_j \big\| \ddot X_{fj} - \ddot X^{gt}_{fj} \big\|, \qquad
+        \ddot X_f = X_{f+1} - 2 X_f + X_{f-1}, \quad f = 1 \dots T - 2,
+
+    on root-aligned joints (``root`` = joint index; None: absolute).
+
+    Args:
+        pred, gt: ``[T, J, 3]`` joints (metres), ``T >= 3``.
+
+    Returns:
+        ``[T - 2]`` per-frame error (mm/frame²); ``.mean()`` is the sequence's acceleration error.
+    """
+    _check_pair(pred, gt)
+    if pred.dim() != 3 or pred.shape[0] < 3:
+        raise ValueError(f"pred and gt must be [T, J, 3] sequences with T >= 3, got {list(pred.shape)}")
+    a, b = _root_align(_wide(pred), root), _root_align(_wide(gt), root)
+    acc = lambda x: x[2:] - 2 * x[1:-1] + x[:-2]  # noqa: E731  [T - 2, J, 3]
+    return (acc(a) - acc(b)).norm(dim=-1).mean(-1) * 1000
 
 
 def pck(pred: torch.Tensor, gt: torch.Tensor, threshold_mm: float = 150.0, root: int | None = 0) -> torch.Tensor:

@@ -29,7 +29,7 @@ from .camera import crop_intrinsics, intrinsics_from_fov, project
 from .poses import named_poses, sample_poses
 from .rotations import axis_angle_to_matrix, matrix_to_axis_angle
 
-__all__ = ["Scenes", "PRESETS", "make_scenes", "face_camera", "synthetic_pose_correctives"]
+__all__ = ["Scenes", "Sequence", "PRESETS", "make_scenes", "make_sequence", "face_camera", "synthetic_pose_correctives"]
 
 PRESETS = {
     "narrow": dict(image_size=(1920, 1080), fov_deg=(48.0, 52.0), depth=(2.0, 6.0), centre_spread=0.15),
@@ -242,3 +242,95 @@ def synthetic_pose_correctives(model, mean_mm: float = 4.0, seed: int = 0, n_cal
     feat = pose_features(axis_angle_to_matrix(pose))  # [n_calib, 207]
     mean = torch.einsum("bp,nkp->bnk", feat, field).norm(dim=-1).mean()  # metres at s = 1
     return (field * (mean_mm / 1000 / mean)).to(model.posedirs.dtype).to(model.posedirs.device)
+
+
+@dataclass
+class Sequence:
+    """A synthetic video of one person (``T`` frames, one shape), seen by one camera (fixed or moving).
+
+    Attributes:
+        betas: ``[nb]``; pose: ``[T, 24, 3]`` relative axis-angle (root in the frame's camera frame);
+        transl: ``[T, 3]``; verts: ``[T, N, 3]`` and joints ``[T, 24, 3]`` in each frame's camera frame;
+        R_world: ``[T, 24, 3, 3]`` per-joint camera-frame rotations; K: ``[T, 3, 3]`` full-image
+        intrinsics; uv: ``[T, N, 2]`` exact projections (full image, pixels); R_cam ``[T, 3, 3]``,
+        t_cam ``[T, 3]``: frame f's camera from frame 0's (:math:`X_f = R_{cam,f} X_0 + t_{cam,f}`);
+        image_size: (W, H); fps.
+    """
+
+    betas: torch.Tensor
+    pose: torch.Tensor
+    transl: torch.Tensor
+    verts: torch.Tensor
+    joints: torch.Tensor
+    R_world: torch.Tensor
+    K: torch.Tensor
+    uv: torch.Tensor
+    R_cam: torch.Tensor
+    t_cam: torch.Tensor
+    image_size: tuple[int, int]
+    fps: float
+
+    def __len__(self) -> int:
+        return self.pose.shape[0]
+
+
+def make_sequence(model, T: int = 60, seed: int = 0, preset: str = "agora", key_every: int = 30,
+                  spread: float = 0.3, turn: float = 0.5, walk=(0.4, 0.0, 0.3), moving_camera: bool = False,
+                  fps: float = 30.0) -> Sequence:
+    r"""A seeded smooth motion between sampled key poses, as a video at ``fps`` (issue 15's test sequences).
+
+    Key poses every ``key_every`` frames (:func:`make_scenes`'s sampler with ``spread``; the first key's
+    camera and placement), joint axis-angles interpolated between consecutive keys with the smoothstep
+    :math:`a(s) = 3s^2 - 2s^3` (zero velocity at each key; the joint limits are boxes, so every frame stays
+    within them); the body turns by up to ``turn`` rad about the vertical between keys and walks by ``walk``
+    (metres, camera frame) over the sequence. ``moving_camera``: the camera orbits the first pelvis position
+    by 0.4 rad over the sequence (a smooth pan), so the camera-frame motion differs from the world one.
+
+    Args:
+        model: body model; T: frames (>= 2); seed; preset: :data:`PRESETS` name; key_every: frames between keys;
+        spread: the pose sampler's spread; turn: heading change between keys (rad, uniform in [-turn, turn]);
+        walk: total root displacement ``(x, y, z)``; moving_camera: orbit the camera; fps: frame rate.
+
+    Returns:
+        :class:`Sequence` in the model's dtype.
+    """
+    if not isinstance(T, int) or T < 2:
+        raise ValueError(f"T must be an int >= 2 (frames), got {T!r}")
+    if not isinstance(key_every, int) or key_every < 1:
+        raise ValueError(f"key_every must be a positive int (frames), got {key_every!r}")
+    f64 = torch.float64
+    n_keys = (T - 1 + key_every - 1) // key_every + 1
+    keys = make_scenes(model, n_keys, seed=seed, preset=preset, spread=spread)
+    g = torch.Generator().manual_seed(seed + 1)
+    kp = keys.pose.to(f64).clone()  # [n_keys, 24, 3]
+    yaw = torch.cat([torch.zeros(1, dtype=f64), (torch.rand(n_keys - 1, generator=g, dtype=f64) * 2 - 1) * turn])
+    Ry = axis_angle_to_matrix(torch.stack([torch.zeros_like(yaw), yaw.cumsum(0), torch.zeros_like(yaw)], -1))
+    kp[:, 0] = matrix_to_axis_angle(Ry @ axis_angle_to_matrix(kp[:1, 0]))  # key 0's root, turned about camera y
+    f = torch.arange(T, dtype=f64)
+    k0 = (f // key_every).long().clamp(max=n_keys - 2)
+    s = (f - k0 * key_every) / key_every
+    a = (3 * s ** 2 - 2 * s ** 3)[:, None, None]  # [T, 1, 1]
+    pose = (1 - a) * kp[k0] + a * kp[k0 + 1]  # [T, 24, 3]
+    u = f / max(T - 1, 1)
+    transl = keys.transl[0].to(f64) + (3 * u ** 2 - 2 * u ** 3)[:, None] * torch.as_tensor(walk, dtype=f64)
+    m64 = copy.deepcopy(model).double() if model.dtype != f64 else model
+    betas = keys.betas[0].to(f64)
+    out = m64(betas=betas.expand(T, -1), pose=pose, transl=transl)
+    R_cam = torch.eye(3, dtype=f64).expand(T, 3, 3).clone()
+    t_cam = torch.zeros(T, 3, dtype=f64)
+    verts, joints, R = out.verts, out.joints, out.T[..., :3, :3]
+    if moving_camera:  # X_f = R_f (X_0 - c) + c: an orbit about the first pelvis position c
+        c = joints[0, 0]
+        R_cam = axis_angle_to_matrix(torch.stack([torch.zeros_like(u), 0.4 * u, torch.zeros_like(u)], -1))
+        t_cam = c - (R_cam @ c[:, None])[..., 0]
+        verts = verts @ R_cam.transpose(1, 2) + t_cam[:, None]
+        joints = joints @ R_cam.transpose(1, 2) + t_cam[:, None]
+        R = R_cam[:, None] @ R
+        pose = pose.clone()
+        pose[:, 0] = matrix_to_axis_angle(R[:, 0])
+        transl = joints[:, 0] - m64(betas=betas[None]).joints[0, 0]  # the root joint sits at transl + j_0 (rest)
+    K = keys.K[0].to(f64).expand(T, 3, 3).clone()
+    dt = model.dtype
+    return Sequence(betas=betas.to(dt), pose=pose.to(dt), transl=transl.to(dt), verts=verts.to(dt),
+                    joints=joints.to(dt), R_world=R.to(dt), K=K.to(dt), uv=project(verts, K).to(dt),
+                    R_cam=R_cam.to(dt), t_cam=t_cam.to(dt), image_size=keys.image_size, fps=fps)

@@ -77,7 +77,7 @@ def test_cli_writes_json_and_markdown(open_model64, tmp_path):
     data = json.loads((tmp_path / "table2.json").read_text())
     assert data["command"].startswith("python -m pliks_ref.experiments table2") and data["rows"]
     assert "Command:" in (tmp_path / "table2.md").read_text()
-    assert set(NAMES) == {"table2", "regulariser", "focal", "constraints", "baselines"}
+    assert set(NAMES) == {"table2", "regulariser", "focal", "constraints", "baselines", "temporal"}
     with pytest.raises(ValueError):
         get("nope")
 
@@ -96,3 +96,16 @@ def test_smplfitter_export_round_trips(open_model64, tmp_path):
     m = BodyModel.load(d / "basicmodel_neutral_lbs_10_207_0_v1.1.0.pkl", dtype=torch.float64)
     torch.testing.assert_close(m.v_template, open_model64.v_template)
     assert float(m.posedirs.abs().max()) == 0.0  # the simplified model
+
+
+def test_temporal_study_smooths_without_costing_accuracy():
+    """A tiny temporal study: a middle lambda removes most of per-frame PLIKS's jitter at no MPJPE cost, and the
+    shared shape is better than the per-frame ones."""
+    from pliks_ref.experiments import temporal
+
+    r = temporal.run(n=1, T=20, noise_px=(2.0,), lambdas=(0.0, 1e5), cameras=("fixed",))
+    rows = {x["method"]: x for x in r["rows"]}
+    pf, smooth = rows["per-frame"], rows["temporal λ = 100000"]
+    assert smooth["accel"] < 0.5 * pf["accel"] and smooth["mpjpe"] < pf["mpjpe"]
+    assert rows["temporal λ = 0"]["shape_mm"] < pf["shape_mm"]
+    assert "| fixed | 2 | per-frame |" in r["markdown"] and r["headline"][0]["best"] == "temporal λ = 100000"

@@ -84,3 +84,44 @@ def test_synthetic_pose_correctives_size_and_support(open_model64):
     assert d.max() > 1e-3 and d.mean() < 0.02
     with pytest.raises(ValueError, match="mean_mm"):
         synthetic_pose_correctives(m, mean_mm=0.0)
+
+
+@pytest.mark.parametrize("moving", [False, True])
+def test_make_sequence_is_the_model_and_smooth(open_model64, moving):
+    """Every frame is the body model at the frame's pose and translation (camera frame), the projections are
+    exact, the motion is smooth (zero velocity at the keys), the joints stay within their limits."""
+    from pliks_ref.metrics import accel_error
+    from pliks_ref.poses import pose_within_limits
+    from pliks_ref.synth import make_sequence
+
+    q = make_sequence(open_model64, T=40, seed=2, key_every=15, moving_camera=moving)
+    assert len(q) == 40 and q.verts.shape == (40, open_model64.num_verts, 3) and q.betas.shape == (10,)
+    out = open_model64(betas=q.betas.expand(40, -1), pose=q.pose, transl=q.transl)
+    # (moving camera: the root's axis-angle is re-derived from a matrix near angle pi, ~1e-8 round-off)
+    torch.testing.assert_close(out.verts, q.verts, atol=1e-6, rtol=0)
+    torch.testing.assert_close(out.T[..., :3, :3], q.R_world, atol=1e-6, rtol=0)
+    torch.testing.assert_close(project(q.verts, q.K), q.uv)
+    rest = q.pose.clone()
+    rest[:, 0] = 0
+    assert pose_within_limits(rest).all()
+    jerk = accel_error(q.joints, torch.zeros_like(q.joints))  # the motion's own acceleration, mm/frame^2
+    assert jerk.max() < 15 and (q.joints[1:] - q.joints[:-1]).norm(dim=-1).max() < 0.1
+    assert torch.allclose(q.R_cam[0], torch.eye(3, dtype=q.R_cam.dtype)) and moving == bool(q.t_cam.abs().max() > 0)
+    with pytest.raises(ValueError, match="T must be"):
+        make_sequence(open_model64, T=1)
+
+
+def test_accel_error():
+    from pliks_ref.metrics import accel_error
+
+    g = torch.Generator().manual_seed(0)
+    gt = torch.randn(10, 24, 3, generator=g, dtype=torch.float64)
+    assert accel_error(gt, gt).abs().max() == 0
+    lin = gt + torch.arange(10, dtype=torch.float64)[:, None, None] * 0.01  # constant velocity: no acceleration
+    assert accel_error(lin, gt).abs().max() < 1e-12
+    e = torch.zeros(10, 24, 3, dtype=torch.float64)
+    e[5, 3, 0] = 0.001  # a 1 mm jump of one joint in one frame (not the root)
+    err = accel_error(gt + e, gt)
+    torch.testing.assert_close(err, torch.tensor([0, 0, 0, 1, 2, 1, 0, 0], dtype=torch.float64) / 24)
+    with pytest.raises(ValueError, match="T >= 3"):
+        accel_error(gt[:2], gt[:2])

@@ -9,6 +9,7 @@ call the same functions (the notebook with small ``n``).
 * :mod:`.focal` – appendix Fig. 1: assumed vs true focal length, narrow and wide FOV.
 * :mod:`.constraints` – appendix Sec. 3.2: dynamic (kid) shape and the translation (depth) constraint.
 * :mod:`.baselines` – iterative 2D fits (Adam, L-BFGS) and smplfitter vs PLIKS.
+* :mod:`.temporal` – beyond the paper: temporal PLIKS on synthetic videos, jitter and accuracy vs λ.
 
 :mod:`.multiview` (multi-view PLIKS: error vs number of views under pixel noise) is not in :data:`NAMES`: it
 prints its table from its own CLI, ``python -m pliks_ref.experiments.multiview --n N --seed S``.
@@ -16,7 +17,7 @@ prints its table from its own CLI, ``python -m pliks_ref.experiments.multiview -
 Not experiments themselves: :mod:`.iterative_fit` (the SMPLify-style iterative fit that :mod:`.baselines` and
 ``benchmarks/bench_solver.py`` compare PLIKS with) and :mod:`.common` (scenes, ARE init, errors, tables).
 """
-NAMES = ("table2", "regulariser", "focal", "constraints", "baselines")
+NAMES = ("table2", "regulariser", "focal", "constraints", "baselines", "temporal")
 
 
 def get(name: str):
