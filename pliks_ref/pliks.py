@@ -233,7 +233,7 @@ def pose_from_solution(model, R_world: torch.Tensor, betas: torch.Tensor, t0: to
     r"""The posed model (no pose blend shapes) of a PLIKS solution: world rotations, betas, root translation.
 
     The solution's root joint translation :math:`t_0` is the root's skinning translation; the model's
-    ``transl`` follows from it (paper Sec. 3.3):
+    ``transl`` follows from it (paper Sec. 3.2):
 
     .. math::
         \mathrm{transl} = t_0 - (j_0 - R_0 j_0), \qquad R^{rel} = \mathrm{world\_to\_relative}(R)
