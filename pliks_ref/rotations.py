@@ -13,9 +13,12 @@ All functions are pure, batched, differentiable and stable at :math:`\theta = 0`
 """
 from __future__ import annotations
 
+import math
+
 import torch
 
 __all__ = [
+    "perturb_rotations",
     "skew",
     "axis_angle_to_matrix",
     "matrix_to_axis_angle",
@@ -200,3 +203,28 @@ def random_rotations(shape: tuple[int, ...], max_angle: float | None = None, *, 
     axis = torch.randn(tuple(shape) + (3,), generator=generator, dtype=dtype, device=device)
     axis = axis / axis.norm(dim=-1, keepdim=True)
     return axis_angle_to_matrix(axis * max_angle)
+
+
+def perturb_rotations(R: torch.Tensor, degrees: float, seed: int = 0) -> torch.Tensor:
+    r"""Every rotation of ``R`` turned by exactly ``degrees`` about its own random axis (seeded, left-multiplied).
+
+    .. math::
+        R'_k = \mathrm{Rodrigues}(\theta\, a_k)\, R_k, \qquad \theta = \text{degrees} \cdot \pi / 180,\;
+        a_k \sim \mathrm{Uniform}(S^2)
+
+    so the angle between :math:`R'_k` and :math:`R_k` is exactly :math:`\theta` (a controlled init error for the
+    solvers; the axes are drawn on the CPU and moved to ``R``'s device).
+
+    Args:
+        R: ``[..., 3, 3]`` rotations.
+        degrees: the perturbation angle (degrees, >= 0).
+        seed: seed of the axes.
+
+    Returns:
+        ``[..., 3, 3]`` rotations, ``R``'s dtype and device.
+    """
+    if not degrees >= 0:
+        raise ValueError(f"degrees must be >= 0, got {degrees}")
+    g = torch.Generator().manual_seed(seed)
+    D = random_rotations(R.shape[:-2], math.radians(degrees), generator=g, dtype=R.dtype)
+    return D.to(R.device) @ R

@@ -72,6 +72,11 @@ class Scenes:
     def __len__(self) -> int:
         return self.betas.shape[0]
 
+    def to(self, device) -> "Scenes":
+        """The same scenes with every tensor on ``device`` (a new :class:`Scenes`; this one is unchanged)."""
+        vals = {f.name: getattr(self, f.name) for f in fields(self)}
+        return Scenes(**{k: (v.to(device) if isinstance(v, torch.Tensor) else v) for k, v in vals.items()})
+
     def subset(self, idx) -> "Scenes":
         """Scenes ``idx`` (a slice or index tensor) as a new :class:`Scenes`."""
         vals = {f.name: getattr(self, f.name) for f in fields(self)}

@@ -377,3 +377,16 @@ def test_damaged_cache_is_detected_and_rebuilt(tmp_path, reference_48):
     ImageDataset(out)  # sizes match: the cheap check passes
     with pytest.raises(FileNotFoundError, match="sha256"):
         ImageDataset(out, verify=True)
+
+
+def test_collate_is_the_dataloader_batch(small_set):
+    from pliks_ref.learn.data import collate
+
+    ds = ImageDataset(small_set)
+    mine = collate(ds, range(4))
+    theirs = next(iter(torch.utils.data.DataLoader(ds, batch_size=4)))
+    assert set(mine) == {k for k, v in ds[0].items() if isinstance(v, torch.Tensor)}  # (the int 'index' is left out)
+    for k, v in mine.items():
+        torch.testing.assert_close(v, theirs[k])
+    with pytest.raises(ValueError, match="at least one"):
+        collate(ds, [])

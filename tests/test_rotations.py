@@ -103,3 +103,18 @@ def test_bad_shape_raises(fn):
         fn(torch.zeros(4, 3, dtype=torch.long))
     with pytest.raises(ValueError, match=r"\[\.\.\., 3, 3\]"):
         matrix_to_axis_angle(torch.zeros(4, 3))
+
+
+def test_perturb_rotations_turns_by_exactly_the_angle():
+    import math
+
+    from pliks_ref.rotations import perturb_rotations, random_rotations, rotation_angle
+
+    R = random_rotations((3, 24), generator=torch.Generator().manual_seed(0))
+    P = perturb_rotations(R, 12.5, seed=4)
+    torch.testing.assert_close(rotation_angle(P, R), torch.full((3, 24), math.radians(12.5), dtype=R.dtype))
+    torch.testing.assert_close(perturb_rotations(R, 12.5, seed=4), P)  # seeded
+    assert not torch.allclose(perturb_rotations(R, 12.5, seed=5), P)
+    torch.testing.assert_close(perturb_rotations(R, 0.0), R)
+    with pytest.raises(ValueError, match="degrees"):
+        perturb_rotations(R, -1.0)

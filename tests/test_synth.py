@@ -125,3 +125,11 @@ def test_accel_error():
     torch.testing.assert_close(err, torch.tensor([0, 0, 0, 1, 2, 1, 0, 0], dtype=torch.float64) / 24)
     with pytest.raises(ValueError, match="T >= 3"):
         accel_error(gt[:2], gt[:2])
+
+
+def test_scenes_to_moves_every_tensor(open_model64):
+    s = make_scenes(open_model64, 2, seed=0, preset="narrow")
+    t = s.to("cpu")
+    assert t is not s and t.crop_size == s.crop_size and torch.equal(t.verts, s.verts)
+    m = s.to(torch.device("meta"))
+    assert m.verts.device.type == "meta" and s.verts.device.type == "cpu"  # the original is unchanged

@@ -57,7 +57,7 @@ from ...synth import PRESETS, make_scenes
 from .render import augment_image, clothing_colors, random_background, random_light, render_mesh
 
 __all__ = ["VERSION", "PRESET_NAMES", "LABEL_KEYS", "default_root", "dataset_name", "generate", "load_labels",
-           "ImageDataset", "crop_jitter"]
+           "ImageDataset", "crop_jitter", "collate"]
 
 VERSION = 2  # 2: hair and chest-print cues (front / back) in the clothing model
 PRESET_NAMES: tuple[str, ...] = tuple(PRESETS)  # stable ids for the ``preset`` label
@@ -463,3 +463,16 @@ class ImageDataset(Dataset):
                 self._masks = np.load(self.path / "masks.npy", mmap_mode="r")
             item["mask"] = torch.from_numpy(np.array(self._masks[i]))
         return item
+
+
+def collate(ds: Dataset, idx) -> dict[str, torch.Tensor]:
+    """Samples ``idx`` (any iterable of ints) of an :class:`ImageDataset` as one batch: its tensor fields stacked.
+
+    Returns:
+        dict of ``[len(idx), ...]`` tensors (``image [B, 3, S, S]``, ``pose [B, 24, 3]``, ...), as a DataLoader
+        with ``batch_size = len(idx)`` would give them.
+    """
+    items = [ds[int(i)] for i in idx]
+    if not items:
+        raise ValueError("idx must name at least one sample")
+    return {k: torch.stack([it[k] for it in items]) for k in items[0] if isinstance(items[0][k], torch.Tensor)}
