@@ -76,27 +76,27 @@ def plot(result: dict, axes=None):
     import numpy as np
 
     if axes is None:
-        fig, axes = plt.subplots(1, 2, figsize=(10, 3.6))
+        fig, axes = plt.subplots(1, 2, figsize=(11, 4))
     noise = result["config"]["noise_mm"]
     x = np.arange(len(noise))
     for i, basis in enumerate(("adult (10 betas)", "kid (11 betas)")):
         rr = [r for r in result["shape_rows"] if r["basis"] == basis]
         axes[0].bar(x + 0.2 * (2 * i - 1), [max(r["depth_err_mm"], 1e-4) for r in rr], 0.4, label=basis)
     axes[0].set_yscale("log")
-    axes[0].set_xticks(x, [f"±{a} mm" for a in noise])
+    axes[0].set_xticks(x, [f"±{a} mm noise" for a in noise])
     axes[0].set_ylabel("root depth error (mm)")
     axes[0].set_title("children: adult vs kid shape basis")
-    axes[0].legend(fontsize=7)
+    axes[0].legend(fontsize=9, title="shape basis", title_fontsize=9)
     for a in noise:
         rr = [r for r in result["depth_rows"] if r["noise_mm"] == a]
         ws = [max(r["w_depth"], 1e2) for r in rr]
-        axes[1].loglog(ws, [max(r["depth_err_mm"], 1e-4) for r in rr], "o-", label=f"±{a} mm")
-    axes[1].axhline(result["prior_err_mm"], color="k", ls=":", lw=1, label="|adult depth − child depth|")
-    axes[1].set_xlabel("ω_t (leftmost point: ω_t = 0)")
+        axes[1].loglog(ws, [max(r["depth_err_mm"], 1e-4) for r in rr], "o-", label=f"vertex noise ±{a} mm")
+    axes[1].axhline(result["prior_err_mm"], color="k", ls=":", lw=1, label="the prior's own error |z_adult − z_child|")
+    axes[1].set_xlabel("depth-row weight ω_t (leftmost point: ω_t = 0)")
     axes[1].set_ylabel("root depth error (mm)")
     axes[1].set_title("translation constraint (kid basis)")
-    axes[1].legend(fontsize=7)
-    for ax in axes:
-        ax.grid(True, which="both", alpha=0.3)
+    axes[1].legend(fontsize=9)
+    axes[0].grid(True, axis="y", which="major", alpha=0.3)
+    axes[1].grid(True, which="both", alpha=0.3)
     axes[0].figure.tight_layout()
     return axes[0].figure

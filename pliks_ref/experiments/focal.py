@@ -64,24 +64,28 @@ def run(n: int = 32, seed: int = 0, presets=("narrow", "wide"), ratios=RATIOS, f
 
 
 def plot(result: dict, axes=None):
-    """MPJPE and MRPE vs f_assumed / f_true (log x), one curve per set; fixed guesses as markers."""
+    """MPJPE and MRPE vs f_assumed / f_true (log y), one curve per set; the fixed-focal guesses as open markers."""
     import matplotlib.pyplot as plt
 
     if axes is None:
-        fig, axes = plt.subplots(1, 2, figsize=(10, 3.6))
+        fig, axes = plt.subplots(1, 2, figsize=(11, 4))
     nr = len(result["config"]["ratios"])
     for preset in result["config"]["presets"]:
         rr = [r for r in result["rows"] if r["set"] == preset]
         for ax, key in zip(axes, ("mpjpe", "mrpe")):
-            line, = ax.loglog([r["ratio"] for r in rr[:nr]], [max(r[key], 1e-6) for r in rr[:nr]], "o-",
-                              label=f"{preset} ({rr[0]['hfov_deg']}°)")
+            line, = ax.semilogy([r["ratio"] for r in rr[:nr]], [max(r[key], 1e-6) for r in rr[:nr]], "o-",
+                                label=f"{preset} set ({rr[0]['hfov_deg']}° FOV)")
             for r, m in zip(rr[nr:], "sD^v"):
-                ax.loglog(r["ratio"], max(r[key], 1e-6), m, color=line.get_color(), mfc="none", ms=9,
-                          label=f"{preset}: {r['assumed']}")
-    for ax, key in zip(axes, ("MPJPE (mm, root-aligned)", "MRPE (mm)")):
-        ax.set_xlabel("f_assumed / f_true")
+                ax.semilogy(r["ratio"], max(r[key], 1e-6), m, color=line.get_color(), mfc="none", ms=9,
+                            label=f"{preset}: fixed {r['assumed']}")
+    for ax, key in zip(axes, ("MPJPE (mm, root-aligned)", "root position error MRPE (mm)")):
+        ax.set_xlabel("assumed focal / true focal")
+        ax.set_xticks([0.5, 1.0, 1.5, 2.0, 2.5, 3.0, 3.5, 4.0])
+        ax.axvline(1.0, color="k", lw=0.6, ls=":")
         ax.set_ylabel(key)
         ax.grid(True, which="both", alpha=0.3)
-    axes[1].legend(fontsize=6)
+        ax.legend(fontsize=8)
+    axes[0].set_title("root-relative error")
+    axes[1].set_title("absolute position (depth scales with the focal)")
     axes[0].figure.tight_layout()
     return axes[0].figure
