@@ -7,7 +7,7 @@ PY     := $(VENV)/bin/python
 export VTK_DEFAULT_OPENGL_WINDOW := vtkEGLRenderWindow
 export MPLBACKEND := Agg
 
-.PHONY: demo test notebooks notebooks-check lab open-model clean-venv
+.PHONY: demo test notebooks notebooks-check train-small lab open-model clean-venv
 
 # (Re)create the environment when it is missing or environment.txt / pyproject.toml changed.
 $(STAMP): environment.txt pyproject.toml
@@ -31,6 +31,14 @@ notebooks: $(STAMP)
 # No execution: are the committed notebooks executed, fresh and within the size budget?
 notebooks-check:
 	$(PYTHON) tools/execute_notebooks.py --check
+
+# The shipped checkpoint from scratch, ~2 h 20 min on 2 quiet CPU cores (docs/results/training.md): three chained
+# runs (each resumes from its own last.pt when interrupted: run `make train-small` again), then the inference weights.
+train-small: $(STAMP)
+	$(PY) -m pliks_ref train --config small_v2 --out runs/small_v2
+	$(PY) -m pliks_ref train --config small_v3 --out runs/small_v3
+	$(PY) -m pliks_ref train --config small --out runs/small
+	$(PY) tools/ship_checkpoint.py runs/small/model.pt data_samples/pliks_small.pt
 
 # Unit tests and every notebook (nbmake) in one pytest run.
 test: $(STAMP)

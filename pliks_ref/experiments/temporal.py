@@ -52,7 +52,8 @@ def run(n: int = 3, seed: int = 0, T: int = 60, noise_px=(1.0, 2.0, 4.0), lambda
 
     Each row: camera, noise (px), method, MPJPE, accel error (mean over the sequences), shape error (mm; for
     ``per-frame``: the mean per-frame shape's and, in ``shape_avg_mm``, the averaged shape's), seconds per
-    frame (a rough figure: the study is not a benchmark, see ``benchmarks/bench_temporal.py``). The headline per camera and noise is the λ with the smallest acceleration error.
+    frame (a rough figure: the study is not a benchmark, see ``benchmarks/bench_temporal.py``). The headline per
+    camera and noise is the λ with the lowest MPJPE, with its acceleration error beside per-frame PLIKS's.
     """
     model = load_model()
     ids = torch.arange(0, model.num_verts, 5)
@@ -88,7 +89,7 @@ def run(n: int = 3, seed: int = 0, T: int = 60, noise_px=(1.0, 2.0, 4.0), lambda
         for sigma in noise_px:
             sel = [r for r in rows if r["camera"] == cam and r["noise_px"] == sigma]
             pf = sel[0]
-            best = min(sel[2:], key=lambda r: r["accel"])
+            best = min(sel[1:], key=lambda r: r["mpjpe"])  # the most accurate smoothing weight
             head.append(dict(camera=cam, noise_px=sigma, best=best["method"], accel_per_frame=pf["accel"],
                              accel_best=best["accel"], mpjpe_per_frame=pf["mpjpe"], mpjpe_best=best["mpjpe"],
                              shape_per_frame_mm=pf["shape_mm"], shape_shared_mm=best["shape_mm"]))
@@ -99,7 +100,7 @@ def run(n: int = 3, seed: int = 0, T: int = 60, noise_px=(1.0, 2.0, 4.0), lambda
           f"MPJPE (root-aligned) in mm, accel error in mm/frame², shape error = rest-pose vertex error of the shape "
           f"(mm; shape_avg_mm: of the per-frame shapes' average); gt_accel: the motion's own acceleration. "
           f"Machine: {machine_note()}.\n\n" + markdown_table(rows, cols)
-          + "\n\nHeadline (the λ with the least jitter, against per-frame PLIKS):\n\n" + markdown_table(head))
+          + "\n\nHeadline (the λ with the lowest MPJPE, against per-frame PLIKS):\n\n" + markdown_table(head))
     return {"rows": rows, "headline": head, "config": dict(n=n, seed=seed, T=T, noise_px=list(noise_px),
                                                           lambdas=list(lambdas), w_beta=w_beta, cameras=list(cameras)),
             "markdown": md}
