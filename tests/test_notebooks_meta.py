@@ -56,6 +56,24 @@ def test_notebooks_are_executed_and_fresh():
     assert not problems, "\n".join(problems)
 
 
+SOLUTIONS = sorted((ROOT / "notebooks" / "solutions").glob("*.ipynb"))
+
+
+def test_solutions_are_executed_fresh_and_belong_to_a_chapter():
+    """notebooks/solutions/NN_solutions.ipynb: the exercises of notebook NN, executed, fresh, asserted, indexed."""
+    index = (ROOT / "notebooks" / "README.md").read_text()
+    numbers = {nb.name[:2]: nb.name for nb in NOTEBOOKS}
+    for sol in SOLUTIONS:
+        assert re.match(r"^\d\d_solutions\.ipynb$", sol.name), f"{sol.name}: name must be NN_solutions.ipynb"
+        assert sol.name[:2] in numbers, f"{sol.name}: no notebook {sol.name[:2]}_*.ipynb"
+        data = json.loads(sol.read_text())
+        text = "".join("".join(c["source"]) for c in data["cells"])
+        assert numbers[sol.name[:2]] in text and "assert" in text, f"{sol.name}: must link its notebook and assert"
+        assert f"(solutions/{sol.name})" in index, f"{sol.name} is not listed in notebooks/README.md"
+    problems = execute_notebooks.check_all(SOLUTIONS)
+    assert not problems, "\n".join(problems)
+
+
 def test_notebook_size_budget():
     sizes = {nb.name: nb.stat().st_size for nb in NOTEBOOKS}
     over = {k: v for k, v in sizes.items() if v > execute_notebooks.MAX_NOTEBOOK_BYTES}

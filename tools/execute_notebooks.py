@@ -45,6 +45,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 NOTEBOOKS = ROOT / "notebooks"
 FIGURES = ROOT / "docs" / "figures"
+SOLUTIONS = "solutions"  # notebooks/solutions/*.ipynb: executed like the others, but no README figure
 INLINE = "module://matplotlib_inline.backend_inline"
 KERNELSPEC = {"display_name": "Python 3", "language": "python", "name": "python3"}
 README_TAG = "readme-figure"
@@ -144,6 +145,8 @@ def check_all(paths: list[Path]) -> list[str]:
     if total > MAX_TOTAL_BYTES:
         problems.append(f"notebooks: {total / 1e6:.2f} MB in all > {MAX_TOTAL_BYTES / 1e6:.0f} MB budget")
     for path in paths:
+        if path.parent.name == SOLUTIONS:
+            continue
         nb = json.loads(path.read_text(encoding="utf-8"))
         png = readme_png(nb)
         fig = FIGURES / f"nb_{path.name[:2]}.png"
@@ -208,7 +211,7 @@ def write(path: Path, nb: dict) -> None:
 
 
 def write_figure(path: Path, nb: dict) -> Path | None:
-    png = readme_png(nb)
+    png = readme_png(nb) if path.parent.name != SOLUTIONS else None
     if png is None:
         return None
     FIGURES.mkdir(parents=True, exist_ok=True)
@@ -219,12 +222,14 @@ def write_figure(path: Path, nb: dict) -> Path | None:
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("notebooks", nargs="*", help="notebooks to run (default: notebooks/*.ipynb)")
+    ap.add_argument("notebooks", nargs="*",
+                    help="notebooks to run (default: notebooks/*.ipynb, then notebooks/solutions/*.ipynb)")
     ap.add_argument("--check", action="store_true", help="no execution: check outputs, freshness and sizes")
     ap.add_argument("--timeout", type=int, default=600, help="seconds per cell (default 600)")
     ap.add_argument("--dpi", type=int, default=72, help="figure resolution of the inline PNGs (default 72)")
     args = ap.parse_args(argv)
-    paths = [Path(p).resolve() for p in args.notebooks] or sorted(NOTEBOOKS.glob("*.ipynb"))
+    paths = [Path(p).resolve() for p in args.notebooks] or (sorted(NOTEBOOKS.glob("*.ipynb"))
+                                                             + sorted((NOTEBOOKS / SOLUTIONS).glob("*.ipynb")))
     if args.check:
         problems = check_all(paths)
         print("\n".join(problems) if problems else f"{len(paths)} notebooks: executed, fresh, within budget")
