@@ -92,6 +92,13 @@ class TrainConfig:
         return self.epochs_pre + self.epochs_stab + self.epochs_pliks
 
 
+_SMALL_V3 = TrainConfig(name="small_v3", image_size=128, n_train=20000, n_val=256, backbone="hrnet",
+                        backbone_kw=dict(width=16, stem_width=16, modules=(1, 1), blocks=1, kernel=1, bf16=True,
+                                         depth_range=1.0, layout=256),
+                        per_segment=40, batch_size=32, epochs_pre=7, epochs_stab=1, epochs_pliks=1,
+                        lr_pre=1e-3, lr_pliks=2e-4, flip=0.5, init_from="runs/small_v2/model.pt",
+                        loss_weights=dict(LOSS_WEIGHTS, heatmap=1.0))
+
 CONFIGS = {
     # under nbmake (notebook 06) and the DDP test: 64 px, 1024 images, ~105 s of training on 2 cores. An easier pose
     # distribution than the test sets' (spread 0.3, bodies turned at most 1 rad from the camera) so that a student sees
@@ -103,20 +110,11 @@ CONFIGS = {
                         loss_weights=dict(LOSS_WEIGHTS, heatmap=1.0)),
     # the shipped checkpoint (v4; docs/results/training.md): small_v3's network trained on (the "longer training"
     # lever of issue 11's study): 8 more ARE epochs at half v3's learning rate, 1 stabilisation and 2 PLIKS epochs
-    "small": TrainConfig(name="small", image_size=128, n_train=20000, n_val=256, backbone="hrnet",
-                         backbone_kw=dict(width=16, stem_width=16, modules=(1, 1), blocks=1, kernel=1, bf16=True,
-                                          depth_range=1.0, layout=256),
-                         per_segment=40, batch_size=32, epochs_pre=8, epochs_stab=1, epochs_pliks=2,
-                         lr_pre=5e-4, lr_pliks=2e-4, flip=0.5, init_from="runs/small_v3/model.pt",
-                         loss_weights=dict(LOSS_WEIGHTS, heatmap=1.0)),
+    "small": replace(_SMALL_V3, name="small", epochs_pre=8, epochs_pliks=2, lr_pre=5e-4,
+                     init_from="runs/small_v3/model.pt"),
     # v3: small_v2's network fine-tuned with the depth heatmap (depth_range: its vertex depths were no better than
     # d = 0) and the layout input of psi_d; ~45 min on 2 CPU cores. The second step of `small`.
-    "small_v3": TrainConfig(name="small_v3", image_size=128, n_train=20000, n_val=256, backbone="hrnet",
-                            backbone_kw=dict(width=16, stem_width=16, modules=(1, 1), blocks=1, kernel=1, bf16=True,
-                                             depth_range=1.0, layout=256),
-                            per_segment=40, batch_size=32, epochs_pre=7, epochs_stab=1, epochs_pliks=1,
-                            lr_pre=1e-3, lr_pliks=2e-4, flip=0.5, init_from="runs/small_v2/model.pt",
-                            loss_weights=dict(LOSS_WEIGHTS, heatmap=1.0)),
+    "small_v3": _SMALL_V3,
     # v2 (2026-12-15, ~60 min on 2 CPU cores): the bf16 backbone and the heatmap loss L_H moved the pixels at equal
     # time; flips (p = 0.5) were not measured alone. The first step of `small`.
     "small_v2": TrainConfig(name="small_v2", image_size=128, n_train=20000, n_val=256, backbone="hrnet",
