@@ -69,8 +69,9 @@ def kabsch(X: torch.Tensor, Y: torch.Tensor, w: torch.Tensor | None = None, weig
 
     with :math:`\bar x = \sum w_i x_i / \sum w_i` (``weighted_centroid=True``) or the plain mean.
     The determinant fix returns a proper rotation even when the best orthogonal map is a
-    reflection (paper Eq. 3 writes :math:`C` with the roles of U and V swapped, i.e. its
-    :math:`VU^\top` is the same rotation for :math:`C^\top`).
+    reflection. (Paper Eq. 3 forms the same :math:`C` — observed points first — and writes the rotation
+    as :math:`VU^\top`: that is the inverse of this :math:`R`, the rotation taking the observation back
+    to the template; it is :math:`R` only for :math:`C^\top`.)
 
     Differentiable (SVD). Sets whose total weight is zero get the identity, with zero (not NaN)
     gradients; pass ``return_valid=True`` to know which.
