@@ -63,7 +63,7 @@ from .fast import solve_structured
 from .lbs import blend_shapes, lbs
 from .rotations import axis_angle_to_matrix, matrix_to_axis_angle, skew
 from .solver_base import (J, PliksResult, cast_inputs, few_threads, model_arrays, num_unknowns, regulariser_rows,
-                          root_rest_joint, singular_error, unpack, validate_inputs,
+                          model_transl, root_rest_joint, singular_error, unpack, validate_inputs,
                           RankDeficientError, rank_cause)
 
 __all__ = ["PliksResult", "num_unknowns", "unpack", "build_system", "linear_model_verts", "pose_from_solution",
@@ -254,7 +254,7 @@ def pose_from_solution(model, R_world: torch.Tensor, betas: torch.Tensor, t0: to
     """
     dtype = R_world.dtype if dtype is None else dtype
     j0, _ = root_rest_joint(model, betas)  # [B, 3]
-    transl = t0 - (j0 - (R_world[:, 0] @ j0[..., None])[..., 0])  # [B, 3]
+    transl = model_transl(R_world[:, 0], j0, t0)  # [B, 3]
     R_rel = world_to_relative(R_world, model.parents)  # [B, 24, 3, 3]
     out = lbs(betas, R_rel, model.v_template.to(dtype), model.shapedirs.to(dtype), None, model.J_regressor.to(dtype),
               model.parents, model.weights.to(dtype), transl)

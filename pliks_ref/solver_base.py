@@ -20,7 +20,7 @@ import torch
 
 from .camera import check_intrinsics
 
-__all__ = ["J", "PliksResult", "num_unknowns", "unpack", "model_arrays", "root_rest_joint", "positive",
+__all__ = ["J", "PliksResult", "num_unknowns", "unpack", "model_arrays", "root_rest_joint", "model_transl", "positive",
            "regulariser_rows", "ROTATION_TOL", "check_tensor", "check_rotations", "check_weight", "validate_inputs",
            "cast_inputs", "one_torch_thread", "few_threads", "singular_error", "RankDeficientError", "rank_cause",
            "check_vertex_ids", "check_confidences", "check_pass_options"]
@@ -88,6 +88,24 @@ def root_rest_joint(model, betas: torch.Tensor) -> tuple[torch.Tensor, torch.Ten
     j0_tmpl = Jr0 @ model.v_template.to(dtype)  # [3]
     j0_B = torch.einsum("n,ncl->cl", Jr0, model.shapedirs.to(dtype))  # [3, nb]
     return j0_tmpl + betas @ j0_B.T, j0_B
+def model_transl(R0: torch.Tensor, j0: torch.Tensor, t0: torch.Tensor) -> torch.Tensor:
+    r"""The model's ``transl`` from the root's skinning translation :math:`t_0` (paper Sec. 3.2).
+
+    .. math::
+        \mathrm{transl} = t_0 - (j_0 - R_0 j_0)
+
+    (the root's skinning transform is :math:`[R_0,\; j_0 - R_0 j_0 + \mathrm{transl}]`).
+
+    Args:
+        R0: ``[B, 3, 3]`` root world rotations; j0: ``[B, 3]`` (or ``[1, 3]``, one shape) rest root joint
+            (:func:`root_rest_joint`); t0: ``[B, 3]``.
+
+    Returns:
+        ``[B, 3]``.
+    """
+    return t0 - (j0 - (R0 @ j0[..., None])[..., 0])
+
+
 def positive(weight) -> bool:
     """Whether a regulariser weight (float, 0-d or ``[B]``) is > 0 anywhere."""
     t = torch.as_tensor(weight)

@@ -71,7 +71,8 @@ from .fast import normal_equations
 from .lbs import blend_shapes, rigid_transforms, vertices_to_joints
 from .rotations import axis_angle_to_matrix, matrix_to_axis_angle, skew
 from .solver_base import (J, PliksResult, RankDeficientError, check_confidences, check_pass_options, check_rotations,
-                          check_tensor, check_vertex_ids, check_weight, positive, rank_cause, root_rest_joint)
+                          check_tensor, check_vertex_ids, check_weight, positive, rank_cause, root_rest_joint,
+                          model_transl)
 
 __all__ = ["solve", "solve_naive", "rotation_rows", "smoothness_blocks", "chain_solve", "validate_inputs",
            "TemporalResult"]
@@ -322,7 +323,7 @@ def _pose(model, R_world, beta, t0, dtype):
     """
     T = R_world.shape[0]
     j0, _ = root_rest_joint(model, beta[None])  # [1, 3]
-    transl = t0 - (j0 - (R_world[:, 0] @ j0[0, :, None])[..., 0])  # [T, 3]
+    transl = model_transl(R_world[:, 0], j0, t0)  # [T, 3] (one shape: j0 [1, 3])
     R_rel = world_to_relative(R_world, model.parents)  # [T, 24, 3, 3]
     v = model.v_template.to(dtype) + blend_shapes(beta[None], model.shapedirs.to(dtype))[0]  # [N, 3]
     jr = vertices_to_joints(model.J_regressor.to(dtype), v[None])  # [1, 24, 3]

@@ -51,7 +51,7 @@ from ..are import world_to_relative
 from ..lbs import blend_shapes, rigid_transforms, vertices_to_joints
 from ..rotations import axis_angle_to_matrix, matrix_to_axis_angle
 from ..solver_base import (J, PliksResult, cast_inputs, few_threads, one_torch_thread, regulariser_rows,
-                           root_rest_joint, singular_error, unpack)
+                           model_transl, root_rest_joint, singular_error, unpack)
 from .plan import _np, _plan
 from .torch_moments import _linear_verts, _moments_torch, _rhs_moments_torch, _spmm, _vertex_terms
 
@@ -330,7 +330,7 @@ def _solve_ne(model, plan, uv, K, R, betas, w, w_beta, beta_prior, w_pose, depth
 def _pose(model, R_world, betas, t0, dtype):
     """``pliks_ref.pliks.pose_from_solution`` with sparse skinning: ``(verts [B, N, 3], joints [B, 24, 3], transl)``."""
     j0, _ = root_rest_joint(model, betas)  # [B, 3]
-    transl = t0 - (j0 - (R_world[:, 0] @ j0[..., None])[..., 0])  # [B, 3]
+    transl = model_transl(R_world[:, 0], j0, t0)  # [B, 3]
     R_rel = world_to_relative(R_world, model.parents)  # [B, 24, 3, 3]
     v = model.v_template.to(dtype) + blend_shapes(betas, model.shapedirs.to(dtype))  # [B, N, 3]
     joints, T = rigid_transforms(R_rel, vertices_to_joints(model.J_regressor.to(dtype), v), model.parents, transl)
