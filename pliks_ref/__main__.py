@@ -79,6 +79,8 @@ def main(argv: list[str] | None = None) -> int:
     e.add_argument("--table", action="store_true", help="also print a Markdown table")
     e.add_argument("--w-beta", type=float, default=None, help="PLIKS shape regulariser (default: the checkpoint's)")
     e.add_argument("--w-pose", type=float, default=None, help="PLIKS pose regulariser (default: the checkpoint's)")
+    e.add_argument("--flip-test", default=None, choices=["on", "off"],
+                   help="average the network over the crop and its mirror (default: the checkpoint's choice)")
     a = sub.add_parser("ablation", help="eval on the wide and narrow held-out sets, every mode (paper Table 7 pattern)")
     a.add_argument("--ckpt", required=True)
     a.add_argument("--n", type=int, default=500)
@@ -86,6 +88,8 @@ def main(argv: list[str] | None = None) -> int:
     a.add_argument("--out", default=None, help="write the JSON here (e.g. docs/results/training/ablation.json)")
     a.add_argument("--w-beta", type=float, default=None, help="PLIKS shape regulariser (default: the checkpoint's)")
     a.add_argument("--w-pose", type=float, default=None, help="PLIKS pose regulariser (default: the checkpoint's)")
+    a.add_argument("--flip-test", default=None, choices=["on", "off"],
+                   help="average the network over the crop and its mirror (default: the checkpoint's choice)")
     args = parser.parse_args(argv)
     _check_args(parser, args)
     if args.cmd == "demo":
@@ -102,7 +106,7 @@ def main(argv: list[str] | None = None) -> int:
     elif args.cmd == "eval":
         from .learn.evaluate import format_table, run_eval
         res = run_eval(args.ckpt, args.set, args.n, args.seed, modes=tuple(args.modes.split(",")), w_beta=args.w_beta,
-                       w_pose=args.w_pose)
+                       w_pose=args.w_pose, flip=_flip(args.flip_test))
         print(json.dumps(res, indent=2))
         if args.table:
             print(format_table(res))
@@ -110,12 +114,17 @@ def main(argv: list[str] | None = None) -> int:
         from .learn.evaluate import format_table, run_ablation
         cmd = "python -m pliks_ref " + " ".join(sys.argv[1:] if argv is None else argv)
         res = run_ablation(args.ckpt, args.n, args.seed, out=args.out, command=cmd, w_beta=args.w_beta,
-                           w_pose=args.w_pose)
+                           w_pose=args.w_pose, flip=_flip(args.flip_test))
         for s, r in res["sets"].items():
             print(f"## {s} (n = {r['n']}, seed {r['seed']}): PLIKS known K vs ARE only: "
                   f"{100 * res['margin'][s]:.1f} % lower MPJPE")
             print(format_table(r))
     return 0
+
+
+def _flip(value: str | None) -> bool | None:
+    """``--flip-test on|off`` -> True / False; not given -> None (the checkpoint's choice)."""
+    return None if value is None else value == "on"
 
 
 if __name__ == "__main__":

@@ -96,6 +96,11 @@ def test_eval_json(tiny_run, capsys):
     oracle, px = res["modes"]["oracle"], res["modes"]["pixels"]
     assert oracle["pa_mpjpe"] > 0 and oracle["mpjpe"] > oracle["pa_mpjpe"] and oracle["mrpe"] < 1e-2  # GT root: 0 mm
     assert 0 < px["median"] < px["p90"] and 0.0 <= px["mirror"] <= 1.0
+    assert res["flip"] is False  # the tiny run's checkpoint has no "inference" entry
+    main(["eval", "--ckpt", str(out / "model.pt"), "--set", "wide", "--n", "8", "--seed", "5", "--modes", "are",
+          "--flip-test", "on"])
+    fl = json.loads(capsys.readouterr().out)
+    assert fl["flip"] is True and fl["modes"]["pixels"]["median"] != px["median"]  # really the averaged outputs
 
 
 def test_zero_pose_oracle():

@@ -4,7 +4,8 @@
 
 Reads the training ``model.pt`` (network + config + final validation metrics; ``weights_only=True``),
 evaluates PLIKS-known on the config's validation set (wide FOV, ``val_seed``, never a test seed)
-over a grid of ``(w_beta, w_pose)`` (:func:`pliks_ref.learn.evaluate.sweep_regularisers`), stores the best
+over a grid of ``(w_beta, w_pose)`` (:func:`pliks_ref.learn.evaluate.sweep_regularisers`), with and without the
+flip test (:mod:`pliks_ref.learn.flip_test`), stores the best
 as the checkpoint's ``"inference"`` entry together with the grid and how it was chosen, and saves
 the result (network weights and buffers, config, metrics: a few MB, no optimiser state).
 """
@@ -31,17 +32,18 @@ def main() -> None:
                     jitter=False, progress=False, spread=cfg.get("pose_spread", 0.5),
                     max_heading=cfg.get("max_heading", math.pi))  # the validation set the run itself used
     loader = torch.utils.data.DataLoader(ImageDataset(path), batch_size=32, shuffle=False)
-    rows = sweep_regularisers(net, model, loader, cfg["image_size"])
+    rows = [r for flip in (False, True) for r in sweep_regularisers(net, model, loader, cfg["image_size"], flip=flip)]
     grid = [r for r in rows if "w_beta" in r]
     best = min(grid, key=lambda r: r["mpjpe"])
-    ck["inference"] = {"w_beta": best["w_beta"], "w_pose": best["w_pose"],
+    ck["inference"] = {"w_beta": best["w_beta"], "w_pose": best["w_pose"], "flip": best["flip"],
                        "selected_on": f"validation set: {cfg['val_set']} preset, n = {cfg['n_val']}, seed "
                                       f"{cfg['val_seed']} (lowest PLIKS-known MPJPE)", "grid": rows}
     torch.save({k: ck[k] for k in ("network", "config", "epoch", "metrics", "seconds", "world_size", "inference")
                 if k in ck}, args.dst)
     print(json.dumps(rows, indent=1))
-    print(f"chose w_beta = {best['w_beta']}, w_pose = {best['w_pose']}: val MPJPE {best['mpjpe']:.1f} mm "
-          f"(ARE {rows[0]['mpjpe']:.1f}); wrote {args.dst}")
+    are = next(r for r in rows if r.get("mode") == "are" and r["flip"] == best["flip"])
+    print(f"chose w_beta = {best['w_beta']}, w_pose = {best['w_pose']}, flip = {best['flip']}: val MPJPE "
+          f"{best['mpjpe']:.1f} mm (ARE {are['mpjpe']:.1f}); wrote {args.dst}")
 
 
 if __name__ == "__main__":
