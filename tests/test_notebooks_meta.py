@@ -70,6 +70,11 @@ def test_solutions_are_executed_fresh_and_belong_to_a_chapter():
         text = "".join("".join(c["source"]) for c in data["cells"])
         assert numbers[sol.name[:2]] in text and "assert" in text, f"{sol.name}: must link its notebook and assert"
         assert f"(solutions/{sol.name})" in index, f"{sol.name} is not listed in notebooks/README.md"
+        assert f"(solutions/{sol.name})" in (ROOT / "notebooks" / numbers[sol.name[:2]]).read_text(), \
+            f"{numbers[sol.name[:2]]} must link its solutions"
+    with_exercises = {n for n, name in numbers.items() if "## Exercises" in (ROOT / "notebooks" / name).read_text()}
+    missing = with_exercises - {sol.name[:2] for sol in SOLUTIONS}
+    assert not missing, f"chapters with exercises but no executed solutions: {sorted(missing)}"
     problems = execute_notebooks.check_all(SOLUTIONS)
     assert not problems, "\n".join(problems)
 

@@ -5,7 +5,7 @@ table) and ``plot(result)``; the CLI (``python -m pliks_ref.experiments NAME``) 
 call the same functions (the notebook with small ``n``).
 
 * :mod:`.table2` – paper Table 2: ARE alone vs PLIKS 1/2/3 passes on GT projections.
-* :mod:`.regulariser` – appendix Table 1: shape regulariser ω_β under vertex noise.
+* :mod:`.regulariser` – appendix Table 1: shape regulariser λ_β under vertex noise.
 * :mod:`.focal` – appendix Fig. 1: assumed vs true focal length, narrow and wide FOV.
 * :mod:`.constraints` – appendix Sec. 3.2: dynamic (kid) shape and the translation (depth) constraint.
 * :mod:`.baselines` – iterative 2D fits (Adam, L-BFGS) and smplfitter vs PLIKS.

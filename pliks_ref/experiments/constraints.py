@@ -7,12 +7,12 @@ basis (10 betas, the model the network was trained with) or (b) the kid basis (1
 the shape block of the system changes, the paper's "only modification"). ``passes`` passes.
 
 **Translation constraint.** The same children, with vertex noise (uniform ±a per coordinate of the
-3D vertices, as in :mod:`.regulariser`) and ω_β = ``w_beta``, solved with the kid basis; the
+3D vertices, as in :mod:`.regulariser`) and λ_β = ``w_beta``, solved with the kid basis; the
 root depth is tied to a nearby adult's, :math:`z_{prior} = z_{child} + \delta`,
 :math:`\delta \sim U(-0.3, 0.3)` m (the adult stands close), by the row
 :math:`\sqrt{\omega_t}(z_{root} - z_{prior})` (:func:`pliks_ref.pliks.solve`'s ``w_depth``,
 ``depth_target="joint"``). Reported: the root-depth error, MPJPE and the kid-factor error for a
-sweep of ω_t. As for ω_β, our ω_t is relative to image rows in metres x crop pixels.
+sweep of λ_t. As for λ_β, our λ_t is relative to image rows in metres x crop pixels.
 """
 from __future__ import annotations
 
@@ -59,7 +59,7 @@ def run(n: int = 32, seed: int = 0, passes: int = 3, noise_mm=(0, 10, 20), w_bet
     md = (f"Constraints at inference: {n} children (kid factor U[0, 1], mean {alpha.mean().item():.2f}), "
           f"narrow preset, "
           f"seed {seed}, {passes} PLIKS passes from ARE at 7 m (zero betas); noise uniform ±a mm on the 3D vertices; "
-          f"ω_β = 0 without noise, {w_beta:g} with. Machine: {machine_note()}.\n\n"
+          f"λ_β = 0 without noise, {w_beta:g} with. Machine: {machine_note()}.\n\n"
           "**Dynamic shape** (adult basis vs kid basis):\n\n"
           + markdown_table(shape_rows) +
           f"\n\n**Translation constraint** (kid basis; depth prior = a nearby adult's root depth, "
@@ -71,7 +71,7 @@ def run(n: int = 32, seed: int = 0, passes: int = 3, noise_mm=(0, 10, 20), w_bet
 
 
 def plot(result: dict, axes=None):
-    """Left: MPJPE and depth error, adult vs kid basis. Right: root-depth error vs ω_t per noise level."""
+    """Left: MPJPE and depth error, adult vs kid basis. Right: root-depth error vs λ_t per noise level."""
     import matplotlib.pyplot as plt
     import numpy as np
 
@@ -92,7 +92,7 @@ def plot(result: dict, axes=None):
         ws = [max(r["w_depth"], 1e2) for r in rr]
         axes[1].loglog(ws, [max(r["depth_err_mm"], 1e-4) for r in rr], "o-", label=f"vertex noise ±{a} mm")
     axes[1].axhline(result["prior_err_mm"], color="k", ls=":", lw=1, label="the prior's own error |z_adult − z_child|")
-    axes[1].set_xlabel("depth-row weight ω_t (leftmost point: ω_t = 0)")
+    axes[1].set_xlabel("depth-row weight λ_t (leftmost point: λ_t = 0)")
     axes[1].set_ylabel("root depth error (mm)")
     axes[1].set_title("translation constraint (kid basis)")
     axes[1].legend(fontsize=9)

@@ -32,7 +32,7 @@ def data_curvature(model, s, R0) -> float:
 
 def run(n: int = 32, seed: int = 0, preset: str = "narrow", weights=WEIGHTS, noise_mm=(10, 20, 30),
         passes: int = 1) -> dict:
-    """MPJPE / PVE / MRPE and the shape error for every (ω_β, noise); returns ``{"rows", "config", "markdown"}``."""
+    """MPJPE / PVE / MRPE and the shape error for every (λ_β, noise); returns ``{"rows", "config", "markdown"}``."""
     model = load_model()
     s0 = make_scenes(model, n, seed=seed, preset=preset)
     rows = []
@@ -77,7 +77,7 @@ def plot(result: dict, axes=None):
         axes[1].semilogx(k, [r["beta_rmse"] for r in rr], "o-", label=f"±{a} mm")
     axes[0].set_xlabel(r"$\kappa = \omega_\beta$ / data curvature")
     axes[0].set_ylabel("MPJPE (mm)")
-    axes[0].set_title("dotted: ω_β = 0")
+    axes[0].set_title("dotted: λ_β = 0")
     axes[1].set_xlabel(r"$\kappa$")
     axes[1].set_ylabel("β RMSE")
     for ax in axes:
