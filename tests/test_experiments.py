@@ -82,6 +82,20 @@ def test_cli_writes_json_and_markdown(open_model64, tmp_path):
         get("nope")
 
 
+def test_cli_replot_redraws_from_the_recorded_json(tmp_path):
+    """--replot draws NAME.png from DIR/NAME.json (the committed record) without running the experiment."""
+    from pathlib import Path
+
+    rec = Path(__file__).resolve().parents[1] / "docs" / "results" / "experiments" / "focal.json"
+    (tmp_path / "focal.json").write_text(rec.read_text())
+    assert main(["focal", "--replot", "--out", str(tmp_path)]) == 0
+    png = (tmp_path / "focal.png").read_bytes()
+    assert png[:8] == b"\x89PNG\r\n\x1a\n" and len(png) > 10_000
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["focal.json", "focal.png"]   # nothing else written
+    with pytest.raises(SystemExit, match="constraints.json not found"):
+        main(["constraints", "--replot", "--out", str(tmp_path)])
+
+
 def test_markdown_table_formats_numbers():
     md = markdown_table([{"a": 1.23456, "b": float("nan"), "c": 123.4}, {"a": 1e-5, "b": "x", "c": 0.0}])
     assert md.splitlines()[2] == "| 1.23 | – | 123 |" and md.splitlines()[3] == "| 1e-05 | x | 0 |"

@@ -1,14 +1,17 @@
 """``python -m pliks_ref.experiments NAME [--n N] [--seed S] [--out DIR]`` (NAME: an experiment or ``all``).
 
 Writes ``DIR/NAME.json`` (all numbers), ``DIR/NAME.md`` (the table, with the machine and load)
-and ``DIR/NAME.png`` (the figure), and prints the table.
+and ``DIR/NAME.png`` (the figure), and prints the table. ``--replot`` redraws ``DIR/NAME.png`` from the
+recorded ``DIR/NAME.json`` without running anything (after a change to a ``plot`` function).
 """
 from __future__ import annotations
 
 import argparse
+import json
 import shlex
 import sys
 import time
+from pathlib import Path
 
 from . import NAMES, get
 from .common import write_outputs
@@ -30,9 +33,15 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", default="docs/results/experiments")
     p.add_argument("--no-plot", action="store_true")
+    p.add_argument("--replot", action="store_true", help="only redraw DIR/NAME.png from the recorded DIR/NAME.json")
     args = p.parse_args(argv)
+    if args.replot and args.no_plot:
+        p.error("--replot and --no-plot exclude each other")
     for name in NAMES if args.name == "all" else (args.name,):
         mod = get(name)
+        if args.replot:
+            print(f"[redrawn: {_replot(mod, name, args.out)}]", flush=True)
+            continue
         kw = {"seed": args.seed} | ({} if args.n is None else {"n": args.n})
         t0 = time.perf_counter()
         res = mod.run(**kw)
@@ -49,6 +58,19 @@ def main(argv: list[str] | None = None) -> int:
         out = write_outputs(name, res, args.out, fig)
         print(res["markdown"], f"\n[written to {out}/{name}.*]\n", flush=True)
     return 0
+
+
+def _replot(mod, name: str, out_dir: str) -> Path:
+    """Redraw ``out_dir/name.png`` from ``out_dir/name.json`` (the recorded run); returns the PNG's path."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    src = Path(out_dir) / f"{name}.json"
+    if not src.exists():
+        raise SystemExit(f"--replot: {src} not found (run the experiment first)")
+    fig = mod.plot(json.loads(src.read_text()))
+    fig.savefig(Path(out_dir) / f"{name}.png", dpi=90, bbox_inches="tight")
+    return Path(out_dir) / f"{name}.png"
 
 
 if __name__ == "__main__":
