@@ -231,14 +231,13 @@ def synthetic_pose_correctives(model, mean_mm: float = 4.0, seed: int = 0, n_cal
     Returns:
         ``[N, 3, 207]`` in the model's dtype and device.
     """
+    from .learn.data.render import vertex_normals
     from .lbs import pose_features
 
     if not mean_mm > 0:
         raise ValueError(f"mean_mm must be > 0 (millimetres), got {mean_mm}")
     W, v, f = model.weights.double().cpu(), model.v_template.double().cpu(), model.faces.cpu()
-    fn = torch.linalg.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]], dim=-1)  # [F, 3] area-weighted
-    n = torch.zeros_like(v).index_add_(0, f.reshape(-1), fn.repeat_interleave(3, 0))  # [N, 3]
-    n = n / n.norm(dim=-1, keepdim=True).clamp_min(1e-12)
+    n = torch.from_numpy(vertex_normals(v.numpy(), f.numpy()))  # [N, 3] area-weighted unit normals
     g = 4 * W[:, 1:] * (1 - W[:, 1:]) + 0.3 * W[:, 1:]  # [N, 23] support around each non-root joint
     gen = torch.Generator().manual_seed(seed)
     c = torch.randn(23, 9, generator=gen, dtype=torch.float64)  # [23, 9]
