@@ -79,6 +79,17 @@ def test_solutions_are_executed_fresh_and_belong_to_a_chapter():
     assert not problems, "\n".join(problems)
 
 
+def test_code_cells_are_short():
+    """Issue 12 section 6: a reader meets code cells of at most 25 lines (chapters and solutions)."""
+    long = {}
+    for nb in NOTEBOOKS + SOLUTIONS:
+        for k, cell in enumerate(json.loads(nb.read_text())["cells"]):
+            n = len("".join(cell["source"]).strip().splitlines())
+            if cell["cell_type"] == "code" and n > 25:
+                long[f"{nb.name} cell {k}"] = n
+    assert not long, f"code cells over 25 lines (split them): {long}"
+
+
 def test_notebook_size_budget():
     sizes = {nb.name: nb.stat().st_size for nb in NOTEBOOKS}
     over = {k: v for k, v in sizes.items() if v > execute_notebooks.MAX_NOTEBOOK_BYTES}
