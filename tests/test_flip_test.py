@@ -75,3 +75,27 @@ def test_flip_test_is_symmetric_and_averages(model):
     assert (a["uvd"][:, ok] - one["uvd"][:, ok]).abs().max() > 1e-4  # and really an average elsewhere
     with pytest.raises(ValueError, match=r"image must be \[B, 3, S, S\]"):
         flip_test(net, img[:, :, :32], p)
+
+
+def test_mirror_breakdown_tool_splits_the_rate(model):
+    """tools/mirror_breakdown.py: the pair geometry is right on a symmetric body, and the tool runs on the checkpoint."""
+    import importlib.util
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1]
+    spec = importlib.util.spec_from_file_location("mirror_breakdown", root / "tools" / "mirror_breakdown.py")
+    mb = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mb)
+    ids = vertex_subset(model, per_segment=40)
+    sc = make_scenes(model, 2, seed=1, preset="narrow", poses=torch.zeros(2, 24, 3, dtype=torch.float64), crop_size=64)
+    g = targets(model, sc.pose, sc.betas, sc.transl, sc.K_crop, 64, ids)
+    sep, gap = mb.limb_pairs(model, ids, g["uvd"], 64)
+    assert sep.shape == gap.shape == (2, 12) and (sep > 1).all()      # zero pose: left and right limbs apart ...
+    assert gap.max() < 0.1                                            # ... at about the same depth
+    r = subprocess.run([sys.executable, str(root / "tools" / "mirror_breakdown.py"),
+                        str(root / "data_samples" / "pliks_small.pt"), "--n", "32", "--seed", "10001"],
+                       capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr[-2000:]
+    assert "by view" in r.stdout and "side view" in r.stdout and "> 40 px" in r.stdout

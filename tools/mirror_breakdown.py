@@ -1,0 +1,93 @@
+"""Where a network confuses left and right: the distal-limb mirror confusion split by view, separation and depth gap.
+
+:func:`pliks_ref.metrics.mirror_confusion` scores a forearm, hand, shin or foot as *confused* when its predicted 2D
+centroid is nearer the other side's ground truth than its own. This tool splits that rate on a validation set (never
+a test seed) by
+
+* the **view**: the body's forward axis (model +Z) in the camera frame, :math:`f_z = (R_{root} e_z)_z`: facing the
+  camera (:math:`f_z < -0.5`), side view (:math:`|f_z| < 0.5`), facing away (:math:`f_z > 0.5`);
+* the ground-truth 2D **separation** of the limb and its mirror (pixels of the crop);
+* their ground-truth **depth gap** (metres), for pairs more than 40 px apart, i.e. where the limbs do not overlap
+  in the image and the confusion is a real side error rather than localisation.
+
+Usage::
+
+    python tools/mirror_breakdown.py data_samples/pliks_small.pt --n 256 --seed 10000 [--flip-test]
+
+Prints one table per split (share of the limb pairs, confusion rate).
+"""
+from __future__ import annotations
+
+import argparse
+
+import torch
+
+from pliks_ref.learn.data import ImageDataset, generate
+from pliks_ref.learn.evaluate import load_checkpoint
+from pliks_ref.learn.flip_test import flip_test, subset_mirror
+from pliks_ref.learn.pipeline import targets, to_pixels
+from pliks_ref.metrics import DISTAL_SEGMENTS, mirror_confusion
+from pliks_ref.rotations import axis_angle_to_matrix
+from pliks_ref.skeleton import MIRROR_JOINTS
+
+
+def limb_pairs(model, ids, gt_uvd: torch.Tensor, size: int):
+    """Ground-truth 2D separation (px) and depth gap (m) of each distal segment and its mirror: two ``[B, 12]``."""
+    seg = model.segments[ids]
+    onehot = torch.stack([seg == k for k in range(24)], 1).to(gt_uvd.dtype)  # [n, 24]
+    cnt = onehot.sum(0).clamp(min=1)
+    cen = torch.einsum("bni,nk->bki", to_pixels(gt_uvd[..., :2], size), onehot) / cnt[:, None]  # [B, 24, 2]
+    dep = torch.einsum("bn,nk->bk", gt_uvd[..., 2], onehot) / cnt  # [B, 24]
+    d, m = list(DISTAL_SEGMENTS), [MIRROR_JOINTS[k] for k in DISTAL_SEGMENTS]
+    return (cen[:, d] - cen[:, m]).norm(dim=-1), (dep[:, d] - dep[:, m]).abs()
+
+
+def _table(title: str, conf: torch.Tensor, bins) -> None:
+    print(f"\n{title}\n| bin | share of the pairs | confused |\n|---|---|---|")
+    for name, mask in bins:
+        if int(mask.sum()):
+            print(f"| {name} | {100 * float(mask.float().mean()):.0f} % | {100 * float(conf[mask].float().mean()):.1f} % |")
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("ckpt")
+    ap.add_argument("--n", type=int, default=256)
+    ap.add_argument("--seed", type=int, default=10000, help="validation seed (the training's val set by default)")
+    ap.add_argument("--set", default="wide", choices=["narrow", "wide", "agora"])
+    ap.add_argument("--flip-test", action="store_true", help="score the flip-test outputs (pliks_ref.learn.flip_test)")
+    a = ap.parse_args()
+    net, model, ck = load_checkpoint(a.ckpt)
+    size, ids = ck["config"]["image_size"], net.vertex_ids
+    loader = torch.utils.data.DataLoader(ImageDataset(generate(n=a.n, seed=a.seed, size=size, presets=(a.set,),
+                                                               jitter=False, progress=False)), batch_size=32)
+    mpos = subset_mirror(ids, model.mirror_index)
+    conf, fz, sep, gap = [], [], [], []
+    with torch.no_grad():
+        for b in loader:
+            gt = targets(model, b["pose"], b["betas"], b["transl"], b["K"], size, ids)
+            out = flip_test(net, b["image"], mpos) if a.flip_test else net(b["image"])
+            conf.append(mirror_confusion(to_pixels(out["uvd"][..., :2], size), to_pixels(gt["uvd"][..., :2], size),
+                                         model.segments[ids]))
+            fz.append((axis_angle_to_matrix(b["pose"][:, 0].double()) @ torch.tensor([0.0, 0.0, 1.0]).double())[:, 2])
+            s_, g_ = limb_pairs(model, ids, gt["uvd"], size)
+            sep.append(s_); gap.append(g_)
+    conf, sep, gap = torch.cat(conf), torch.cat(sep), torch.cat(gap)  # [B, 12]
+    fz = torch.cat(fz)[:, None].expand_as(conf)  # [B, 12]
+    print(f"{a.ckpt}: {a.set} n = {a.n} seed {a.seed}{' (flip test)' if a.flip_test else ''}: mirror confusion "
+          f"{100 * float(conf.float().mean()):.1f} % of {conf.numel()} distal limbs")
+    _table("by view (the body's forward axis in the camera frame)", conf,
+           [("facing the camera", fz < -0.5), ("side view", fz.abs() <= 0.5), ("facing away", fz > 0.5)])
+    _table("by the 2D separation of the limb and its mirror", conf,
+           [(f"{lo}–{hi} px" if hi else f"> {lo} px", (sep >= lo) & (sep < (hi or 1e9)))
+            for lo, hi in ((0, 10), (10, 20), (20, 40), (40, None))])
+    far = sep >= 40
+    _table("pairs > 40 px apart, by view", conf, [("facing the camera or away", far & (fz.abs() > 0.5)),
+                                                  ("side view", far & (fz.abs() <= 0.5))])
+    _table("pairs > 40 px apart, by their depth gap", conf,
+           [(f"{lo}–{hi} m" if hi else f"> {lo} m", far & (gap >= lo) & (gap < (hi or 1e9)))
+            for lo, hi in ((0, 0.1), (0.1, 0.2), (0.2, 0.4), (0.4, None))])
+
+
+if __name__ == "__main__":
+    main()
