@@ -10,7 +10,8 @@ The room, in the order of a run:
 * :mod:`.losses` – the training losses (appendix Eq. 1, plus the heatmap loss);
 * :mod:`.config` – a config dict -> its network (:func:`~pliks_ref.learn.config.build`);
 * :mod:`.train` – the schedule (pre-train, stabilise, PLIKS) and the loop (``python -m pliks_ref train``);
-* :mod:`.evaluate` – the ablation modes on held-out sets, checkpoints (``python -m pliks_ref eval``).
+* :mod:`.evaluate` – the ablation modes on held-out sets, checkpoints (``python -m pliks_ref eval``);
+* :mod:`.flip_test` – the flip test-time augmentation (``eval --flip-test on``).
 
 The metrics are shared with the experiments: :mod:`pliks_ref.metrics`.
 """
