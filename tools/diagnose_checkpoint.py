@@ -25,8 +25,7 @@ import argparse
 
 import torch
 
-from pliks_ref.learn.data import ImageDataset, generate
-from pliks_ref.learn.evaluate import inference_params, load_checkpoint
+from pliks_ref.learn.evaluate import heldout_loader, inference_params, load_checkpoint
 from pliks_ref.metrics import mpjpe
 from pliks_ref.learn.pipeline import are_stage, pliks_stage, targets, to_pixels
 
@@ -41,8 +40,7 @@ def main() -> None:
     net, model, ck = load_checkpoint(a.ckpt)
     size, ids = ck["config"]["image_size"], net.vertex_ids
     wb, _ = inference_params(ck)
-    loader = torch.utils.data.DataLoader(ImageDataset(generate(n=a.n, seed=a.seed, size=size, presets=(a.set,),
-                                                               jitter=False, progress=False)), batch_size=32)
+    loader = heldout_loader(a.set, a.n, a.seed, size)
     err, stats = {}, {"uv error (px)": [], "d error (m)": []}
 
     def add(name, joints, gt):

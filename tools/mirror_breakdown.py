@@ -22,8 +22,7 @@ import argparse
 
 import torch
 
-from pliks_ref.learn.data import ImageDataset, generate
-from pliks_ref.learn.evaluate import load_checkpoint
+from pliks_ref.learn.evaluate import heldout_loader, load_checkpoint
 from pliks_ref.learn.flip_test import flip_test, subset_mirror
 from pliks_ref.learn.pipeline import targets, to_pixels
 from pliks_ref.metrics import DISTAL_SEGMENTS, mirror_confusion
@@ -59,8 +58,7 @@ def main() -> None:
     a = ap.parse_args()
     net, model, ck = load_checkpoint(a.ckpt)
     size, ids = ck["config"]["image_size"], net.vertex_ids
-    loader = torch.utils.data.DataLoader(ImageDataset(generate(n=a.n, seed=a.seed, size=size, presets=(a.set,),
-                                                               jitter=False, progress=False)), batch_size=32)
+    loader = heldout_loader(a.set, a.n, a.seed, size)
     mpos = subset_mirror(ids, model.mirror_index)
     conf, fz, sep, gap = [], [], [], []
     with torch.no_grad():

@@ -30,7 +30,7 @@ from ..metrics import mirror_confusion, mpjpe, mrpe, pa_mpjpe, pve
 from .flip_test import flip_test, subset_mirror
 from .pipeline import MODES, are_stage, pliks_stage, solver_intrinsics, targets, to_pixels
 
-__all__ = ["predict", "evaluate", "zero_pose_oracle", "summarise", "load_checkpoint", "run_eval", "run_ablation", "inference_params", "inference_flip", "sweep_regularisers", "format_table"]
+__all__ = ["predict", "evaluate", "zero_pose_oracle", "summarise", "load_checkpoint", "run_eval", "run_ablation", "inference_params", "inference_flip", "heldout_loader", "sweep_regularisers", "format_table"]
 
 
 def predict(net, model, batch: dict, size: int, modes=MODES, w_beta: float = 10.0, w_pose: float = 0.0,
@@ -226,6 +226,15 @@ def inference_flip(ckpt: dict) -> bool:
     return bool((ckpt.get("inference") or {}).get("flip", False))
 
 
+def heldout_loader(set_name: str, n: int, seed: int, size: int, batch_size: int = 32, progress: bool = False):
+    """A DataLoader (in order) over ``n`` crops of a held-out preset: :func:`~pliks_ref.learn.data.generate` without
+    crop jitter (rendered once, then read from the cache). Test sets take the test seeds, validation the config's."""
+    from .data import ImageDataset, generate
+
+    path = generate(n=n, seed=seed, size=size, presets=(set_name,), jitter=False, progress=progress)
+    return torch.utils.data.DataLoader(ImageDataset(path), batch_size=batch_size, shuffle=False)
+
+
 def run_eval(ckpt: str, set_name: str = "wide", n: int = 256, seed: int = 1000, modes=MODES, batch_size: int = 32,
              progress: bool = True, w_beta: float | None = None, w_pose: float | None = None,
              flip: bool | None = None) -> dict:
@@ -236,13 +245,10 @@ def run_eval(ckpt: str, set_name: str = "wide", n: int = 256, seed: int = 1000, 
     else the training config's ``w_beta`` and no pose regulariser. ``flip``: the flip test (:mod:`.flip_test`);
     default: the checkpoint's ``"inference"`` choice (off without one).
     """
-    from .data import ImageDataset, generate
-
     net, model, info = load_checkpoint(ckpt)
     cfg = info["config"]
     size = cfg["image_size"]
-    path = generate(n=n, seed=seed, size=size, presets=(set_name,), jitter=False, progress=progress)
-    loader = torch.utils.data.DataLoader(ImageDataset(path), batch_size=batch_size, shuffle=False)
+    loader = heldout_loader(set_name, n, seed, size, batch_size, progress)
     wb0, wp0 = inference_params(info)
     wb = wb0 if w_beta is None else w_beta
     wp = wp0 if w_pose is None else w_pose
