@@ -30,17 +30,27 @@ from pliks_ref.metrics import mpjpe
 from pliks_ref.learn.pipeline import are_stage, pliks_stage, targets, to_pixels
 
 
-def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+def validation_parser(doc: str) -> argparse.ArgumentParser:
+    """The arguments the checkpoint diagnostics share: ``ckpt``, ``--n``, ``--seed`` (validation), ``--set``."""
+    ap = argparse.ArgumentParser(description=doc.split("\n")[0])
     ap.add_argument("ckpt")
     ap.add_argument("--n", type=int, default=256)
     ap.add_argument("--seed", type=int, default=10000, help="validation seed (the training's val set by default)")
     ap.add_argument("--set", default="wide", choices=["narrow", "wide", "agora"])
-    a = ap.parse_args()
+    return ap
+
+
+def load_validation(a: argparse.Namespace):
+    """``(net, model, ckpt, size, vertex_ids, loader)`` for parsed :func:`validation_parser` arguments."""
     net, model, ck = load_checkpoint(a.ckpt)
-    size, ids = ck["config"]["image_size"], net.vertex_ids
+    size = ck["config"]["image_size"]
+    return net, model, ck, size, net.vertex_ids, heldout_loader(a.set, a.n, a.seed, size)
+
+
+def main() -> None:
+    a = validation_parser(__doc__).parse_args()
+    net, model, ck, size, ids, loader = load_validation(a)
     wb, _ = inference_params(ck)
-    loader = heldout_loader(a.set, a.n, a.seed, size)
     err, stats = {}, {"uv error (px)": [], "d error (m)": []}
 
     def add(name, joints, gt):

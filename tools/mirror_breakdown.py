@@ -18,11 +18,8 @@ Prints one table per split (share of the limb pairs, confusion rate).
 """
 from __future__ import annotations
 
-import argparse
-
 import torch
 
-from pliks_ref.learn.evaluate import heldout_loader, load_checkpoint
 from pliks_ref.learn.flip_test import flip_test, subset_mirror
 from pliks_ref.learn.pipeline import targets, to_pixels
 from pliks_ref.metrics import DISTAL_SEGMENTS, mirror_confusion
@@ -49,16 +46,12 @@ def _table(title: str, conf: torch.Tensor, bins) -> None:
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("ckpt")
-    ap.add_argument("--n", type=int, default=256)
-    ap.add_argument("--seed", type=int, default=10000, help="validation seed (the training's val set by default)")
-    ap.add_argument("--set", default="wide", choices=["narrow", "wide", "agora"])
+    from diagnose_checkpoint import load_validation, validation_parser  # tools/, beside this script
+
+    ap = validation_parser(__doc__)
     ap.add_argument("--flip-test", action="store_true", help="score the flip-test outputs (pliks_ref.learn.flip_test)")
     a = ap.parse_args()
-    net, model, ck = load_checkpoint(a.ckpt)
-    size, ids = ck["config"]["image_size"], net.vertex_ids
-    loader = heldout_loader(a.set, a.n, a.seed, size)
+    net, model, ck, size, ids, loader = load_validation(a)
     mpos = subset_mirror(ids, model.mirror_index)
     conf, fz, sep, gap = [], [], [], []
     with torch.no_grad():
