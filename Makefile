@@ -32,11 +32,9 @@ notebooks: $(STAMP)
 notebooks-check:
 	$(PYTHON) tools/execute_notebooks.py --check
 
-# The shipped checkpoint from scratch, ~2 h 20 min on 2 quiet CPU cores (docs/results/training.md): three chained
-# runs (each resumes from its own last.pt when interrupted: run `make train-small` again), then the inference weights.
+# The shipped checkpoint from scratch, ~2 h 40 min on 2 quiet CPU cores (docs/results/training.md): one run (it
+# resumes from runs/small/last.pt when interrupted: run `make train-small` again), then the inference weights.
 train-small: $(STAMP)
-	$(PY) -m pliks_ref train --config small_v2 --out runs/small_v2
-	$(PY) -m pliks_ref train --config small_v3 --out runs/small_v3
 	$(PY) -m pliks_ref train --config small --out runs/small
 	$(PY) tools/ship_checkpoint.py runs/small/model.pt data_samples/pliks_small.pt
 

@@ -3,6 +3,7 @@ import json
 from pathlib import Path
 
 import pytest
+import torch
 
 from pliks_ref.demo.network import CHECKPOINT_PATH
 
@@ -24,3 +25,41 @@ def test_eval_reproduces_recorded_wide_fov_metrics(tmp_path, monkeypatch):
             # same code, same seeds: equal up to float round-off across CPUs, far inside the sampling noise
             assert abs(got["modes"][mode][k] - want["modes"][mode][k]) < 0.05 * want["modes"][mode][k + "_se"], \
                 (mode, k, got["modes"][mode][k], want["modes"][mode][k])
+
+
+@pytest.mark.skipif(not CHECKPOINT_PATH.exists(), reason="no shipped checkpoint")
+def test_shipped_checkpoint_is_trained_by_the_small_config():
+    """`make train-small` (``train --config small``) is the recipe of the shipped file: every config field but the
+    run's name agrees, and its network is the one :data:`pliks_ref.learn.models.CONFIGS` ``["small"]`` describes."""
+    from dataclasses import asdict
+
+    from pliks_ref.learn.models import CONFIGS as NET_CONFIGS
+    from pliks_ref.learn.train import CONFIGS
+
+    ck = torch.load(CHECKPOINT_PATH, map_location="cpu", weights_only=True)
+    got = json.loads(json.dumps(ck["config"]))  # tuples and lists compare alike
+    want = json.loads(json.dumps(asdict(CONFIGS["small"])))
+    assert {k for k in want if k != "name" and got.get(k) != want[k]} == set()
+    net = json.loads(json.dumps(NET_CONFIGS["small"]))
+    assert {k: got[k] for k in ("backbone", "image_size", "per_segment")} == \
+        {k: net.pop(k) for k in ("backbone", "image_size", "per_segment")}
+    assert got["backbone_kw"] == net
+
+
+def test_ship_checkpoint_renames_only_an_equal_config():
+    """tools/ship_checkpoint.py --config-name: a run launched as another config plus overrides may be recorded under
+    the CONFIGS name it equals, and under no other."""
+    import importlib.util
+    from dataclasses import asdict, replace
+
+    from pliks_ref.learn.train import CONFIGS
+
+    spec = importlib.util.spec_from_file_location("ship_checkpoint", ROOT / "tools" / "ship_checkpoint.py")
+    ship = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(ship)
+    run = asdict(replace(CONFIGS["small"], name="small_v3"))  # what `train --config small_v3 --set ...` records
+    assert ship.renamed_config(run, "small") == dict(run, name="small")
+    with pytest.raises(ValueError, match=r"differs from CONFIGS\['small'\] in \['epochs_pre'\]"):
+        ship.renamed_config(dict(run, epochs_pre=3), "small")
+    with pytest.raises(ValueError, match="--config-name must be one of"):
+        ship.renamed_config(run, "nonsense")

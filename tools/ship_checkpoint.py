@@ -1,6 +1,6 @@
 """Ship a trained checkpoint: choose PLIKS's inference regularisers on the validation set, write data_samples/.
 
-``python tools/ship_checkpoint.py runs/small/model.pt data_samples/pliks_small.pt``
+``python tools/ship_checkpoint.py runs/small/model.pt data_samples/pliks_small.pt [--config-name small]``
 
 Reads the training ``model.pt`` (network + config + final validation metrics; ``weights_only=True``),
 evaluates PLIKS-known on the config's validation set (wide FOV, ``val_seed``, never a test seed)
@@ -20,13 +20,34 @@ from pliks_ref.learn.data import ImageDataset, generate
 from pliks_ref.learn.evaluate import load_checkpoint, sweep_regularisers
 
 
+def renamed_config(cfg: dict, name: str) -> dict:
+    """``cfg`` under the name ``name``; raises ``ValueError`` naming the fields where it differs from ``CONFIGS[name]``."""
+    from dataclasses import asdict
+
+    from pliks_ref.learn.train import CONFIGS
+
+    if name not in CONFIGS:
+        raise ValueError(f"--config-name must be one of {sorted(CONFIGS)}, got {name!r}")
+    want = json.loads(json.dumps(asdict(CONFIGS[name])))  # tuples -> lists, as in the checkpoint's JSON-like dict
+    got = json.loads(json.dumps(cfg))
+    diff = sorted(k for k in set(want) | set(got) if k != "name" and want.get(k) != got.get(k))
+    if diff:
+        raise ValueError(f"the run's config differs from CONFIGS[{name!r}] in {diff}: it was not trained by it")
+    return dict(cfg, name=name)
+
+
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("src")
     p.add_argument("dst")
+    p.add_argument("--config-name", default=None,
+                   help="record the run under this CONFIGS name (the run's config must equal it in every other field; "
+                        "for a run launched as another config plus --set overrides)")
     args = p.parse_args()
     net, model, ck = load_checkpoint(args.src)
     cfg = ck["config"]
+    if args.config_name is not None:
+        cfg = ck["config"] = renamed_config(cfg, args.config_name)
     import math
     path = generate(n=cfg["n_val"], seed=cfg["val_seed"], size=cfg["image_size"], presets=(cfg["val_set"],),
                     jitter=False, progress=False, spread=cfg.get("pose_spread", 0.5),

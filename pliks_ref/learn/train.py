@@ -46,6 +46,7 @@ import torch
 import torch.distributed as dist
 
 from .config import build
+from .models.network import CONFIGS as NET_CONFIGS
 from .losses import LOSS_WEIGHTS, body_losses, heatmap_loss, mesh_loss, weighted_sum
 from .pipeline import are_stage, pliks_stage, targets
 
@@ -108,15 +109,24 @@ CONFIGS = {
                         per_segment=40, batch_size=16, epochs_pre=8, epochs_stab=1, epochs_pliks=1, lr_pre=3e-3,
                         lr_pliks=5e-4, flip=0.5, pose_spread=0.3, max_heading=1.0,
                         loss_weights=dict(LOSS_WEIGHTS, heatmap=1.0)),
-    # the shipped checkpoint (v4; docs/results/training.md): small_v3's network trained on (the "longer training"
-    # lever of issue 11's study): 8 more ARE epochs at half v3's learning rate, 1 stabilisation and 2 PLIKS epochs
-    "small": replace(_SMALL_V3, name="small", epochs_pre=8, epochs_pliks=2, lr_pre=5e-4,
-                     init_from="runs/small_v3/model.pt"),
+    # the shipped checkpoint (v5; docs/results/training.md, "One larger network from scratch"): the network of
+    # models.CONFIGS["small"] (HRNet w24, 2 blocks per branch, 0.71 M backbone parameters, bf16, depth heatmap and
+    # layout input of psi_d) trained from scratch in one run, 26 ARE + 1 stabilisation + 2 PLIKS epochs; ~2.6 h on
+    # 2 CPU cores. It spends the budget the v2 -> v3 -> v4 chain spent in 3 + 5 PLIKS-phase epochs on ARE-phase steps.
+    "small": replace(_SMALL_V3, name="small", init_from="", epochs_pre=26, epochs_stab=1, epochs_pliks=2,
+                     lr_pre=2e-3, lr_pliks=2e-4,
+                     backbone_kw={k: v for k, v in NET_CONFIGS["small"].items()
+                                  if k not in ("backbone", "image_size", "per_segment")}),
+    # v4 (shipped before v5): small_v3's network trained on (the "longer training" lever of issue 11's study): 8 more
+    # ARE epochs at half v3's learning rate, 1 stabilisation and 2 PLIKS epochs. The third step of the v2 -> v3 -> v4
+    # chain (~3 h in all).
+    "small_v4": replace(_SMALL_V3, name="small_v4", epochs_pre=8, epochs_pliks=2, lr_pre=5e-4,
+                        init_from="runs/small_v3/model.pt"),
     # v3: small_v2's network fine-tuned with the depth heatmap (depth_range: its vertex depths were no better than
-    # d = 0) and the layout input of psi_d; ~45 min on 2 CPU cores. The second step of `small`.
+    # d = 0) and the layout input of psi_d; ~45 min on 2 CPU cores. The second step of `small_v4`.
     "small_v3": _SMALL_V3,
     # v2 (2026-12-15, ~60 min on 2 CPU cores): the bf16 backbone and the heatmap loss L_H moved the pixels at equal
-    # time; flips (p = 0.5) were not measured alone. The first step of `small`.
+    # time; flips (p = 0.5) were not measured alone. The first step of `small_v4`.
     "small_v2": TrainConfig(name="small_v2", image_size=128, n_train=20000, n_val=256, backbone="hrnet",
                             backbone_kw=dict(width=16, stem_width=16, modules=(1, 1), blocks=1, kernel=1, bf16=True),
                             per_segment=40, batch_size=32, epochs_pre=9, epochs_stab=1, epochs_pliks=2,

@@ -25,12 +25,15 @@ __all__ = ["PliksNet", "build_network", "CONFIGS", "num_parameters", "checkpoint
 IMAGE_MEAN = (0.485, 0.456, 0.406)
 IMAGE_STD = (0.229, 0.224, 0.225)
 
-#: Recommended configurations (``build_network(model, **CONFIGS["small"])``); measured with
-#: benchmarks/bench_network.py (batch 32, 2 CPU threads, network forward + L1 backward + Adam):
-#: small ~195 train images/s, 1.13 M parameters, 4.7 MB; tiny ~475 images/s, 0.40 M, 1.8 MB.
+#: Recommended configurations (``build_network(model, **CONFIGS["small"])``; ``small`` is the shipped checkpoint's
+#: network, :data:`pliks_ref.learn.train.CONFIGS` ``["small"]`` trains it). Sizes
+#: from :func:`num_parameters` / :func:`checkpoint_mb`, speeds of the bare network from benchmarks/bench_network.py
+#: (batch 32, 2 CPU threads, forward + L1 backward + Adam). small: 4.43 M
+#: parameters (0.70 M in the backbone), 18.0 MB; one ARE-phase epoch of 20,000 crops ~250 s in training on 2 cores
+#: (whole steps: data, network, ARE, losses). tiny: 0.40 M parameters, 1.8 MB.
 CONFIGS: dict[str, dict] = {
-    "small": dict(backbone="hrnet", image_size=128, per_segment=40, width=16, stem_width=16, modules=(1, 1),
-                  blocks=1, kernel=1),
+    "small": dict(backbone="hrnet", image_size=128, per_segment=40, width=24, stem_width=16, modules=(1, 1),
+                  blocks=2, kernel=1, bf16=True, depth_range=1.0, layout=256),
     "tiny": dict(backbone="hrnet", image_size=64, per_segment=40, width=8, stem_width=16, modules=(1, 1),
                  blocks=1, kernel=1),
 }
