@@ -27,6 +27,16 @@ def test_eval_reproduces_recorded_wide_fov_metrics(tmp_path, monkeypatch):
                 (mode, k, got["modes"][mode][k], want["modes"][mode][k])
 
 
+def ship_tool():
+    """tools/ship_checkpoint.py as a module (its config check is the one the tests use)."""
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("ship_checkpoint", ROOT / "tools" / "ship_checkpoint.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
 @pytest.mark.skipif(not CHECKPOINT_PATH.exists(), reason="no shipped checkpoint")
 def test_shipped_checkpoint_is_trained_by_the_small_config():
     """`make train-small` (``train --config small``) is the recipe of the shipped file: every config field but the
@@ -37,9 +47,8 @@ def test_shipped_checkpoint_is_trained_by_the_small_config():
     from pliks_ref.learn.train import CONFIGS
 
     ck = torch.load(CHECKPOINT_PATH, map_location="cpu", weights_only=True)
-    got = json.loads(json.dumps(ck["config"]))  # tuples and lists compare alike
-    want = json.loads(json.dumps(asdict(CONFIGS["small"])))
-    assert {k for k in want if k != "name" and got.get(k) != want[k]} == set()
+    got = json.loads(json.dumps(ship_tool().renamed_config(ck["config"], "small")))  # raises on any other field
+    assert got == json.loads(json.dumps(asdict(CONFIGS["small"])))
     net = json.loads(json.dumps(NET_CONFIGS["small"]))
     assert {k: got[k] for k in ("backbone", "image_size", "per_segment")} == \
         {k: net.pop(k) for k in ("backbone", "image_size", "per_segment")}
@@ -49,14 +58,11 @@ def test_shipped_checkpoint_is_trained_by_the_small_config():
 def test_ship_checkpoint_renames_only_an_equal_config():
     """tools/ship_checkpoint.py --config-name: a run launched as another config plus overrides may be recorded under
     the CONFIGS name it equals, and under no other."""
-    import importlib.util
     from dataclasses import asdict, replace
 
     from pliks_ref.learn.train import CONFIGS
 
-    spec = importlib.util.spec_from_file_location("ship_checkpoint", ROOT / "tools" / "ship_checkpoint.py")
-    ship = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(ship)
+    ship = ship_tool()
     run = asdict(replace(CONFIGS["small"], name="small_v3"))  # what `train --config small_v3 --set ...` records
     assert ship.renamed_config(run, "small") == dict(run, name="small")
     with pytest.raises(ValueError, match=r"differs from CONFIGS\['small'\] in \['epochs_pre'\]"):
