@@ -34,6 +34,8 @@ def _check_args(parser: argparse.ArgumentParser, args: argparse.Namespace) -> No
             v = getattr(args, name)
             if v is not None and not v >= 0:
                 parser.error(f"--{name.replace('_', '-')} must be >= 0 (pixel units, learn.pipeline), got {v}")
+        if args.shift_test is not None and not 0 <= args.shift_test < 32:
+            parser.error(f"--shift-test must be a whole number of pixels in [0, 32) (0 = off), got {args.shift_test}")
     if args.cmd == "eval":
         bad = set(args.modes.split(",")) - {"are", "weak", "fov", "known"}
         if bad:
@@ -81,6 +83,8 @@ def main(argv: list[str] | None = None) -> int:
     e.add_argument("--w-pose", type=float, default=None, help="PLIKS pose regulariser (default: the checkpoint's)")
     e.add_argument("--flip-test", default=None, choices=["on", "off"],
                    help="average the network over the crop and its mirror (default: the checkpoint's choice)")
+    e.add_argument("--shift-test", type=int, default=None, metavar="PX",
+                   help="also average over four translations by PX pixels; 0 = off (default: the checkpoint's choice)")
     a = sub.add_parser("ablation", help="eval on the wide and narrow held-out sets, every mode (paper Table 7 pattern)")
     a.add_argument("--ckpt", required=True)
     a.add_argument("--n", type=int, default=500)
@@ -90,6 +94,8 @@ def main(argv: list[str] | None = None) -> int:
     a.add_argument("--w-pose", type=float, default=None, help="PLIKS pose regulariser (default: the checkpoint's)")
     a.add_argument("--flip-test", default=None, choices=["on", "off"],
                    help="average the network over the crop and its mirror (default: the checkpoint's choice)")
+    a.add_argument("--shift-test", type=int, default=None, metavar="PX",
+                   help="also average over four translations by PX pixels; 0 = off (default: the checkpoint's choice)")
     args = parser.parse_args(argv)
     _check_args(parser, args)
     if args.cmd == "demo":
@@ -106,7 +112,8 @@ def main(argv: list[str] | None = None) -> int:
     elif args.cmd == "eval":
         from .learn.evaluate import format_table, run_eval
         res = run_eval(args.ckpt, args.set, args.n, args.seed, modes=tuple(args.modes.split(",")), w_beta=args.w_beta,
-                       w_pose=args.w_pose, flip=_flip(args.flip_test))
+                       w_pose=args.w_pose, flip=_flip(args.flip_test),
+                       shift=args.shift_test)
         print(json.dumps(res, indent=2))
         if args.table:
             print(format_table(res))
@@ -114,7 +121,8 @@ def main(argv: list[str] | None = None) -> int:
         from .learn.evaluate import format_table, run_ablation
         cmd = "python -m pliks_ref " + " ".join(sys.argv[1:] if argv is None else argv)
         res = run_ablation(args.ckpt, args.n, args.seed, out=args.out, command=cmd, w_beta=args.w_beta,
-                           w_pose=args.w_pose, flip=_flip(args.flip_test))
+                           w_pose=args.w_pose, flip=_flip(args.flip_test),
+                       shift=args.shift_test)
         for s, r in res["sets"].items():
             print(f"## {s} (n = {r['n']}, seed {r['seed']}): PLIKS known K vs ARE only: "
                   f"{100 * res['margin'][s]:.1f} % lower MPJPE")

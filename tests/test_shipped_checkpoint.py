@@ -19,7 +19,8 @@ def test_eval_reproduces_recorded_wide_fov_metrics(tmp_path, monkeypatch):
     rec = json.loads(RECORD.read_text())
     want = rec["sets"]["wide"]
     got = run_eval(str(CHECKPOINT_PATH), "wide", n=want["n"], seed=want["seed"], progress=False)
-    assert (got["w_beta"], got["w_pose"]) == (want["w_beta"], want["w_pose"])
+    assert (got["w_beta"], got["w_pose"], got["flip"], got["shift"]) == \
+        (want["w_beta"], want["w_pose"], want["flip"], want["shift"])  # the same test-time augmentation
     for mode in ("are", "weak", "fov", "known"):
         for k in ("mpjpe", "pa_mpjpe", "pve", "mrpe"):
             # same code, same seeds: equal up to float round-off across CPUs, far inside the sampling noise

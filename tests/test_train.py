@@ -101,6 +101,13 @@ def test_eval_json(tiny_run, capsys):
           "--flip-test", "on"])
     fl = json.loads(capsys.readouterr().out)
     assert fl["flip"] is True and fl["modes"]["pixels"]["median"] != px["median"]  # really the averaged outputs
+    main(["eval", "--ckpt", str(out / "model.pt"), "--set", "wide", "--n", "8", "--seed", "5", "--modes", "are",
+          "--flip-test", "on", "--shift-test", "3"])
+    sh = json.loads(capsys.readouterr().out)
+    assert sh["shift"] == 3 and sh["modes"]["pixels"]["median"] != fl["modes"]["pixels"]["median"]
+    with pytest.raises(SystemExit):
+        main(["eval", "--ckpt", str(out / "model.pt"), "--shift-test", "-1"])
+    assert "--shift-test must be a whole number of pixels" in capsys.readouterr().err
 
 
 def test_zero_pose_oracle():
@@ -239,3 +246,29 @@ def test_checkpoint_missing_config_keys(tmp_path):
     torch.save({"network": {}, "config": {"name": "x"}}, p)
     with pytest.raises(ValueError, match="config lacks.*backbone"):
         load_checkpoint(p)
+
+
+def test_ship_checkpoint_chooses_the_inference_on_validation(tiny_run, tmp_path, monkeypatch, capsys):
+    """tools/ship_checkpoint.py: every test-time augmentation x regulariser pair is scored on the run's validation
+    set, the lowest PLIKS-known MPJPE is recorded as the "inference" entry, and eval uses it by default."""
+    import importlib.util
+
+    from pliks_ref.learn.evaluate import inference_flip, inference_params, inference_shift, run_eval
+
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    spec = importlib.util.spec_from_file_location("ship_checkpoint", os.path.join(root, "tools", "ship_checkpoint.py"))
+    ship = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(ship)
+    out, _ = tiny_run
+    dst = tmp_path / "shipped.pt"
+    monkeypatch.setattr(sys, "argv", ["ship_checkpoint.py", str(out / "model.pt"), str(dst)])
+    ship.main()
+    assert "chose w_beta" in capsys.readouterr().out
+    ck = torch.load(dst, weights_only=True)
+    grid = [r for r in ck["inference"]["grid"] if "w_beta" in r]
+    assert {(r["flip"], r["shift"]) for r in ck["inference"]["grid"]} == set(ship.TTA)
+    best = min(grid, key=lambda r: r["mpjpe"])
+    assert (inference_params(ck), inference_flip(ck), inference_shift(ck)) == \
+        ((best["w_beta"], best["w_pose"]), best["flip"], best["shift"])
+    res = run_eval(str(dst), "wide", 8, 5, modes=("are",), progress=False)
+    assert (res["flip"], res["shift"]) == (best["flip"], best["shift"])

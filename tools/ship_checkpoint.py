@@ -4,8 +4,9 @@
 
 Reads the training ``model.pt`` (network + config + final validation metrics; ``weights_only=True``),
 evaluates PLIKS-known on the config's validation set (wide FOV, ``val_seed``, never a test seed)
-over a grid of ``(w_beta, w_pose)`` (:func:`pliks_ref.learn.evaluate.sweep_regularisers`), with and without the
-flip test (:mod:`pliks_ref.learn.flip_test`), stores the best
+over a grid of ``(w_beta, w_pose)`` (:func:`pliks_ref.learn.evaluate.sweep_regularisers`) for each test-time
+augmentation of :data:`TTA` (none; the flip test, :mod:`pliks_ref.learn.flip_test`; the flip test averaged over
+four 4 px translations, :mod:`pliks_ref.learn.shift_test`), stores the best
 as the checkpoint's ``"inference"`` entry together with the grid and how it was chosen, and saves
 the result (network weights and buffers, config, metrics: a few MB, no optimiser state).
 """
@@ -18,6 +19,9 @@ import torch
 
 from pliks_ref.learn.data import ImageDataset, generate
 from pliks_ref.learn.evaluate import load_checkpoint, sweep_regularisers
+
+#: The test-time augmentations compared on validation: ``(flip, shift in px)``.
+TTA = ((False, 0), (True, 0), (True, 4))
 
 
 def renamed_config(cfg: dict, name: str) -> dict:
@@ -53,17 +57,19 @@ def main() -> None:
                     jitter=False, progress=False, spread=cfg.get("pose_spread", 0.5),
                     max_heading=cfg.get("max_heading", math.pi))  # the validation set the run itself used
     loader = torch.utils.data.DataLoader(ImageDataset(path), batch_size=32, shuffle=False)
-    rows = [r for flip in (False, True) for r in sweep_regularisers(net, model, loader, cfg["image_size"], flip=flip)]
+    rows = [r for flip, shift in TTA
+            for r in sweep_regularisers(net, model, loader, cfg["image_size"], flip=flip, shift=shift)]
     grid = [r for r in rows if "w_beta" in r]
     best = min(grid, key=lambda r: r["mpjpe"])
     ck["inference"] = {"w_beta": best["w_beta"], "w_pose": best["w_pose"], "flip": best["flip"],
-                       "selected_on": f"validation set: {cfg['val_set']} preset, n = {cfg['n_val']}, seed "
+                       "shift": best["shift"], "selected_on": f"validation set: {cfg['val_set']} preset, n = {cfg['n_val']}, seed "
                                       f"{cfg['val_seed']} (lowest PLIKS-known MPJPE)", "grid": rows}
     torch.save({k: ck[k] for k in ("network", "config", "epoch", "metrics", "seconds", "world_size", "inference")
                 if k in ck}, args.dst)
     print(json.dumps(rows, indent=1))
-    are = next(r for r in rows if r.get("mode") == "are" and r["flip"] == best["flip"])
-    print(f"chose w_beta = {best['w_beta']}, w_pose = {best['w_pose']}, flip = {best['flip']}: val MPJPE "
+    are = next(r for r in rows if r.get("mode") == "are" and (r["flip"], r["shift"]) == (best["flip"], best["shift"]))
+    print(f"chose w_beta = {best['w_beta']}, w_pose = {best['w_pose']}, flip = {best['flip']}, shift = "
+          f"{best['shift']} px: val MPJPE "
           f"{best['mpjpe']:.1f} mm (ARE {are['mpjpe']:.1f}); wrote {args.dst}")
 
 

@@ -12,6 +12,7 @@ The room, in the order of a run:
 * :mod:`.train` – the schedule (pre-train, stabilise, PLIKS) and the loop (``python -m pliks_ref train``);
 * :mod:`.evaluate` – the ablation modes on held-out sets, checkpoints (``python -m pliks_ref eval``);
 * :mod:`.flip_test` – the flip test-time augmentation (``eval --flip-test on``).
+* :mod:`.shift_test` – the shift test-time augmentation, four translated crops (``eval --shift-test 4``).
 
 The metrics are shared with the experiments: :mod:`pliks_ref.metrics`.
 """

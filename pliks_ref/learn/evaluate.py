@@ -28,13 +28,14 @@ import torch
 
 from ..metrics import mirror_confusion, mpjpe, mrpe, pa_mpjpe, pve
 from .flip_test import flip_test, subset_mirror
+from .shift_test import shift_test
 from .pipeline import MODES, are_stage, pliks_stage, solver_intrinsics, targets, to_pixels
 
-__all__ = ["predict", "evaluate", "zero_pose_oracle", "summarise", "load_checkpoint", "run_eval", "run_ablation", "inference_params", "inference_flip", "heldout_loader", "sweep_regularisers", "format_table"]
+__all__ = ["predict", "evaluate", "zero_pose_oracle", "summarise", "load_checkpoint", "run_eval", "run_ablation", "inference_params", "inference_flip", "inference_shift", "heldout_loader", "sweep_regularisers", "format_table"]
 
 
 def predict(net, model, batch: dict, size: int, modes=MODES, w_beta: float = 10.0, w_pose: float = 0.0,
-            flip: bool = False) -> dict:
+            flip: bool = False, shift: int = 0) -> dict:
     """Run the network and the requested pipeline stages on one batch (no grad).
 
     Args:
@@ -44,12 +45,13 @@ def predict(net, model, batch: dict, size: int, modes=MODES, w_beta: float = 10.
         w_beta, w_pose: PLIKS shape and pose regularisers (pixel units, :mod:`pliks_ref.pipeline`).
         flip: average the network's outputs over the crop and its mirror image (:mod:`.flip_test`; needs the
             body model's ``mirror_index``).
+        shift: > 0: average those outputs over the crop and four translations by ``shift`` px (:mod:`.shift_test`).
 
     Returns:
         dict mode -> :class:`~pliks_ref.pipeline.StageOutput`, plus ``"net"`` -> the network outputs.
     """
     with torch.no_grad():
-        out = _forward(net, model, batch["image"], flip)
+        out = _forward(net, model, batch["image"], flip, shift)
         ok = torch.stack([torch.isfinite(out[k]).flatten(1).all(1) for k in ("uvd", "w", "betas", "cam")]).all(0)  # [B]
         if bool(ok.all()):
             return {"net": out, **_stages(net.vertex_ids, model, out, batch, size, modes, w_beta, w_pose)}
@@ -61,13 +63,16 @@ def predict(net, model, batch: dict, size: int, modes=MODES, w_beta: float = 10.
         return {"net": out, **{m: _nan_rows(None if st is None else st[m], ok, model) for m in modes}}
 
 
-def _forward(net, model, image: torch.Tensor, flip: bool) -> dict:
-    """``net(image)``, or with ``flip`` its flip-test average (:func:`.flip_test.flip_test`)."""
-    if not flip:
-        return net(image)
-    if getattr(model, "mirror_index", None) is None:
+def _forward(net, model, image: torch.Tensor, flip: bool, shift: int = 0) -> dict:
+    """``net(image)``; with ``flip`` its flip-test average (:func:`.flip_test.flip_test`); with ``shift`` > 0 that,
+    averaged over the crop and four translations by ``shift`` px (:func:`.shift_test.shift_test`)."""
+    if flip and getattr(model, "mirror_index", None) is None:
         raise ValueError("flip=True needs a body model with a mirror_index (the embedded open model has one)")
-    return flip_test(net, image, subset_mirror(net.vertex_ids.cpu(), model.mirror_index.cpu()))
+    if shift < 0:
+        raise ValueError(f"shift must be >= 0 pixels (0 = no shift test), got {shift}")
+    mpos = subset_mirror(net.vertex_ids.cpu(), model.mirror_index.cpu()) if flip else None
+    fwd = (lambda im: flip_test(net, im, mpos)) if flip else net  # noqa: E731
+    return shift_test(fwd, image, shift) if shift else fwd(image)
 
 
 def _stages(ids, model, out: dict, batch: dict, size: int, modes, w_beta: float, w_pose: float) -> dict:
@@ -120,11 +125,11 @@ def _nan_rows(stage, ok: torch.Tensor, model):
 
 
 def evaluate(net, model, loader, size: int, modes=MODES, w_beta: float = 10.0, max_batches: int | None = None,
-             device="cpu", w_pose: float = 0.0, oracle: bool = True, flip: bool = False) -> dict:
+             device="cpu", w_pose: float = 0.0, oracle: bool = True, flip: bool = False, shift: int = 0) -> dict:
     """Per-sample errors over a data loader, summarised per mode (:func:`summarise`).
 
     Args:
-        net, model, size, modes, w_beta, w_pose, flip: as in :func:`predict`.
+        net, model, size, modes, w_beta, w_pose, flip, shift: as in :func:`predict`.
         loader: iterable of collated batches (images and ground truth).
         max_batches: stop after this many batches.
         oracle: add the ``oracle`` row (:func:`zero_pose_oracle`) and the ``pixels`` entry
@@ -146,7 +151,7 @@ def evaluate(net, model, loader, size: int, modes=MODES, w_beta: float = 10.0, m
             break
         batch = {k: (v.to(device) if isinstance(v, torch.Tensor) else v) for k, v in batch.items()}
         gt = targets(model, batch["pose"], batch["betas"], batch["transl"], batch["K"], size, net.vertex_ids)
-        res = predict(net, model, batch, size, modes, w_beta, w_pose, flip)
+        res = predict(net, model, batch, size, modes, w_beta, w_pose, flip, shift)
         if oracle:
             res["oracle"] = zero_pose_oracle(model, batch["pose"], batch["betas"], batch["transl"])
             uv = to_pixels(res["net"]["uvd"][..., :2], size)  # [B, n, 2] pixels
@@ -226,6 +231,11 @@ def inference_flip(ckpt: dict) -> bool:
     return bool((ckpt.get("inference") or {}).get("flip", False))
 
 
+def inference_shift(ckpt: dict) -> int:
+    """The shift test's offset in px that the checkpoint's ``"inference"`` entry chose (:mod:`.shift_test`); 0 = none."""
+    return int((ckpt.get("inference") or {}).get("shift", 0))
+
+
 def heldout_loader(set_name: str, n: int, seed: int, size: int, batch_size: int = 32, progress: bool = False):
     """A DataLoader (in order) over ``n`` crops of a held-out preset: :func:`~pliks_ref.learn.data.generate` without
     crop jitter (rendered once, then read from the cache). Test sets take the test seeds, validation the config's."""
@@ -237,13 +247,14 @@ def heldout_loader(set_name: str, n: int, seed: int, size: int, batch_size: int 
 
 def run_eval(ckpt: str, set_name: str = "wide", n: int = 256, seed: int = 1000, modes=MODES, batch_size: int = 32,
              progress: bool = True, w_beta: float | None = None, w_pose: float | None = None,
-             flip: bool | None = None) -> dict:
+             flip: bool | None = None, shift: int | None = None) -> dict:
     """The ``eval`` command: render/reuse the held-out set, evaluate every mode, return the JSON-able dict.
 
     ``w_beta`` / ``w_pose``: PLIKS regularisers at inference. Default: the checkpoint's
     ``"inference"`` entry when it has one (values chosen on the validation set, recorded with how),
     else the training config's ``w_beta`` and no pose regulariser. ``flip``: the flip test (:mod:`.flip_test`);
-    default: the checkpoint's ``"inference"`` choice (off without one).
+    ``shift``: the shift test's offset in px (:mod:`.shift_test`, 0 = off); default for both: the checkpoint's
+    ``"inference"`` choice (off without one).
     """
     net, model, info = load_checkpoint(ckpt)
     cfg = info["config"]
@@ -253,9 +264,10 @@ def run_eval(ckpt: str, set_name: str = "wide", n: int = 256, seed: int = 1000, 
     wb = wb0 if w_beta is None else w_beta
     wp = wp0 if w_pose is None else w_pose
     fl = inference_flip(info) if flip is None else bool(flip)
-    res = evaluate(net, model, loader, size, modes, w_beta=wb, w_pose=wp, flip=fl)
+    sh = inference_shift(info) if shift is None else int(shift)
+    res = evaluate(net, model, loader, size, modes, w_beta=wb, w_pose=wp, flip=fl, shift=sh)
     return {"ckpt": str(ckpt), "config": cfg["name"], "set": set_name, "n": n, "seed": seed, "w_beta": wb,
-            "w_pose": wp, "flip": fl, "modes": res}
+            "w_pose": wp, "flip": fl, "shift": sh, "modes": res}
 
 
 def format_table(result: dict) -> str:
@@ -279,7 +291,7 @@ def format_table(result: dict) -> str:
 
 def run_ablation(ckpt: str, n: int = 500, seed: int = 1000, sets=("wide", "narrow"), out: str | None = None,
                  command: str = "", progress: bool = True, w_beta: float | None = None,
-                 w_pose: float | None = None, flip: bool | None = None) -> dict:
+                 w_pose: float | None = None, flip: bool | None = None, shift: int | None = None) -> dict:
     """The Table 7 pattern: :func:`run_eval` on each held-out set, every mode; optionally written as JSON to ``out``.
 
     Returns:
@@ -289,7 +301,8 @@ def run_ablation(ckpt: str, n: int = 500, seed: int = 1000, sets=("wide", "narro
     from pathlib import Path
 
     res = {"command": command, "ckpt": str(ckpt), "n": n, "seed": seed,
-           "sets": {s: run_eval(ckpt, s, n, seed, progress=progress, w_beta=w_beta, w_pose=w_pose, flip=flip) for s in sets}}
+           "sets": {s: run_eval(ckpt, s, n, seed, progress=progress, w_beta=w_beta, w_pose=w_pose, flip=flip,
+                                    shift=shift) for s in sets}}
     res["margin"] = {s: 1.0 - r["modes"]["known"]["mpjpe"] / r["modes"]["are"]["mpjpe"] for s, r in res["sets"].items()}
     if out is not None:
         Path(out).parent.mkdir(parents=True, exist_ok=True)
@@ -298,10 +311,11 @@ def run_ablation(ckpt: str, n: int = 500, seed: int = 1000, sets=("wide", "narro
 
 
 def sweep_regularisers(net, model, loader, size: int, w_betas=(1.0, 3.0, 10.0, 30.0, 100.0),
-                       w_poses=(0.0, 0.1, 1.0, 10.0), flip: bool = False) -> list[dict]:
+                       w_poses=(0.0, 0.1, 1.0, 10.0), flip: bool = False, shift: int = 0) -> list[dict]:
     """PLIKS-known MPJPE / PA-MPJPE over a grid of inference regularisers (network and ARE run once per batch).
 
-    ``flip``: the network's outputs are the flip test's (:mod:`.flip_test`); every row records it.
+    ``flip``, ``shift``: the network's outputs are the flip test's (:mod:`.flip_test`) and/or the shift test's
+    (:mod:`.shift_test`); every row records both.
 
     For choosing ``(w_beta, w_pose)`` on a *validation* set (never on the test sets).
 
@@ -315,7 +329,7 @@ def sweep_regularisers(net, model, loader, size: int, w_betas=(1.0, 3.0, 10.0, 3
     with torch.no_grad():
         for batch in loader:
             gt = targets(model, batch["pose"], batch["betas"], batch["transl"], batch["K"], size, ids)
-            out = _forward(net, model, batch["image"], flip)
+            out = _forward(net, model, batch["image"], flip, shift)
             are = are_stage(model, out["uvd"], out["w"], out["betas"], out["cam"], size, ids)
             are_e[0].append(mpjpe(are.joints, gt["joints"]))
             are_e[1].append(pa_mpjpe(are.joints, gt["joints"]))
@@ -324,9 +338,9 @@ def sweep_regularisers(net, model, loader, size: int, w_betas=(1.0, 3.0, 10.0, 3
                                  batch["K"], w_beta=wb, w_pose=wp)
                 e1.append(mpjpe(pk.joints, gt["joints"]))
                 e2.append(pa_mpjpe(pk.joints, gt["joints"]))
-    rows = [{"mode": "are", "flip": flip, "mpjpe": float(torch.cat(are_e[0]).mean()),
+    rows = [{"mode": "are", "flip": flip, "shift": shift, "mpjpe": float(torch.cat(are_e[0]).mean()),
              "pa_mpjpe": float(torch.cat(are_e[1]).mean())}]
     for (wb, wp), (e1, e2) in errs.items():
-        rows.append({"w_beta": wb, "w_pose": wp, "flip": flip, "mpjpe": float(torch.cat(e1).nanmean()),
+        rows.append({"w_beta": wb, "w_pose": wp, "flip": flip, "shift": shift, "mpjpe": float(torch.cat(e1).nanmean()),
                      "pa_mpjpe": float(torch.cat(e2).nanmean())})
     return rows
