@@ -30,7 +30,7 @@ def _check_args(parser: argparse.ArgumentParser, args: argparse.Namespace) -> No
             parser.error(f"--ckpt {args.ckpt}: no such file")
         if args.n < 1:
             parser.error(f"--n must be >= 1, got {args.n}")
-        for name in ("w_beta", "w_pose"):
+        for name in ("w_beta", "w_pose", "w_joint"):
             v = getattr(args, name)
             if v is not None and not v >= 0:
                 parser.error(f"--{name.replace('_', '-')} must be >= 0 (pixel units, learn.pipeline), got {v}")
@@ -81,6 +81,8 @@ def main(argv: list[str] | None = None) -> int:
     e.add_argument("--table", action="store_true", help="also print a Markdown table")
     e.add_argument("--w-beta", type=float, default=None, help="PLIKS shape regulariser (default: the checkpoint's)")
     e.add_argument("--w-pose", type=float, default=None, help="PLIKS pose regulariser (default: the checkpoint's)")
+    e.add_argument("--w-joint", type=float, default=None,
+                   help="PLIKS joint-consistency weight, 0 = the paper's solver (default: the checkpoint's)")
     e.add_argument("--flip-test", default=None, choices=["on", "off"],
                    help="average the network over the crop and its mirror (default: the checkpoint's choice)")
     e.add_argument("--shift-test", type=int, default=None, metavar="PX",
@@ -92,6 +94,8 @@ def main(argv: list[str] | None = None) -> int:
     a.add_argument("--out", default=None, help="write the JSON here (e.g. docs/results/training/ablation.json)")
     a.add_argument("--w-beta", type=float, default=None, help="PLIKS shape regulariser (default: the checkpoint's)")
     a.add_argument("--w-pose", type=float, default=None, help="PLIKS pose regulariser (default: the checkpoint's)")
+    a.add_argument("--w-joint", type=float, default=None,
+                   help="PLIKS joint-consistency weight, 0 = the paper's solver (default: the checkpoint's)")
     a.add_argument("--flip-test", default=None, choices=["on", "off"],
                    help="average the network over the crop and its mirror (default: the checkpoint's choice)")
     a.add_argument("--shift-test", type=int, default=None, metavar="PX",
@@ -113,7 +117,7 @@ def main(argv: list[str] | None = None) -> int:
         from .learn.evaluate import format_table, run_eval
         res = run_eval(args.ckpt, args.set, args.n, args.seed, modes=tuple(args.modes.split(",")), w_beta=args.w_beta,
                        w_pose=args.w_pose, flip=_flip(args.flip_test),
-                       shift=args.shift_test)
+                       shift=args.shift_test, w_joint=args.w_joint)
         print(json.dumps(res, indent=2))
         if args.table:
             print(format_table(res))
@@ -122,7 +126,7 @@ def main(argv: list[str] | None = None) -> int:
         cmd = "python -m pliks_ref " + " ".join(sys.argv[1:] if argv is None else argv)
         res = run_ablation(args.ckpt, args.n, args.seed, out=args.out, command=cmd, w_beta=args.w_beta,
                            w_pose=args.w_pose, flip=_flip(args.flip_test),
-                       shift=args.shift_test)
+                       shift=args.shift_test, w_joint=args.w_joint)
         for s, r in res["sets"].items():
             print(f"## {s} (n = {r['n']}, seed {r['seed']}): PLIKS known K vs ARE only: "
                   f"{100 * res['margin'][s]:.1f} % lower MPJPE")

@@ -32,7 +32,10 @@ that appends rows :math:`\omega(\cdot)`, pass :math:`\omega^2`):
 * depth (appendix, translation constraint): :math:`\sqrt{\omega_t}\,(z_{root} - z_{prior})`, with
   :math:`z_{root}` the posed root joint's depth (``depth_target="joint"``, default; compare with
   another fit's ``joints[:, 0, 2]``) or the root's skinning translation :math:`t_{0,z}`
-  (``"t"``, the appendix literally).
+  (``"t"``, the appendix literally);
+* joint consistency (not in the paper): :math:`\sqrt{\omega_J}\,(R_c j_c + t_c - R_p j_c - t_p)` for every joint
+  :math:`c` with parent :math:`p`, linearised (:func:`pliks_ref.solver_base.joint_rows`): the free per-joint
+  translations of Eq. 6 tied to the kinematic tree, so that a segment's pixels also inform its neighbours.
 
 Scale of the weights: the image rows are in metres x pixels (:math:`w Z` times a pixel error) and
 there are 2n of them, so a regulariser's strength depends on n, the depth and the focal length
@@ -74,7 +77,7 @@ def build_system(model, uv: torch.Tensor, K: torch.Tensor, R_world: torch.Tensor
                  w: torch.Tensor | None = None, vertex_ids: torch.Tensor | None = None, linear_model: str = "blended",
                  w_beta=0.0, beta_prior: torch.Tensor | None = None, w_pose=0.0,
                  depth_prior: torch.Tensor | None = None, w_depth=0.0,
-                 depth_target: str = "joint") -> tuple[torch.Tensor, torch.Tensor]:
+                 depth_target: str = "joint", w_joint=0.0) -> tuple[torch.Tensor, torch.Tensor]:
     r"""The PLIKS linear system :math:`A x = b` (paper Eqs. 6-7) around ``(R_world, betas)``.
 
     .. math::
@@ -87,7 +90,7 @@ def build_system(model, uv: torch.Tensor, K: torch.Tensor, R_world: torch.Tensor
     (since :math:`q^\top [\omega]_\times p = \omega^\top (p \times q)`),
     :math:`\delta\beta \mapsto q^\top \sum_j \mathcal W_{ij}\tilde R_j \mathbf B_i`,
     :math:`t_j \mapsto \mathcal W_{ij}\, q`. Regularisation rows (module docstring) follow the
-    ``2n`` image rows, in the order shape, pose, depth, and only those with a weight > 0.
+    ``2n`` image rows, in the order shape, pose, depth, joint consistency, and only those with a weight > 0.
 
     Inputs are not validated here (:func:`solve` does it); everything is computed in the dtype of ``uv``.
 
@@ -104,6 +107,7 @@ def build_system(model, uv: torch.Tensor, K: torch.Tensor, R_world: torch.Tensor
         w_pose: pose regulariser weight.
         depth_prior, w_depth: ``[B]`` root depth target (metres) and its weight.
         depth_target: ``"joint"`` (posed root joint z) or ``"t"`` (:math:`t_{0,z}`).
+        w_joint: joint-consistency weight (module docstring; 69 rows).
 
     Returns:
         ``(A [B, 2n + R, P], b [B, 2n + R])``, ``P = 144 + nb``.
@@ -139,7 +143,8 @@ def build_system(model, uv: torch.Tensor, K: torch.Tensor, R_world: torch.Tensor
     b = -(q * c[:, :, None, :]).sum(-1)  # [B, n, 2]
     A, b = A.reshape(B, 2 * n, -1), b.reshape(B, 2 * n)  # [B, 2n, P], [B, 2n]
     P = A.shape[-1]
-    Ar, br = regulariser_rows(model, R, bl, P, w_beta, beta_prior, w_pose, depth_prior, w_depth, depth_target)
+    Ar, br = regulariser_rows(model, R, bl, P, w_beta, beta_prior, w_pose, depth_prior, w_depth, depth_target,
+                              w_joint)
     if Ar is None:  # no regulariser: avoid copying A
         return A, b
     return torch.cat([A, Ar], dim=1), torch.cat([b, br], dim=1)
@@ -266,12 +271,13 @@ def solve(model, uv: torch.Tensor, K: torch.Tensor, R_init: torch.Tensor, w: tor
           depth_prior: torch.Tensor | None = None, w_depth=0.0, iters: int = 1, method: str = "structured",
           vertex_ids: torch.Tensor | None = None, linearize: str = "current", linear_model: str = "blended",
           depth_target: str = "joint", solve_dtype: torch.dtype = torch.float64,
-          check_front: bool = True) -> PliksResult:
+          check_front: bool = True, w_joint=0.0) -> PliksResult:
     r"""PLIKS: pose, shape and translation from 2D vertices by (iterated) linear least squares (Eqs. 6-7).
 
     .. math::
         \min_{\omega, \delta\beta, t}\ \sum_i w_i^2 \big\|(\hat K_{0:2} - u_i e_3^\top) X_i(\omega, \delta\beta, t)\big\|^2
         + \omega_\beta \|\beta - \beta_{prior}\|^2 + \omega_\theta \|\omega\|^2 + \omega_t (z_{root} - z_{prior})^2
+        + \omega_J \sum_c \|R_c j_c + t_c - R_{p(c)} j_c - t_{p(c)}\|^2
 
     Each pass builds :func:`build_system` around the current estimate, solves it, and updates
     :math:`\tilde R_j \leftarrow \mathrm{Rodrigues}(\omega_j)\tilde R_j` (the exact rotation, not
@@ -315,6 +321,8 @@ def solve(model, uv: torch.Tensor, K: torch.Tensor, R_init: torch.Tensor, w: tor
         solve_dtype: dtype of the system and its solution (default float64, even for float32
             inputs: float32 least squares silently loses accuracy); outputs are cast back.
         check_front: raise if the solved body has a used vertex at ``z <= 0``.
+        w_joint: joint-consistency weight :math:`\omega_J` (float or ``[B]``; default 0, the paper's free
+            per-joint translations; module docstring).
 
     Returns:
         :class:`PliksResult` in the dtype of ``uv``.
@@ -322,7 +330,7 @@ def solve(model, uv: torch.Tensor, K: torch.Tensor, R_init: torch.Tensor, w: tor
     if isinstance(K, torch.Tensor) and K.shape == (3, 3) and isinstance(uv, torch.Tensor) and uv.dim() == 3:
         K = K.expand(uv.shape[0], 3, 3)  # one camera for the whole batch
     validate_inputs(model, uv, K, R_init, w, betas_init, beta_prior, depth_prior, w_beta, w_pose, w_depth, iters, method,
-              vertex_ids, linearize, linear_model, depth_target)
+              vertex_ids, linearize, linear_model, depth_target, w_joint)
     if solve_dtype not in (torch.float32, torch.float64):
         raise TypeError(f"solve_dtype must be torch.float32 or torch.float64, got {solve_dtype}")
     if uv.shape[0] == 0:  # an empty batch: empty results of the right shapes, for every method
@@ -333,9 +341,10 @@ def solve(model, uv: torch.Tensor, K: torch.Tensor, R_init: torch.Tensor, w: tor
         if method == "structured":  # A never built (pliks_ref/fast/); the dense loop below is the reference
             return solve_structured(model, uv, K, R_init, w, betas_init, w_beta, beta_prior, w_pose, depth_prior,
                                     w_depth, iters, vertex_ids, linearize, linear_model, depth_target, solve_dtype,
-                                    check_front)
+                                    check_front, w_joint)
         return _solve_dense(model, uv, K, R_init, w, betas_init, w_beta, beta_prior, w_pose, depth_prior, w_depth,
-                            iters, method, vertex_ids, linearize, linear_model, depth_target, solve_dtype, check_front)
+                            iters, method, vertex_ids, linearize, linear_model, depth_target, solve_dtype, check_front,
+                            w_joint)
     except RankDeficientError as e:  # name the cause (zero weights on a joint, scaling, a rigid shape space)
         if e.cause is not None:
             raise
@@ -344,7 +353,7 @@ def solve(model, uv: torch.Tensor, K: torch.Tensor, R_init: torch.Tensor, w: tor
 
 
 def _solve_dense(model, uv, K, R_init, w, betas_init, w_beta, beta_prior, w_pose, depth_prior, w_depth, iters, method,
-                 vertex_ids, linearize, linear_model, depth_target, solve_dtype, check_front) -> PliksResult:
+                 vertex_ids, linearize, linear_model, depth_target, solve_dtype, check_front, w_joint=0.0) -> PliksResult:
     """:func:`solve`'s dense path (``A`` built, :func:`solve_least_squares`); inputs already validated."""
     out_dtype, dt = uv.dtype, solve_dtype
     B, n = uv.shape[:2]
@@ -356,7 +365,7 @@ def _solve_dense(model, uv, K, R_init, w, betas_init, w_beta, beta_prior, w_pose
     for _ in range(iters):
         b_lin = betas if linearize == "current" else beta0
         A, b = build_system(model, uv_, K_, R, b_lin, w_, vertex_ids, linear_model, w_beta, bprior, w_pose,
-                            dprior, w_depth, depth_target)
+                            dprior, w_depth, depth_target, w_joint)
         x = solve_least_squares(A, b, method)  # [B, P]
         omega, dbeta, t = unpack(x, nb)
         R = axis_angle_to_matrix(omega) @ R  # exact rotation update

@@ -19,9 +19,10 @@ from dataclasses import dataclass
 import torch
 
 from .camera import check_intrinsics
+from .rotations import skew
 
 __all__ = ["J", "PliksResult", "num_unknowns", "unpack", "model_arrays", "root_rest_joint", "model_transl", "positive",
-           "regulariser_rows", "ROTATION_TOL", "check_tensor", "check_rotations", "check_weight", "validate_inputs",
+           "joint_rows", "regulariser_rows", "ROTATION_TOL", "check_tensor", "check_rotations", "check_weight", "validate_inputs",
            "cast_inputs", "one_torch_thread", "few_threads", "singular_error", "RankDeficientError", "rank_cause",
            "check_vertex_ids", "check_confidences", "check_pass_options"]
 
@@ -112,14 +113,62 @@ def positive(weight) -> bool:
     return bool((t > 0).any())
 
 
+def joint_rows(model, R: torch.Tensor, bl: torch.Tensor, P: int) -> tuple[torch.Tensor, torch.Tensor]:
+    r"""The kinematic-consistency rows ``(A_k [B, 3 (J-1), P], b_k [B, 3 (J-1)])``: child and parent agree on the joint.
+
+    Skinning poses segment :math:`j` rigidly, :math:`x \mapsto R_j x + t_j`, and a child rotates about its joint,
+    so the child's and the parent's transforms map the rest joint :math:`j_c(\beta)` to the same point:
+    :math:`R_c j_c + t_c = R_p j_c + t_p` for every joint :math:`c` with parent :math:`p`. PLIKS leaves the 24
+    translations free (paper Eq. 6); these rows tie them to the kinematic tree. Linearised like the image rows,
+    :math:`R = (I + [\omega]_\times)\tilde R` and :math:`j_c(\beta) = \tilde j_c + J_c \mathbf B\, \delta\beta`
+    (:math:`\tilde j_c = J_c(\bar x + \mathbf B \beta_{lin})`, the rotation correction acting on :math:`\tilde j_c`):
+
+    .. math::
+        -[\tilde R_c \tilde j_c]_\times \omega_c + [\tilde R_p \tilde j_c]_\times \omega_p
+        + (\tilde R_c - \tilde R_p) J_c \mathbf B\, \delta\beta + t_c - t_p = -(\tilde R_c - \tilde R_p)\,\tilde j_c
+
+    (metres; exact at any true skinned pose). Not in the paper: an optional constraint (``w_joint``).
+
+    Args:
+        model: body model (``J_regressor [24, N]``, ``v_template``, ``shapedirs``, ``parents``).
+        R: ``[B, 24, 3, 3]`` linearisation world rotations. bl: ``[B, nb]`` linearisation shape. P: unknowns.
+
+    Returns:
+        ``A_k [B, 69, P]``, ``b_k [B, 69]`` in ``bl``'s dtype, children in order 1..23.
+    """
+    dtype, device = bl.dtype, bl.device
+    B, nb = bl.shape
+    Jr = model.J_regressor.to(dtype)  # [24, N]
+    jB = torch.einsum("jn,ncl->jcl", Jr, model.shapedirs.to(dtype))  # [24, 3, nb]
+    jrest = (Jr @ model.v_template.to(dtype)) + torch.einsum("jcl,bl->bjc", jB, bl)  # [B, 24, 3] rest joints
+    child = torch.arange(1, J, device=device)  # [23]
+    par = torch.as_tensor(list(model.parents), device=device)[child]  # [23]
+    Rc, Rp = R[:, child].to(dtype), R[:, par].to(dtype)  # [B, 23, 3, 3]
+    jc = jrest[:, child]  # [B, 23, 3]
+    pc, pp = (Rc @ jc[..., None])[..., 0], (Rp @ jc[..., None])[..., 0]  # [B, 23, 3]: the joint by child / parent
+    Ak = torch.zeros(B, J - 1, 3, P, dtype=dtype, device=device)
+    eye = torch.eye(3, dtype=dtype, device=device)
+    k = torch.arange(J - 1, device=device)[:, None]  # [23, 1]
+    ax = torch.arange(3, device=device)  # [3]
+    Ak[:, k, :, 3 * child[:, None] + ax] = -skew(pc).permute(1, 3, 0, 2)  # indexed dims first: [23, 3, B, 3]
+    Ak[:, k, :, 3 * par[:, None] + ax] += skew(pp).permute(1, 3, 0, 2)
+    Ak[..., 3 * J:3 * J + nb] = (Rc - Rp) @ jB[child]  # [B, 23, 3, nb]
+    t0 = 3 * J + nb
+    Ak[:, k, :, t0 + 3 * child[:, None] + ax] = eye.expand(B, J - 1, 3, 3).permute(1, 3, 0, 2)
+    Ak[:, k, :, t0 + 3 * par[:, None] + ax] -= eye.expand(B, J - 1, 3, 3).permute(1, 3, 0, 2)
+    bk = -(pc - pp)  # [B, 23, 3]
+    return Ak.reshape(B, 3 * (J - 1), P), bk.reshape(B, 3 * (J - 1))
+
+
 def regulariser_rows(model, R: torch.Tensor, bl: torch.Tensor, P: int, w_beta=0.0,
                      beta_prior: torch.Tensor | None = None, w_pose=0.0, depth_prior: torch.Tensor | None = None,
-                     w_depth=0.0,
-                     depth_target: str = "joint") -> tuple[torch.Tensor | None, torch.Tensor | None]:
+                     w_depth=0.0, depth_target: str = "joint",
+                     w_joint=0.0) -> tuple[torch.Tensor | None, torch.Tensor | None]:
     r"""The regulariser rows ``(A_r [B, R, P], b_r [B, R])`` of :func:`~pliks_ref.pliks.build_system`, or Nones.
 
-    In the order shape, pose, depth, and only those with a weight > 0 (module docstring of :mod:`pliks_ref.pliks`),
-    around the linearisation rotations ``R [B, 24, 3, 3]`` and shape ``bl [B, nb]`` (both in the system's dtype).
+    In the order shape, pose, depth, joint consistency (:func:`joint_rows`), and only those with a weight > 0
+    (module docstring of :mod:`pliks_ref.pliks`), around the linearisation rotations ``R [B, 24, 3, 3]`` and shape
+    ``bl [B, nb]`` (both in the system's dtype).
     """
     dtype, device = bl.dtype, bl.device
     B, nb = bl.shape
@@ -152,6 +201,10 @@ def regulariser_rows(model, R: torch.Tensor, bl: torch.Tensor, P: int, w_beta=0.
             rhs = rhs - p0[:, 2:]
         rows_A.append(sq(w_depth)[..., None] * Ad)
         rows_b.append(sq(w_depth) * rhs)
+    if positive(w_joint):
+        Ak, bk = joint_rows(model, R, bl, P)
+        rows_A.append(sq(w_joint)[..., None] * Ak)
+        rows_b.append(sq(w_joint) * bk)
     if not rows_A:
         return None, None
     return torch.cat(rows_A, dim=1), torch.cat(rows_b, dim=1)
@@ -237,7 +290,7 @@ def check_vertex_ids(vertex_ids, num_verts: int) -> int:
 
 
 def validate_inputs(model, uv, K, R_init, w, betas_init, beta_prior, depth_prior, w_beta, w_pose, w_depth, iters,
-                    method, vertex_ids, linearize, linear_model, depth_target) -> None:
+                    method, vertex_ids, linearize, linear_model, depth_target, w_joint=0.0) -> None:
     """Every check of :func:`pliks_ref.pliks.solve`'s arguments (its docstring lists them); raises naming it."""
     if not isinstance(uv, torch.Tensor) or uv.dim() != 3 or uv.shape[-1] != 2:
         raise ValueError(f"uv must have shape [B, n, 2], got {list(getattr(uv, 'shape', [])) or type(uv).__name__}")
@@ -257,7 +310,7 @@ def validate_inputs(model, uv, K, R_init, w, betas_init, beta_prior, depth_prior
     for name, x in (("betas_init", betas_init), ("beta_prior", beta_prior)):
         if x is not None:
             check_tensor(name, x, (B, nb), f"B, num_betas={nb}")
-    for name, x in (("w_beta", w_beta), ("w_pose", w_pose), ("w_depth", w_depth)):
+    for name, x in (("w_beta", w_beta), ("w_pose", w_pose), ("w_depth", w_depth), ("w_joint", w_joint)):
         check_weight(name, x, B)
     if positive(w_depth):
         if depth_prior is None:
@@ -268,7 +321,8 @@ def validate_inputs(model, uv, K, R_init, w, betas_init, beta_prior, depth_prior
         raise ValueError(f"method must be 'structured', 'cholesky', 'lstsq' or 'qr', got {method!r}")
     if depth_target not in ("joint", "t"):
         raise ValueError(f"depth_target must be 'joint' or 't', got {depth_target!r}")
-    rows = 2 * n + (nb if positive(w_beta) else 0) + (3 * J if positive(w_pose) else 0) + int(positive(w_depth))
+    rows = 2 * n + (nb if positive(w_beta) else 0) + (3 * J if positive(w_pose) else 0) + int(positive(w_depth)) \
+        + (3 * (J - 1) if positive(w_joint) else 0)
     if rows < num_unknowns(nb):
         raise ValueError(f"{n} vertices give {rows} equations for {num_unknowns(nb)} unknowns; use more vertices "
                          f"or regularisers")

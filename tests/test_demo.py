@@ -36,6 +36,7 @@ def test_image_to_mesh_demo(tmp_path):
     assert path.name == "demo_image_to_mesh.png" and path.stat().st_size > 20_000
     for mode in ("are", "known"):
         assert all(math.isfinite(v) and v > 0 for v in errors[mode].values())
-    # the perspective solve places the body (ARE's weak-perspective root is metres off); root-relative it is about ARE's
+    # the perspective solve places the body (ARE's weak-perspective root is metres off), and with the shipped
+    # inference choice (joint-consistency rows) it improves on ARE root-relative too (6 images: 118 vs 136 mm)
     assert errors["known"]["root_mm"] < 0.5 * errors["are"]["root_mm"]
-    assert abs(errors["known"]["mpjpe"] - errors["are"]["mpjpe"]) < 0.1 * errors["are"]["mpjpe"]
+    assert errors["known"]["mpjpe"] < 0.95 * errors["are"]["mpjpe"]

@@ -253,7 +253,7 @@ def test_ship_checkpoint_chooses_the_inference_on_validation(tiny_run, tmp_path,
     set, the lowest PLIKS-known MPJPE is recorded as the "inference" entry, and eval uses it by default."""
     import importlib.util
 
-    from pliks_ref.learn.evaluate import inference_flip, inference_params, inference_shift, run_eval
+    from pliks_ref.learn.evaluate import inference_flip, inference_joint, inference_params, inference_shift, run_eval
 
     root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
     spec = importlib.util.spec_from_file_location("ship_checkpoint", os.path.join(root, "tools", "ship_checkpoint.py"))
@@ -262,13 +262,17 @@ def test_ship_checkpoint_chooses_the_inference_on_validation(tiny_run, tmp_path,
     out, _ = tiny_run
     dst = tmp_path / "shipped.pt"
     monkeypatch.setattr(sys, "argv", ["ship_checkpoint.py", str(out / "model.pt"), str(dst)])
+    monkeypatch.setattr(ship, "GRID", dict(w_betas=(1.0, 10.0), w_poses=(0.0, 1.0), w_joints=(0.0, 0.3)))  # small, fast
     ship.main()
     assert "chose w_beta" in capsys.readouterr().out
     ck = torch.load(dst, weights_only=True)
     grid = [r for r in ck["inference"]["grid"] if "w_beta" in r]
     assert {(r["flip"], r["shift"]) for r in ck["inference"]["grid"]} == set(ship.TTA)
+    assert {r["w_joint"] for r in grid} == {0.0, 0.3} and len(grid) == 3 * 2 * 2 * 2
     best = min(grid, key=lambda r: r["mpjpe"])
-    assert (inference_params(ck), inference_flip(ck), inference_shift(ck)) == \
-        ((best["w_beta"], best["w_pose"]), best["flip"], best["shift"])
-    res = run_eval(str(dst), "wide", 8, 5, modes=("are",), progress=False)
-    assert (res["flip"], res["shift"]) == (best["flip"], best["shift"])
+    assert (inference_params(ck), inference_flip(ck), inference_shift(ck), inference_joint(ck)) == \
+        ((best["w_beta"], best["w_pose"]), best["flip"], best["shift"], best["w_joint"])
+    res = run_eval(str(dst), "wide", 8, 5, modes=("are", "known"), progress=False)
+    assert (res["flip"], res["shift"], res["w_joint"]) == (best["flip"], best["shift"], best["w_joint"])
+    one = run_eval(str(dst), "wide", 8, 5, modes=("known",), progress=False, w_joint=0.0 if best["w_joint"] else 0.3)
+    assert one["modes"]["known"]["mpjpe"] != res["modes"]["known"]["mpjpe"]  # the weight reaches the solver

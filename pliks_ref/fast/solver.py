@@ -215,20 +215,20 @@ def _assemble(plan, moments, R, fused: bool):
 
 def normal_equations(model, uv, K, R_world, betas=None, w=None, vertex_ids=None, linear_model="blended", w_beta=0.0,
                      beta_prior=None, w_pose=0.0, depth_prior=None, w_depth=0.0, depth_target="joint",
-                     fused: bool | None = None) -> tuple[torch.Tensor, torch.Tensor]:
+                     fused: bool | None = None, w_joint=0.0) -> tuple[torch.Tensor, torch.Tensor]:
     r"""``(A^T A [B, P, P], A^T b [B, P])`` of :func:`~pliks_ref.pliks.build_system` (same arguments), structured.
 
     ``fused``: None = the numba kernel when possible (module docstring), False = pure torch.
     """
     betas, K, R, plan, fz = _prepare(model, uv, K, R_world, betas, w, vertex_ids, linear_model, fused)
     N, rhs, _, _ = _system(model, plan, uv, K, R, betas, w, w_beta, beta_prior, w_pose, depth_prior, w_depth,
-                           depth_target, fz)
+                           depth_target, fz, w_joint=w_joint)
     return N, rhs
 
 
 def solve_normal_equations(model, uv, K, R_world, betas=None, w=None, vertex_ids=None, linear_model="blended",
                            w_beta=0.0, beta_prior=None, w_pose=0.0, depth_prior=None, w_depth=0.0,
-                           depth_target="joint", fused: bool | None = None) -> torch.Tensor:
+                           depth_target="joint", fused: bool | None = None, w_joint=0.0) -> torch.Tensor:
     r"""The least-squares solution ``x [B, P]`` of :func:`~pliks_ref.pliks.build_system`'s system, structured.
 
     Same algorithm as :func:`~pliks_ref.pliks.solve_least_squares` ``"cholesky"``: Jacobi-scaled
@@ -239,7 +239,7 @@ def solve_normal_equations(model, uv, K, R_world, betas=None, w=None, vertex_ids
     betas, K, R, plan, fz = _prepare(model, uv, K, R_world, betas, w, vertex_ids, linear_model, fused)
     with _glue_threads(fz):
         return _solve_ne(model, plan, uv, K, R, betas, w, w_beta, beta_prior, w_pose, depth_prior, w_depth,
-                         depth_target, fz)
+                         depth_target, fz, w_joint)
 
 
 def _prepare(model, uv, K, R_world, betas, w, vertex_ids, linear_model, fused):
@@ -253,11 +253,11 @@ def _prepare(model, uv, K, R_world, betas, w, vertex_ids, linear_model, fused):
 
 
 def _system(model, plan, uv, K, R, betas, w, w_beta, beta_prior, w_pose, depth_prior, w_depth, depth_target, fz,
-            xg=None):
+            xg=None, w_joint=0.0):
     """``(N = A^T A, rhs = A^T b, Ar, br)``: structured image rows plus the (dense, few) regulariser rows ``Ar, br``."""
     N, rhs = _assemble(plan, _moments(plan, uv, K, R, betas, w, fz, xg), R, fz)
     Ar, br = regulariser_rows(model, R, betas, rhs.shape[-1], w_beta, beta_prior, w_pose, depth_prior, w_depth,
-                              depth_target)  # the rows of pliks.build_system (solver_base), or None
+                              depth_target, w_joint)  # the rows of pliks.build_system (solver_base), or None
     if Ar is not None:
         N = N + Ar.transpose(1, 2) @ Ar
         rhs = rhs + (Ar.transpose(1, 2) @ br[..., None])[..., 0]
@@ -316,10 +316,11 @@ def _refine_solve(x: torch.Tensor, L: torch.Tensor, d: torch.Tensor, r: torch.Te
     return x
 
 
-def _solve_ne(model, plan, uv, K, R, betas, w, w_beta, beta_prior, w_pose, depth_prior, w_depth, depth_target, fz):
+def _solve_ne(model, plan, uv, K, R, betas, w, w_beta, beta_prior, w_pose, depth_prior, w_depth, depth_target, fz,
+              w_joint=0.0):
     xg = _xg(plan, betas) if fz else None  # the shaped vertices, shared by the moments and the refinement
     N, rhs, Ar, br = _system(model, plan, uv, K, R, betas, w, w_beta, beta_prior, w_pose, depth_prior, w_depth,
-                             depth_target, fz, xg)
+                             depth_target, fz, xg, w_joint)
     x, L, d = _factor_solve(N, rhs, fz)
     U, ub = _refine_moments(plan, uv, K, R, betas, w, x, fz, xg)  # A^T (b - A x), image rows
     r = _rhs_public(_tmaps(R), U, ub)
@@ -358,7 +359,7 @@ def _pose_residual(model, R_world, betas, t0, vertex_ids, uv, w, K):
 def solve_structured(model, uv, K, R_init, w=None, betas_init=None, w_beta=0.0, beta_prior=None, w_pose=0.0,
                      depth_prior=None, w_depth=0.0, iters=1, vertex_ids=None, linearize="current",
                      linear_model="blended", depth_target="joint", solve_dtype=torch.float64,
-                     check_front=True) -> PliksResult:
+                     check_front=True, w_joint=0.0) -> PliksResult:
     """:func:`~pliks_ref.pliks.solve` with ``method="structured"`` (inputs already validated there; same arguments).
 
     The batch is processed in chunks of :data:`BATCH_CHUNK` bodies (bounded memory).
@@ -367,14 +368,15 @@ def solve_structured(model, uv, K, R_init, w=None, betas_init=None, w_beta=0.0, 
     args = (uv, K, R_init, w, betas_init, w_beta, beta_prior, w_pose, depth_prior, w_depth)
     if B > BATCH_CHUNK:
         return _cat([solve_structured(model, *(_cut(a, slice(s, s + BATCH_CHUNK)) for a in args), iters, vertex_ids,
-                                      linearize, linear_model, depth_target, solve_dtype, check_front)
+                                      linearize, linear_model, depth_target, solve_dtype, check_front,
+                                      _cut(w_joint, slice(s, s + BATCH_CHUNK)))
                      for s in range(0, B, BATCH_CHUNK)])
     out_dtype, dt = uv.dtype, solve_dtype
     nb = model.num_betas
     uv_, K_, R, w_, beta0, bprior, dprior = cast_inputs(dt, nb, uv, K, R_init, w, betas_init, beta_prior, depth_prior)
     fz = _use_fused(uv, K, R_init, w, betas_init, beta_prior, depth_prior,
-                    *(x for x in (w_beta, w_pose, w_depth) if isinstance(x, torch.Tensor)))
-    loop_args = (uv_, K_, R, w_, beta0, bprior, dprior, w_beta, w_pose, w_depth)
+                    *(x for x in (w_beta, w_pose, w_depth, w_joint) if isinstance(x, torch.Tensor)))
+    loop_args = (uv_, K_, R, w_, beta0, bprior, dprior, w_beta, w_pose, w_depth, w_joint)
     rest = (iters, vertex_ids, linearize, linear_model, depth_target, check_front, fz, out_dtype, dt)
     with _glue_threads(fz):
         if fz and B >= SPLIT_MIN and _split_workers() > 1:
@@ -448,7 +450,7 @@ def _solve_split(model, loop_args, rest):
     return None if failed else _cat(parts)
 
 
-def _solve_loop(model, uv_, K_, R, w_, beta0, bprior, dprior, w_beta, w_pose, w_depth, iters, vertex_ids,
+def _solve_loop(model, uv_, K_, R, w_, beta0, bprior, dprior, w_beta, w_pose, w_depth, w_joint, iters, vertex_ids,
                 linearize, linear_model, depth_target, check_front, fz, out_dtype, dt):
     """The Gauss-Newton passes of :func:`solve_structured` (inputs converted to ``dt``)."""
     nb = model.num_betas
@@ -458,7 +460,7 @@ def _solve_loop(model, uv_, K_, R, w_, beta0, bprior, dprior, w_beta, w_pose, w_
     for _ in range(iters):
         b_lin = betas if linearize == "current" else beta0
         x = solve_normal_equations(model, uv_, K_, R, b_lin, w_, vertex_ids, linear_model, w_beta, bprior, w_pose,
-                                   dprior, w_depth, depth_target, fused=fz)
+                                   dprior, w_depth, depth_target, fused=fz, w_joint=w_joint)
         omega, dbeta, t = unpack(x, nb)
         R = axis_angle_to_matrix(omega) @ R  # exact rotation update
         betas = b_lin + dbeta

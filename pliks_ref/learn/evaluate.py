@@ -31,11 +31,11 @@ from .flip_test import flip_test, subset_mirror
 from .shift_test import shift_test
 from .pipeline import MODES, are_stage, pliks_stage, solver_intrinsics, targets, to_pixels
 
-__all__ = ["predict", "evaluate", "zero_pose_oracle", "summarise", "load_checkpoint", "run_eval", "run_ablation", "inference_params", "inference_flip", "inference_shift", "heldout_loader", "sweep_regularisers", "format_table"]
+__all__ = ["predict", "evaluate", "zero_pose_oracle", "summarise", "load_checkpoint", "run_eval", "run_ablation", "inference_params", "inference_flip", "inference_shift", "inference_joint", "heldout_loader", "sweep_regularisers", "format_table"]
 
 
 def predict(net, model, batch: dict, size: int, modes=MODES, w_beta: float = 10.0, w_pose: float = 0.0,
-            flip: bool = False, shift: int = 0) -> dict:
+            flip: bool = False, shift: int = 0, w_joint: float = 0.0) -> dict:
     """Run the network and the requested pipeline stages on one batch (no grad).
 
     Args:
@@ -46,6 +46,8 @@ def predict(net, model, batch: dict, size: int, modes=MODES, w_beta: float = 10.
         flip: average the network's outputs over the crop and its mirror image (:mod:`.flip_test`; needs the
             body model's ``mirror_index``).
         shift: > 0: average those outputs over the crop and four translations by ``shift`` px (:mod:`.shift_test`).
+        w_joint: PLIKS's joint-consistency weight (pixel units, :func:`~pliks_ref.learn.pipeline.pliks_stage`;
+            0 = the paper's solver).
 
     Returns:
         dict mode -> :class:`~pliks_ref.pipeline.StageOutput`, plus ``"net"`` -> the network outputs.
@@ -54,11 +56,12 @@ def predict(net, model, batch: dict, size: int, modes=MODES, w_beta: float = 10.
         out = _forward(net, model, batch["image"], flip, shift)
         ok = torch.stack([torch.isfinite(out[k]).flatten(1).all(1) for k in ("uvd", "w", "betas", "cam")]).all(0)  # [B]
         if bool(ok.all()):
-            return {"net": out, **_stages(net.vertex_ids, model, out, batch, size, modes, w_beta, w_pose)}
+            return {"net": out, **_stages(net.vertex_ids, model, out, batch, size, modes, w_beta, w_pose, w_joint)}
         # a non-finite network output: score the other samples, NaN rows for these (counted by evaluate, not fatal)
         take = lambda d: {k: (v[ok] if isinstance(v, torch.Tensor) and v.dim() > 0 and v.shape[0] == ok.shape[0]  # noqa: E731
                               else v) for k, v in d.items()}
-        st = _stages(net.vertex_ids, model, take(out), take(batch), size, modes, w_beta, w_pose) if bool(ok.any()) \
+        st = _stages(net.vertex_ids, model, take(out), take(batch), size, modes, w_beta, w_pose, w_joint) \
+            if bool(ok.any()) \
             else None
         return {"net": out, **{m: _nan_rows(None if st is None else st[m], ok, model) for m in modes}}
 
@@ -75,7 +78,8 @@ def _forward(net, model, image: torch.Tensor, flip: bool, shift: int = 0) -> dic
     return shift_test(fwd, image, shift) if shift else fwd(image)
 
 
-def _stages(ids, model, out: dict, batch: dict, size: int, modes, w_beta: float, w_pose: float) -> dict:
+def _stages(ids, model, out: dict, batch: dict, size: int, modes, w_beta: float, w_pose: float,
+            w_joint: float = 0.0) -> dict:
     """ARE and the PLIKS modes of :func:`predict` from finite network outputs ``out``."""
     are = are_stage(model, out["uvd"], out["w"], out["betas"], out["cam"], size, ids)
     res = {}
@@ -86,7 +90,7 @@ def _stages(ids, model, out: dict, batch: dict, size: int, modes, w_beta: float,
         K = solver_intrinsics(mode, batch["K"], size, batch.get("K_full"), batch.get("bbox_center"),
                               batch.get("bbox_size"), batch.get("rotation"))
         res[mode] = pliks_stage(model, out["uvd"], out["w"], out["betas"], out["cam"], size, ids, are.R_world,
-                                K, w_beta=w_beta, w_pose=w_pose)
+                                K, w_beta=w_beta, w_pose=w_pose, w_joint=w_joint)
     return res
 
 
@@ -125,11 +129,12 @@ def _nan_rows(stage, ok: torch.Tensor, model):
 
 
 def evaluate(net, model, loader, size: int, modes=MODES, w_beta: float = 10.0, max_batches: int | None = None,
-             device="cpu", w_pose: float = 0.0, oracle: bool = True, flip: bool = False, shift: int = 0) -> dict:
+             device="cpu", w_pose: float = 0.0, oracle: bool = True, flip: bool = False, shift: int = 0,
+             w_joint: float = 0.0) -> dict:
     """Per-sample errors over a data loader, summarised per mode (:func:`summarise`).
 
     Args:
-        net, model, size, modes, w_beta, w_pose, flip, shift: as in :func:`predict`.
+        net, model, size, modes, w_beta, w_pose, flip, shift, w_joint: as in :func:`predict`.
         loader: iterable of collated batches (images and ground truth).
         max_batches: stop after this many batches.
         oracle: add the ``oracle`` row (:func:`zero_pose_oracle`) and the ``pixels`` entry
@@ -151,7 +156,7 @@ def evaluate(net, model, loader, size: int, modes=MODES, w_beta: float = 10.0, m
             break
         batch = {k: (v.to(device) if isinstance(v, torch.Tensor) else v) for k, v in batch.items()}
         gt = targets(model, batch["pose"], batch["betas"], batch["transl"], batch["K"], size, net.vertex_ids)
-        res = predict(net, model, batch, size, modes, w_beta, w_pose, flip, shift)
+        res = predict(net, model, batch, size, modes, w_beta, w_pose, flip, shift, w_joint)
         if oracle:
             res["oracle"] = zero_pose_oracle(model, batch["pose"], batch["betas"], batch["transl"])
             uv = to_pixels(res["net"]["uvd"][..., :2], size)  # [B, n, 2] pixels
@@ -236,6 +241,11 @@ def inference_shift(ckpt: dict) -> int:
     return int((ckpt.get("inference") or {}).get("shift", 0))
 
 
+def inference_joint(ckpt: dict) -> float:
+    """PLIKS's joint-consistency weight that the checkpoint's ``"inference"`` entry chose; 0 (the paper's) without."""
+    return float((ckpt.get("inference") or {}).get("w_joint", 0.0))
+
+
 def heldout_loader(set_name: str, n: int, seed: int, size: int, batch_size: int = 32, progress: bool = False):
     """A DataLoader (in order) over ``n`` crops of a held-out preset: :func:`~pliks_ref.learn.data.generate` without
     crop jitter (rendered once, then read from the cache). Test sets take the test seeds, validation the config's."""
@@ -247,14 +257,14 @@ def heldout_loader(set_name: str, n: int, seed: int, size: int, batch_size: int 
 
 def run_eval(ckpt: str, set_name: str = "wide", n: int = 256, seed: int = 1000, modes=MODES, batch_size: int = 32,
              progress: bool = True, w_beta: float | None = None, w_pose: float | None = None,
-             flip: bool | None = None, shift: int | None = None) -> dict:
+             flip: bool | None = None, shift: int | None = None, w_joint: float | None = None) -> dict:
     """The ``eval`` command: render/reuse the held-out set, evaluate every mode, return the JSON-able dict.
 
     ``w_beta`` / ``w_pose``: PLIKS regularisers at inference. Default: the checkpoint's
     ``"inference"`` entry when it has one (values chosen on the validation set, recorded with how),
     else the training config's ``w_beta`` and no pose regulariser. ``flip``: the flip test (:mod:`.flip_test`);
-    ``shift``: the shift test's offset in px (:mod:`.shift_test`, 0 = off); default for both: the checkpoint's
-    ``"inference"`` choice (off without one).
+    ``shift``: the shift test's offset in px (:mod:`.shift_test`, 0 = off); ``w_joint``: PLIKS's joint-consistency
+    weight (0 = the paper's solver); default for all three: the checkpoint's ``"inference"`` choice (off without one).
     """
     net, model, info = load_checkpoint(ckpt)
     cfg = info["config"]
@@ -265,9 +275,10 @@ def run_eval(ckpt: str, set_name: str = "wide", n: int = 256, seed: int = 1000, 
     wp = wp0 if w_pose is None else w_pose
     fl = inference_flip(info) if flip is None else bool(flip)
     sh = inference_shift(info) if shift is None else int(shift)
-    res = evaluate(net, model, loader, size, modes, w_beta=wb, w_pose=wp, flip=fl, shift=sh)
+    wj = inference_joint(info) if w_joint is None else float(w_joint)
+    res = evaluate(net, model, loader, size, modes, w_beta=wb, w_pose=wp, flip=fl, shift=sh, w_joint=wj)
     return {"ckpt": str(ckpt), "config": cfg["name"], "set": set_name, "n": n, "seed": seed, "w_beta": wb,
-            "w_pose": wp, "flip": fl, "shift": sh, "modes": res}
+            "w_pose": wp, "w_joint": wj, "flip": fl, "shift": sh, "modes": res}
 
 
 def format_table(result: dict) -> str:
@@ -291,7 +302,8 @@ def format_table(result: dict) -> str:
 
 def run_ablation(ckpt: str, n: int = 500, seed: int = 1000, sets=("wide", "narrow"), out: str | None = None,
                  command: str = "", progress: bool = True, w_beta: float | None = None,
-                 w_pose: float | None = None, flip: bool | None = None, shift: int | None = None) -> dict:
+                 w_pose: float | None = None, flip: bool | None = None, shift: int | None = None,
+                 w_joint: float | None = None) -> dict:
     """The Table 7 pattern: :func:`run_eval` on each held-out set, every mode; optionally written as JSON to ``out``.
 
     Returns:
@@ -302,7 +314,7 @@ def run_ablation(ckpt: str, n: int = 500, seed: int = 1000, sets=("wide", "narro
 
     res = {"command": command, "ckpt": str(ckpt), "n": n, "seed": seed,
            "sets": {s: run_eval(ckpt, s, n, seed, progress=progress, w_beta=w_beta, w_pose=w_pose, flip=flip,
-                                    shift=shift) for s in sets}}
+                                    shift=shift, w_joint=w_joint) for s in sets}}
     res["margin"] = {s: 1.0 - r["modes"]["known"]["mpjpe"] / r["modes"]["are"]["mpjpe"] for s, r in res["sets"].items()}
     if out is not None:
         Path(out).parent.mkdir(parents=True, exist_ok=True)
@@ -311,20 +323,23 @@ def run_ablation(ckpt: str, n: int = 500, seed: int = 1000, sets=("wide", "narro
 
 
 def sweep_regularisers(net, model, loader, size: int, w_betas=(1.0, 3.0, 10.0, 30.0, 100.0),
-                       w_poses=(0.0, 0.1, 1.0, 10.0), flip: bool = False, shift: int = 0) -> list[dict]:
+                       w_poses=(0.0, 0.1, 1.0, 10.0), flip: bool = False, shift: int = 0,
+                       w_joints=(0.0,)) -> list[dict]:
     """PLIKS-known MPJPE / PA-MPJPE over a grid of inference regularisers (network and ARE run once per batch).
 
     ``flip``, ``shift``: the network's outputs are the flip test's (:mod:`.flip_test`) and/or the shift test's
-    (:mod:`.shift_test`); every row records both.
+    (:mod:`.shift_test`); every row records both. ``w_joints``: PLIKS's joint-consistency weights to try (0 = the
+    paper's solver; :func:`~pliks_ref.learn.pipeline.pliks_stage`).
 
     For choosing ``(w_beta, w_pose)`` on a *validation* set (never on the test sets).
 
     Returns:
-        list of ``{"w_beta", "w_pose", "mpjpe", "pa_mpjpe"}`` (means, mm), plus one ``{"mode": "are", ...}`` row.
+        list of ``{"w_beta", "w_pose", "w_joint", "mpjpe", "pa_mpjpe"}`` (means, mm), plus one ``{"mode": "are", ...}``
+        row.
     """
     net.eval()
     ids = net.vertex_ids
-    errs = {(wb, wp): ([], []) for wb in w_betas for wp in w_poses}
+    errs = {(wb, wp, wj): ([], []) for wb in w_betas for wp in w_poses for wj in w_joints}
     are_e = ([], [])
     with torch.no_grad():
         for batch in loader:
@@ -333,14 +348,14 @@ def sweep_regularisers(net, model, loader, size: int, w_betas=(1.0, 3.0, 10.0, 3
             are = are_stage(model, out["uvd"], out["w"], out["betas"], out["cam"], size, ids)
             are_e[0].append(mpjpe(are.joints, gt["joints"]))
             are_e[1].append(pa_mpjpe(are.joints, gt["joints"]))
-            for (wb, wp), (e1, e2) in errs.items():
+            for (wb, wp, wj), (e1, e2) in errs.items():
                 pk = pliks_stage(model, out["uvd"], out["w"], out["betas"], out["cam"], size, ids, are.R_world,
-                                 batch["K"], w_beta=wb, w_pose=wp)
+                                 batch["K"], w_beta=wb, w_pose=wp, w_joint=wj)
                 e1.append(mpjpe(pk.joints, gt["joints"]))
                 e2.append(pa_mpjpe(pk.joints, gt["joints"]))
     rows = [{"mode": "are", "flip": flip, "shift": shift, "mpjpe": float(torch.cat(are_e[0]).mean()),
              "pa_mpjpe": float(torch.cat(are_e[1]).mean())}]
-    for (wb, wp), (e1, e2) in errs.items():
-        rows.append({"w_beta": wb, "w_pose": wp, "flip": flip, "shift": shift, "mpjpe": float(torch.cat(e1).nanmean()),
+    for (wb, wp, wj), (e1, e2) in errs.items():
+        rows.append({"w_beta": wb, "w_pose": wp, "w_joint": wj, "flip": flip, "shift": shift, "mpjpe": float(torch.cat(e1).nanmean()),
                      "pa_mpjpe": float(torch.cat(e2).nanmean())})
     return rows

@@ -258,12 +258,14 @@ def are_stage(model, uvd: torch.Tensor, w: torch.Tensor, betas: torch.Tensor, ca
 
 def pliks_stage(model, uvd: torch.Tensor, w: torch.Tensor, betas: torch.Tensor, cam: torch.Tensor, size: int,
                 vertex_ids: torch.Tensor, R_init: torch.Tensor, K: torch.Tensor, w_beta: float = 0.1,
-                w_pose: float = 0.0, method: str = "structured", iters: int = 1) -> StageOutput:
+                w_pose: float = 0.0, method: str = "structured", iters: int = 1, w_joint: float = 0.0) -> StageOutput:
     r"""PLIKS refinement (Eqs. 6-7) of the ARE rotations from the predicted pixels under the intrinsics ``K``.
 
     .. math::
         \min\ \sum_i w_i^2 \|(\hat K_{0:2} - u_i e_3^\top) X_i\|^2 + \lambda\,\omega_\beta \|\beta - \tilde\beta\|^2
-        + \lambda\,\omega_\theta \|\omega\|^2, \qquad \lambda = \texttt{regulariser\_scale}
+        + \lambda\,\omega_\theta \|\omega\|^2
+        + \lambda\,\omega_J\, (f / \hat Z)^2 \sum_c \|R_c j_c + t_c - R_{p(c)} j_c - t_{p(c)}\|^2,
+        \qquad \lambda = \texttt{regulariser\_scale}
 
     One pass by default (``iters``), linearised at :math:`(\tilde R, \tilde\beta)`; float64 solve; no
     front-of-camera check (early in training the predictions can be inconsistent; the loss sees the result).
@@ -272,6 +274,9 @@ def pliks_stage(model, uvd: torch.Tensor, w: torch.Tensor, betas: torch.Tensor, 
         model, uvd, w, betas, cam, size, vertex_ids: as in :func:`are_stage`.
         R_init: ``[B, 24, 3, 3]`` ARE world rotations. K: ``[B, 3, 3]`` solver intrinsics.
         w_beta, w_pose: regulariser weights in pixel units (module docstring).
+        w_joint: joint-consistency weight (:func:`pliks_ref.solver_base.joint_rows`; not in the paper), in pixel
+            units too: a gap between child and parent of :math:`\delta` metres costs as much as a reprojection
+            error of :math:`f\delta/\hat Z` px (its size in the image) on every used vertex. 0 = the paper's solver.
         method: :func:`pliks_ref.pliks.solve` method.
         iters: Gauss-Newton passes (1 = the paper).
 
@@ -281,8 +286,12 @@ def pliks_stage(model, uvd: torch.Tensor, w: torch.Tensor, betas: torch.Tensor, 
     lam = regulariser_scale(w, K, cam, size)  # [B]
     wb = lam * w_beta
     wp = lam * w_pose if w_pose > 0 else 0.0
+    if w_joint < 0:
+        raise ValueError(f"w_joint must be >= 0 (pixel units), got {w_joint}")
+    # lam (f / Z)^2 = sum_i w_i^2 f^2 (f^2 = |det K_{0:2,0:2}|): a joint gap in pixels of its image
+    wj = (w_joint * (w ** 2).sum(-1) * K[:, :2, :2].det().abs()).detach() if w_joint > 0 else 0.0  # [B]
     res = solve(model, to_pixels(uvd[..., :2], size), K, R_init, w=w, betas_init=betas, w_beta=wb, beta_prior=betas,
-                w_pose=wp, vertex_ids=vertex_ids, method=method, iters=iters, check_front=False)
+                w_pose=wp, vertex_ids=vertex_ids, method=method, iters=iters, check_front=False, w_joint=wj)
     p = (K[:, None] @ res.joints[..., None])[..., 0]  # [B, 24, 3]
     j2d = to_normalised(p[..., :2] / p[..., 2:].clamp_min(1e-3), size)
     R_rel = world_to_relative(res.R_world, model.parents)
