@@ -11,7 +11,11 @@ On a validation set (never a test seed), with the network's own outputs unless s
 * ``oracle w`` (ARE and PLIKS): the confidences replaced by ``exp(-(e_i / 3 px)^2)`` of each vertex's *true*
   pixel error ``e_i`` (what perfectly calibrated confidences could give);
 * ``known IRLS3``: 3 rounds of robust re-weighting, ``w_i <- w_i / sqrt(1 + (r_i / c)^2)`` with ``r_i`` the
-  reprojection residual of the last fit and ``c`` 1.5x its median per body.
+  reprojection residual of the last fit and ``c`` 1.5x its median per body;
+* ``... joint``: the same with the checkpoint's regularisers including the joint-consistency rows
+  (``w_joint``, :func:`pliks_ref.solver_base.joint_rows`; skipped when the checkpoint chose none).
+
+The network runs once, without test-time augmentation (the flip / shift tests are left out here).
 
 Usage::
 
@@ -25,7 +29,7 @@ import argparse
 
 import torch
 
-from pliks_ref.learn.evaluate import heldout_loader, inference_params, load_checkpoint
+from pliks_ref.learn.evaluate import heldout_loader, inference_joint, inference_params, load_checkpoint
 from pliks_ref.metrics import mpjpe
 from pliks_ref.learn.pipeline import are_stage, pliks_stage, targets, to_pixels
 
@@ -50,15 +54,16 @@ def load_validation(a: argparse.Namespace):
 def main() -> None:
     a = validation_parser(__doc__).parse_args()
     net, model, ck, size, ids, loader = load_validation(a)
-    wb, _ = inference_params(ck)
+    wb, wp_ck = inference_params(ck)
+    wj_ck = inference_joint(ck)
     err, stats = {}, {"uv error (px)": [], "d error (m)": []}
 
     def add(name, joints, gt):
         err.setdefault(name, []).append(mpjpe(joints, gt["joints"]))
 
-    def pliks(out, uvd, w, R0, K, wp=0.0, iters=1):
+    def pliks(out, uvd, w, R0, K, wp=0.0, iters=1, wj=0.0):
         return pliks_stage(model, uvd, w, out["betas"], out["cam"], size, ids, R0, K, w_beta=wb, w_pose=wp,
-                           iters=iters)
+                           iters=iters, w_joint=wj)
 
     with torch.no_grad():
         for batch in loader:
@@ -92,6 +97,10 @@ def main() -> None:
                     res = (p[..., :2] / p[..., 2:] - uv).norm(dim=-1)  # [B, n] px
                     ww = w / (1 + (res / (1.5 * res.median(dim=1, keepdim=True).values)) ** 2).sqrt()
                 add(f"known IRLS3, wp{wp:g}", r.joints, gt)
+            if wj_ck > 0:  # the shipped regularisers with the joint-consistency rows
+                add(f"known wp{wp_ck:g} joint{wj_ck:g}", pliks(out, uvd, w, are.R_world, K, wp_ck, 1, wj_ck).joints, gt)
+                add("known GT uv, it3, joint", pliks(out, uvd_gt_uv, w, are.R_world, K, 0.0, 3, wj_ck).joints, gt)
+                add("known oracle w, joint", pliks(out, uvd, w_or, are_or.R_world, K, wp_ck, 1, wj_ck).joints, gt)
     print(f"{a.ckpt}: {a.set} set, n = {a.n}, seed {a.seed}, w_beta = {wb:g}")
     for k, v in stats.items():
         v = torch.cat(v)
