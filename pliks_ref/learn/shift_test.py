@@ -26,10 +26,9 @@ from typing import Callable
 import torch
 import torch.nn.functional as F
 
-__all__ = ["cross_offsets", "shift_image", "unshift_outputs", "shift_test"]
+from .flip_test import KEYS  # the outputs both test-time augmentations average
 
-#: The outputs that :func:`shift_test` averages (those of :func:`pliks_ref.learn.flip_test.flip_test`).
-KEYS = ("uvd", "w", "betas", "cam")
+__all__ = ["cross_offsets", "shift_image", "unshift_outputs", "shift_test"]
 
 
 def cross_offsets(shift: int) -> tuple[tuple[int, int], ...]:
