@@ -276,3 +276,50 @@ def test_ship_checkpoint_chooses_the_inference_on_validation(tiny_run, tmp_path,
     assert (res["flip"], res["shift"], res["w_joint"]) == (best["flip"], best["shift"], best["w_joint"])
     one = run_eval(str(dst), "wide", 8, 5, modes=("known",), progress=False, w_joint=0.0 if best["w_joint"] else 0.3)
     assert one["modes"]["known"]["mpjpe"] != res["modes"]["known"]["mpjpe"]  # the weight reaches the solver
+
+
+def test_w_joint_reaches_the_solver_in_the_loop(monkeypatch):
+    """``TrainConfig.w_joint`` is passed to PLIKS in the stab/pliks phases (and changes the loss), never in pre-training."""
+    from dataclasses import asdict, replace
+
+    from pliks_ref import BodyModel
+    from pliks_ref.poses import sample_poses
+    from pliks_ref.learn import train as train_mod
+
+    torch.manual_seed(0)
+    model = BodyModel.load(num_betas=11, kid=True)
+    net = train_mod.build(asdict(CONFIGS["tiny"]), model)
+    B = 2
+    K = torch.tensor([[100.0, 0, 32], [0, 100, 32], [0, 0, 1]]).expand(B, 3, 3).clone()
+    batch = dict(image=torch.rand(B, 3, 64, 64), pose=sample_poses(B, seed=1), betas=torch.zeros(B, 11),
+                 transl=torch.tensor([[0.0, 0.0, 5.0]] * B), K=K)
+    seen, real = [], train_mod.pliks_stage
+
+    def spy(*a, **kw):
+        seen.append(kw["w_joint"])
+        return real(*a, **kw)
+
+    monkeypatch.setattr(train_mod, "pliks_stage", spy)
+    losses = {}
+    for wj in (0.0, 1.0):
+        cfg = replace(CONFIGS["tiny"], w_joint=wj)
+        with torch.no_grad():
+            losses[wj] = float(train_mod.step_losses(net, model, batch, cfg, "pliks", 10.0, 0.0)["loss"])
+            train_mod.step_losses(net, model, batch, cfg, "pre", 10.0, 0.0)
+    assert seen == [0.0, 1.0]  # once per PLIKS-phase call, none in "pre"
+    assert losses[0.0] != losses[1.0]
+
+
+def test_resume_tolerates_fields_added_with_their_defaults():
+    """A checkpoint written before a config field existed resumes while the field keeps its default, not otherwise."""
+    from dataclasses import asdict, replace
+
+    from pliks_ref.learn.train import _plain, same_config
+
+    cfg = CONFIGS["small"]
+    saved = _plain(asdict(cfg))
+    assert same_config(saved, cfg)
+    old = {k: v for k, v in saved.items() if k != "w_joint"}  # as written by an earlier version
+    assert same_config(old, cfg)
+    assert not same_config(old, replace(cfg, w_joint=0.3))
+    assert not same_config(saved, replace(cfg, lr_pre=1e-3))

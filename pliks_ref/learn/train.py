@@ -21,7 +21,8 @@ Table 7 ablation evaluates both on one network).
 Our additions (config fields, off in ``small_v1``): the heatmap loss :math:`L_H` on the marginal heatmaps
 (``loss_weights["heatmap"]``, ``heatmap_sigma``; :func:`pliks_ref.losses.heatmap_loss`), horizontal flips with
 mirrored labels (``flip``; :func:`pliks_ref.data.flip_batch`), a bf16 backbone (``backbone_kw["bf16"]``), and the
-pose distribution of the rendered sets (``pose_spread``, ``max_heading``; the test sets always use the defaults).
+pose distribution of the rendered sets (``pose_spread``, ``max_heading``; the test sets always use the defaults), and
+PLIKS's joint-consistency rows in the loop (``w_joint``, pixel units; :func:`pliks_ref.solver_base.joint_rows`).
 
 Regulariser weights are in pixel units (:mod:`pliks_ref.pipeline`): the paper's 1 -> 0.1 for
 :math:`\omega_\beta` is in units it does not state; ours decays over the same decade, 100 -> 10
@@ -78,6 +79,7 @@ class TrainConfig:
     w_beta_stab: tuple = (100.0, 10.0)
     w_pose_stab: float = 10.0
     w_beta: float = 10.0
+    w_joint: float = 0.0  # PLIKS's joint-consistency rows in the loop (stab and pliks phases, and validation); 0 = paper
     lr_schedule: str = "cosine"
     grad_clip: float = 5.0
     seed: int = 0
@@ -263,7 +265,7 @@ def step_losses(net, model, batch: dict, cfg: TrainConfig, phase: str, w_beta: f
     terms.update({f"are_{k}": v for k, v in are_t.items()})
     if phase != "pre":
         pk = pliks_stage(model, out["uvd"], out["w"], out["betas"], out["cam"], S, ids, are.R_world, batch["K"],
-                         w_beta=w_beta, w_pose=w_pose)
+                         w_beta=w_beta, w_pose=w_pose, w_joint=cfg.w_joint)
         pk_t = body_losses(pk, gt)
         loss = loss + weighted_sum(pk_t, lw)
         terms.update({f"pliks_{k}": v for k, v in pk_t.items()})
@@ -361,7 +363,7 @@ def train(config: str | TrainConfig = "tiny", out_dir: str | Path | None = None,
     last = out_dir / "last.pt"
     if resume and last.exists():
         ck = torch.load(last, map_location=device, weights_only=True)
-        if ck["config"] != _plain(asdict(cfg)):
+        if not same_config(ck["config"], cfg):
             raise ValueError(f"{last} was written by another config; use another --out or --no-resume")
         net.load_state_dict(ck["network"])
         opt.load_state_dict(ck["optimizer"])
@@ -418,7 +420,7 @@ def train(config: str | TrainConfig = "tiny", out_dir: str | Path | None = None,
             dist.barrier()
         if rank == 0:
             val = evaluate(net, model, val_loader, cfg.image_size, modes=("are", "known"), w_beta=cfg.w_beta,
-                           device=device)
+                           w_joint=cfg.w_joint, device=device)
             row = {"epoch": epoch + 1, "phase": phase, "lr": opt.param_groups[0]["lr"], "w_beta": w_beta,
                    "w_pose": w_pose, "steps": count, "skipped": skipped, "seconds": round(t_epoch, 1),
                    **{k: v / max(count, 1) for k, v in sorted(sums.items())},
@@ -445,6 +447,14 @@ def train(config: str | TrainConfig = "tiny", out_dir: str | Path | None = None,
         dist.barrier()
         dist.destroy_process_group()
     return result
+
+
+def same_config(saved: dict, cfg: TrainConfig) -> bool:
+    """Whether a checkpoint's stored config is ``cfg``; a field added to :class:`TrainConfig` after the checkpoint was
+    written counts as equal when ``cfg`` keeps that field's default (so runs survive new, default-off options)."""
+    now = _plain(asdict(cfg))
+    defaults = _plain(asdict(TrainConfig(name=cfg.name)))
+    return {**{k: defaults[k] for k in now if k not in saved}, **saved} == now
 
 
 def _plain(x):
