@@ -70,3 +70,17 @@ def test_ship_checkpoint_renames_only_an_equal_config():
         ship.renamed_config(dict(run, epochs_pre=3), "small")
     with pytest.raises(ValueError, match="--config-name must be one of"):
         ship.renamed_config(run, "nonsense")
+
+
+def test_renamed_config_fills_fields_added_after_the_run():
+    """A run written before a config field existed is still ``small`` while ``small`` keeps that field's default."""
+    from dataclasses import asdict, replace
+
+    from pliks_ref.learn.train import CONFIGS
+
+    ship = ship_tool()
+    run = asdict(replace(CONFIGS["small"], name="small_v3"))
+    old = {k: v for k, v in run.items() if k != "w_joint"}
+    assert ship.renamed_config(old, "small") == dict(run, name="small")
+    with pytest.raises(ValueError, match="w_joint"):
+        ship.renamed_config(dict(old, w_joint=0.3), "small")

@@ -28,14 +28,19 @@ GRID = dict(w_betas=(1.0, 3.0, 10.0, 30.0, 100.0), w_poses=(0.0, 0.1, 1.0, 3.0, 
 
 
 def renamed_config(cfg: dict, name: str) -> dict:
-    """``cfg`` under the name ``name``; raises ``ValueError`` naming the fields where it differs from ``CONFIGS[name]``."""
+    """``cfg`` under the name ``name``; raises ``ValueError`` naming the fields where it differs from ``CONFIGS[name]``.
+
+    A field that ``TrainConfig`` gained after the run was written takes its default (as on ``--resume``).
+    """
     from dataclasses import asdict
 
-    from pliks_ref.learn.train import CONFIGS
+    from pliks_ref.learn.train import CONFIGS, TrainConfig
 
     if name not in CONFIGS:
         raise ValueError(f"--config-name must be one of {sorted(CONFIGS)}, got {name!r}")
     want = json.loads(json.dumps(asdict(CONFIGS[name])))  # tuples -> lists, as in the checkpoint's JSON-like dict
+    defaults = asdict(TrainConfig(name=name))
+    cfg = {**{k: defaults[k] for k in defaults if k not in cfg}, **cfg}
     got = json.loads(json.dumps(cfg))
     diff = sorted(k for k in set(want) | set(got) if k != "name" and want.get(k) != got.get(k))
     if diff:
