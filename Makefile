@@ -32,7 +32,7 @@ notebooks: $(STAMP)
 notebooks-check:
 	$(PYTHON) tools/execute_notebooks.py --check
 
-# The shipped checkpoint from scratch, ~2 h 40 min on 2 quiet CPU cores (docs/results/training.md): one run (it
+# The shipped checkpoint from scratch, ~2 h 25 min on 2 quiet CPU cores (docs/results/training.md): one run (it
 # resumes from runs/small/last.pt when interrupted: run `make train-small` again), then the inference weights.
 train-small: $(STAMP)
 	$(PY) -m pliks_ref train --config small --out runs/small
