@@ -34,13 +34,12 @@ def renamed_config(cfg: dict, name: str) -> dict:
     """
     from dataclasses import asdict
 
-    from pliks_ref.learn.train import CONFIGS, TrainConfig
+    from pliks_ref.learn.train import CONFIGS, fill_defaults
 
     if name not in CONFIGS:
         raise ValueError(f"--config-name must be one of {sorted(CONFIGS)}, got {name!r}")
     want = json.loads(json.dumps(asdict(CONFIGS[name])))  # tuples -> lists, as in the checkpoint's JSON-like dict
-    defaults = asdict(TrainConfig(name=name))
-    cfg = {**{k: defaults[k] for k in defaults if k not in cfg}, **cfg}
+    cfg = fill_defaults(cfg)
     got = json.loads(json.dumps(cfg))
     diff = sorted(k for k in set(want) | set(got) if k != "name" and want.get(k) != got.get(k))
     if diff:

@@ -102,6 +102,15 @@ _SMALL_V3 = TrainConfig(name="small_v3", image_size=128, n_train=20000, n_val=25
                         lr_pre=1e-3, lr_pliks=2e-4, flip=0.5, init_from="runs/small_v2/model.pt",
                         loss_weights=dict(LOSS_WEIGHTS, heatmap=1.0))
 
+# v5 (shipped before v6; docs/results/training.md, "One larger network from scratch"): the network of
+# models.CONFIGS["small"] (HRNet w24, 2 blocks per branch, 0.71 M backbone parameters, bf16, depth heatmap and layout
+# input of psi_d) trained from scratch in one run, 26 ARE + 1 stabilisation + 2 PLIKS epochs on 20,000 crops; ~2.6 h on
+# 2 CPU cores. It spends the budget the v2 -> v3 -> v4 chain spent in 3 + 5 PLIKS-phase epochs on ARE-phase steps.
+_SMALL_V5 = replace(_SMALL_V3, name="small_v5", init_from="", epochs_pre=26, epochs_stab=1, epochs_pliks=2,
+                    lr_pre=2e-3, lr_pliks=2e-4,
+                    backbone_kw={k: v for k, v in NET_CONFIGS["small"].items()
+                                 if k not in ("backbone", "image_size", "per_segment")})
+
 CONFIGS = {
     # under nbmake (notebook 06) and the DDP test: 64 px, 1024 images, ~105 s of training on 2 cores. An easier pose
     # distribution than the test sets' (spread 0.3, bodies turned at most 1 rad from the camera) so that a student sees
@@ -111,19 +120,11 @@ CONFIGS = {
                         per_segment=40, batch_size=16, epochs_pre=8, epochs_stab=1, epochs_pliks=1, lr_pre=3e-3,
                         lr_pliks=5e-4, flip=0.5, pose_spread=0.3, max_heading=1.0,
                         loss_weights=dict(LOSS_WEIGHTS, heatmap=1.0)),
-    # v5 (shipped before v6; docs/results/training.md, "One larger network from scratch"): the network of
-    # models.CONFIGS["small"] (HRNet w24, 2 blocks per branch, 0.71 M backbone parameters, bf16, depth heatmap and
-    # layout input of psi_d) trained from scratch in one run, 26 ARE + 1 stabilisation + 2 PLIKS epochs on 20,000
-    # crops; ~2.6 h on 2 CPU cores. It spends the budget the v2 -> v3 -> v4 chain spent in 3 + 5 PLIKS-phase epochs
-    # on ARE-phase steps.
-    "small_v5": replace(_SMALL_V3, name="small_v5", init_from="", epochs_pre=26, epochs_stab=1, epochs_pliks=2,
-                        lr_pre=2e-3, lr_pliks=2e-4,
-                        backbone_kw={k: v for k, v in NET_CONFIGS["small"].items()
-                                     if k not in ("backbone", "image_size", "per_segment")}),
-    # the shipped checkpoint (v6; docs/results/training.md, "Data volume"): v5's recipe on twice the rendered crops
-    # at the same number of ARE steps (40,000 x 13 epochs = 20,000 x 26), then 1 stabilisation and 1 PLIKS epoch of
-    # 40,000 (2,500 steps against v5's 1,875); ~2.4 h on 2 CPU cores.
-    "small": None,
+    # the shipped checkpoint (v6; docs/results/training.md, "The shipped checkpoint v6"): v5's recipe on twice the
+    # rendered crops at the same number of ARE steps (40,000 x 13 epochs = 20,000 x 26), then 1 stabilisation and
+    # 1 PLIKS epoch of 40,000 (2,500 steps against v5's 1,875); ~2 h 25 min on 2 CPU cores.
+    "small": replace(_SMALL_V5, name="small", n_train=40_000, epochs_pre=13, epochs_pliks=1),
+    "small_v5": _SMALL_V5,
     # v4 (shipped before v5): small_v3's network trained on (the "longer training" lever of issue 11's study): 8 more
     # ARE epochs at half v3's learning rate, 1 stabilisation and 2 PLIKS epochs. The third step of the v2 -> v3 -> v4
     # chain (~3 h in all).
@@ -150,7 +151,6 @@ CONFIGS = {
                         per_segment=40, batch_size=32, epochs_pre=20, epochs_stab=2, epochs_pliks=30,
                         lr_pre=1e-4, lr_pliks=5e-5, lr_schedule="constant"),
 }
-CONFIGS["small"] = replace(CONFIGS["small_v5"], name="small", n_train=40_000, epochs_pre=13, epochs_pliks=1)
 
 
 def parse_overrides(items: list[str]) -> dict:
@@ -455,12 +455,17 @@ def train(config: str | TrainConfig = "tiny", out_dir: str | Path | None = None,
     return result
 
 
+def fill_defaults(saved: dict) -> dict:
+    """A checkpoint's stored config with every :class:`TrainConfig` field it lacks (added after it was written) at
+    that field's default, as plain Python."""
+    defaults = _plain(asdict(TrainConfig(name=saved.get("name", ""))))
+    return {**{k: v for k, v in defaults.items() if k not in saved}, **saved}
+
+
 def same_config(saved: dict, cfg: TrainConfig) -> bool:
     """Whether a checkpoint's stored config is ``cfg``; a field added to :class:`TrainConfig` after the checkpoint was
     written counts as equal when ``cfg`` keeps that field's default (so runs survive new, default-off options)."""
-    now = _plain(asdict(cfg))
-    defaults = _plain(asdict(TrainConfig(name=cfg.name)))
-    return {**{k: defaults[k] for k in now if k not in saved}, **saved} == now
+    return fill_defaults(saved) == _plain(asdict(cfg))
 
 
 def _plain(x):
