@@ -36,7 +36,7 @@ def tiny_run(cache, tmp_path_factory):
 
 
 def test_schedule():
-    cfg = CONFIGS["small"]
+    cfg = CONFIGS["small_v6"]
     assert regularisers(cfg, 0.0) == ("pre", 0.0, 0.0)
     ph, wb, wp = regularisers(cfg, cfg.epochs_pre)
     assert ph == "stab" and wb == pytest.approx(cfg.w_beta_stab[0]) and wp == pytest.approx(cfg.w_pose_stab)
@@ -44,6 +44,18 @@ def test_schedule():
     a, b = cfg.w_beta_stab
     assert wb == pytest.approx((a * b) ** 0.5) and wp == pytest.approx(cfg.w_pose_stab / 2)  # exponential / linear
     assert regularisers(cfg, cfg.epochs_pre + cfg.epochs_stab) == ("pliks", cfg.w_beta, 0.0)
+
+
+def test_small_continues_small_v6():
+    """`small` is step 2 of 2: small_v6's network and data recipe, started from small_v6's output, on other crops
+    (data_seed) and its own short schedule; nothing else differs."""
+    from dataclasses import asdict
+
+    v6, v7 = asdict(CONFIGS["small_v6"]), asdict(CONFIGS["small"])
+    schedule = {"name", "init_from", "data_seed", "epochs_pre", "lr_pre", "epochs_stab", "lr_pliks"}  # epochs_pliks: 1 both
+    assert {k for k in v6 if v6[k] != v7[k]} == schedule
+    assert v7["init_from"] == "runs/small_v6/model.pt" and v7["data_seed"] != v6["data_seed"]
+    assert regularisers(CONFIGS["small"], 0.0)[0] == "pre" and regularisers(CONFIGS["small"], 2.0)[0] == "pliks"
 
 
 def test_parse_overrides():

@@ -113,6 +113,10 @@ _SMALL_V5 = replace(_SMALL_V3, name="small_v5", init_from="", epochs_pre=26, epo
                     backbone_kw={k: v for k, v in NET_CONFIGS["small"].items()
                                  if k not in ("backbone", "image_size", "per_segment")})
 
+# v6 (shipped before v7), step 1 of 2 of `small`: v5's recipe on twice the rendered crops at the same number of ARE
+# steps (40,000 x 13 epochs = 20,000 x 26), then 1 stabilisation and 1 PLIKS epoch of 40,000; ~2 h 25 min on 2 cores.
+_SMALL_V6 = replace(_SMALL_V5, name="small_v6", n_train=40_000, epochs_pre=13, epochs_pliks=1)
+
 CONFIGS = {
     # under nbmake (notebook 06) and the DDP test: 64 px, 1024 images, ~105 s of training on 2 cores. An easier pose
     # distribution than the test sets' (spread 0.3, bodies turned at most 1 rad from the camera) so that a student sees
@@ -122,10 +126,11 @@ CONFIGS = {
                         per_segment=40, batch_size=16, epochs_pre=8, epochs_stab=1, epochs_pliks=1, lr_pre=3e-3,
                         lr_pliks=5e-4, flip=0.5, pose_spread=0.3, max_heading=1.0,
                         loss_weights=dict(LOSS_WEIGHTS, heatmap=1.0)),
-    # the shipped checkpoint (v6; docs/results/training.md, "The shipped checkpoint v6"): v5's recipe on twice the
-    # rendered crops at the same number of ARE steps (40,000 x 13 epochs = 20,000 x 26), then 1 stabilisation and
-    # 1 PLIKS epoch of 40,000 (2,500 steps against v5's 1,875); ~2 h 25 min on 2 CPU cores.
-    "small": replace(_SMALL_V5, name="small", n_train=40_000, epochs_pre=13, epochs_pliks=1),
+    # the shipped checkpoint (v7; docs/results/training.md, "The shipped checkpoint v7"), step 2 of 2: small_v6's
+    # network on 40,000 crops it never saw (data_seed 1), 2 ARE epochs at lr 5e-4 and 1 PLIKS epoch at 1e-4; ~35 min
+    "small": replace(_SMALL_V6, name="small", init_from="runs/small_v6/model.pt", data_seed=1, epochs_pre=2,
+                     lr_pre=5e-4, epochs_stab=0, epochs_pliks=1, lr_pliks=1e-4),
+    "small_v6": _SMALL_V6,
     "small_v5": _SMALL_V5,
     # v4 (shipped before v5): small_v3's network trained on (the "longer training" lever of issue 11's study): 8 more
     # ARE epochs at half v3's learning rate, 1 stabilisation and 2 PLIKS epochs. The third step of the v2 -> v3 -> v4
