@@ -127,7 +127,7 @@ CONFIGS = {
                         lr_pliks=5e-4, flip=0.5, pose_spread=0.3, max_heading=1.0,
                         loss_weights=dict(LOSS_WEIGHTS, heatmap=1.0)),
     # the shipped checkpoint (v7; docs/results/training.md, "The shipped checkpoint v7"), step 2 of 2: small_v6's
-    # network on 40,000 crops it never saw (data_seed 1), 2 ARE epochs at lr 5e-4 and 1 PLIKS epoch at 1e-4; ~35 min
+    # network on 40,000 crops it never saw (data_seed 1), 2 ARE epochs at lr 5e-4 and 1 PLIKS epoch at 1e-4; ~40 min
     "small": replace(_SMALL_V6, name="small", init_from="runs/small_v6/model.pt", data_seed=1, epochs_pre=2,
                      lr_pre=5e-4, epochs_stab=0, epochs_pliks=1, lr_pliks=1e-4),
     "small_v6": _SMALL_V6,
