@@ -50,16 +50,12 @@ def renamed_config(cfg: dict, name: str) -> dict:
 def same_network(a: str, b: str) -> list[str]:
     """Names of the network tensors in which the checkpoints at ``a`` and ``b`` differ (``[]``: identical weights).
 
-    Both are ``weights_only`` loads of files with a ``"network"`` state dict (a training ``model.pt`` or a shipped
-    file); a tensor present in only one of them counts as differing.
+    Both are files with a ``"network"`` state dict (:func:`pliks_ref.learn.train.network_state`: a training
+    ``model.pt`` or a shipped file); a tensor present in only one of them counts as differing.
     """
-    nets = []
-    for path in (a, b):
-        state = torch.load(path, map_location="cpu", weights_only=True)
-        if not isinstance(state, dict) or "network" not in state:
-            raise ValueError(f"--init-from: {path} is not a pliks_ref checkpoint (no 'network' key)")
-        nets.append(state["network"])
-    na, nb = nets
+    from pliks_ref.learn.train import network_state
+
+    na, nb = (network_state(path, "--init-from") for path in (a, b))
     return sorted(k for k in set(na) | set(nb)
                   if k not in na or k not in nb or na[k].shape != nb[k].shape or not torch.equal(na[k], nb[k]))
 

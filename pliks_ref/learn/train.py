@@ -53,7 +53,7 @@ from .models.network import CONFIGS as NET_CONFIGS
 from .losses import LOSS_WEIGHTS, body_losses, heatmap_loss, mesh_loss, weighted_sum
 from .pipeline import are_stage, pliks_stage, targets
 
-__all__ = ["TrainConfig", "CONFIGS", "build", "dataset_paths", "load_init", "parse_overrides", "learning_rate", "regularisers", "step_losses", "train"]
+__all__ = ["TrainConfig", "CONFIGS", "build", "dataset_paths", "load_init", "network_state", "parse_overrides", "learning_rate", "regularisers", "step_losses", "train"]
 
 
 @dataclass
@@ -184,16 +184,24 @@ def parse_overrides(items: list[str]) -> dict:
 _NEW_HEAD_KEYS = ("mesh_head.pa_", "mesh_head.layout_mlp.")
 
 
+def network_state(path, arg: str = "init_from") -> dict:
+    """The ``"network"`` state dict of a training or shipped checkpoint file (``weights_only`` load).
+
+    Raises ``ValueError`` naming ``arg`` (the option that gave ``path``) when the file has no such entry.
+    """
+    state = torch.load(path, map_location="cpu", weights_only=True)
+    if not isinstance(state, dict) or "network" not in state:
+        raise ValueError(f"{arg}: {path} is not a pliks_ref training checkpoint (no 'network' key)")
+    return state["network"]
+
+
 def load_init(net, path) -> list[str]:
-    """Initialise ``net`` from the ``network`` weights of a training checkpoint (``weights_only`` load).
+    """Initialise ``net`` from the ``network`` weights of a training checkpoint (:func:`network_state`).
 
     Every checkpoint tensor must match; the network may have the zero-initialised optional head parameters
     (``pixel_aligned``, ``layout``) that the checkpoint lacks. Returns the names of those left at their init.
     """
-    state = torch.load(path, map_location="cpu", weights_only=True)
-    if not isinstance(state, dict) or "network" not in state:
-        raise ValueError(f"init_from: {path} is not a pliks_ref training checkpoint (no 'network' key)")
-    missing, unexpected = net.load_state_dict(state["network"], strict=False)
+    missing, unexpected = net.load_state_dict(network_state(path), strict=False)
     bad = [k for k in missing if not k.startswith(_NEW_HEAD_KEYS)]
     if bad or unexpected:
         raise ValueError(f"init_from: {path} does not fit this network: missing {bad}, unexpected {list(unexpected)}")
