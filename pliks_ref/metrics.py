@@ -27,7 +27,7 @@ from __future__ import annotations
 import torch
 
 __all__ = ["procrustes_align", "procrustes_align_naive", "mpjpe", "pa_mpjpe", "pve", "mrpe", "accel_error", "pck", "auc",
-           "pixel_error", "mirror_confusion", "mirror_confusion_chance", "DISTAL_SEGMENTS"]
+           "pixel_error", "mirror_confusion", "mirror_confusion_chance", "segment_means", "DISTAL_SEGMENTS"]
 
 #: Distal limb segments (SMPL joint index of the segment): knees, ankles, feet, elbows, wrists, hands.
 DISTAL_SEGMENTS: tuple[int, ...] = (4, 5, 7, 8, 10, 11, 18, 19, 20, 21, 22, 23)
@@ -215,6 +215,23 @@ def mirror_confusion(uv: torch.Tensor, uv_gt: torch.Tensor, segments: torch.Tens
     return mir < own
 
 
+def segment_means(x: torch.Tensor, segments: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    r"""Per-segment means of per-vertex values: :math:`\bar x_k = \sum_{i: s_i = k} x_i / |\{i: s_i = k\}|`.
+
+    Args:
+        x: ``[B, n, D]`` per-vertex values (e.g. ``uv`` with D = 2, depths with D = 1).
+        segments: ``[n]`` segment (joint) index in ``0..23`` of each vertex.
+
+    Returns:
+        ``[B, 24, D]`` means (0 for a segment without vertices) and ``[24]`` vertex counts.
+    """
+    if x.dim() != 3 or segments.shape != (x.shape[1],):
+        raise ValueError(f"x must have shape [B, n, D] and segments [n]; got {list(x.shape)} and {list(segments.shape)}")
+    onehot = torch.stack([(segments == k) for k in range(24)], 1).to(x.dtype)  # [n, 24]
+    count = onehot.sum(0)  # [24]
+    return torch.einsum("bni,nk->bki", x, onehot) / count.clamp(min=1)[:, None], count  # [B, 24, D]
+
+
 def _segment_centroids(uv: torch.Tensor, uv_gt: torch.Tensor, segments: torch.Tensor, distal) -> tuple:
     """Predicted and ground-truth centroids of the 24 segments, two ``[B, 24, 2]`` (inputs as :func:`mirror_confusion`)."""
     from .skeleton import MIRROR_JOINTS
@@ -223,14 +240,11 @@ def _segment_centroids(uv: torch.Tensor, uv_gt: torch.Tensor, segments: torch.Te
         raise ValueError(f"uv and uv_gt must both have shape [B, n, 2]; got {list(uv.shape)} and {list(uv_gt.shape)}")
     if segments.shape != (uv.shape[1],):
         raise ValueError(f"segments must have shape [n] = [{uv.shape[1]}], got {list(segments.shape)}")
-    onehot = torch.stack([(segments == k) for k in range(24)], 1).to(uv.dtype)  # [n, 24]
-    count = onehot.sum(0)  # [24]
+    c, count = segment_means(uv, segments)  # [B, 24, 2] predicted centroids
     need = list(distal) + [MIRROR_JOINTS[k] for k in distal]
     if bool((count[need] == 0).any()):
         raise ValueError("segments must give every distal segment and its mirror at least one vertex")
-    c = torch.einsum("bni,nk->bki", uv, onehot) / count.clamp(min=1)[:, None]  # [B, 24, 2] predicted centroids
-    g = torch.einsum("bni,nk->bki", uv_gt, onehot) / count.clamp(min=1)[:, None]  # [B, 24, 2]
-    return c, g
+    return c, segment_means(uv_gt, segments)[0]  # [B, 24, 2] each
 
 
 def mirror_confusion_chance(uv: torch.Tensor, uv_gt: torch.Tensor, segments: torch.Tensor,

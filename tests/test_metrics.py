@@ -154,3 +154,25 @@ def test_metric_input_errors_and_degenerate_predictions():
     torch.testing.assert_close(e, (gt - gt.mean(1, keepdim=True)).norm(dim=-1).mean(-1) * 1000)  # aligned to the centroid
     with pytest.raises(ValueError, match="step_mm"):
         auc(gt, gt, step_mm=0)
+
+
+def test_segment_means_match_a_loop_over_segments():
+    """pliks_ref.metrics.segment_means: the mean of each segment's vertices (0 and count 0 for an empty segment),
+    for any trailing width, against an explicit loop; a misshapen input is refused."""
+    from pliks_ref.metrics import segment_means
+
+    g = torch.Generator().manual_seed(3)
+    segments = torch.randint(0, 23, (50,), generator=g)  # segment 23 left empty
+    for D, dtype in ((1, torch.float64), (2, torch.float32), (3, torch.float64)):
+        x = torch.randn(4, 50, D, generator=g, dtype=dtype)
+        mean, count = segment_means(x, segments)
+        assert mean.shape == (4, 24, D) and mean.dtype == dtype
+        for k in range(24):
+            sel = segments == k
+            assert int(count[k]) == int(sel.sum())
+            want = x[:, sel].mean(1) if sel.any() else torch.zeros(4, D, dtype=dtype)
+            torch.testing.assert_close(mean[:, k], want)
+    with pytest.raises(ValueError, match=r"x must have shape \[B, n, D\]"):
+        segment_means(torch.zeros(4, 50), segments)
+    with pytest.raises(ValueError, match="segments"):
+        segment_means(torch.zeros(4, 49, 2), segments)

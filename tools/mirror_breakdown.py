@@ -25,7 +25,7 @@ import torch
 
 from pliks_ref.learn.evaluate import forward_tta
 from pliks_ref.learn.pipeline import targets, to_pixels
-from pliks_ref.metrics import DISTAL_SEGMENTS, mirror_confusion, mirror_confusion_chance
+from pliks_ref.metrics import DISTAL_SEGMENTS, mirror_confusion, mirror_confusion_chance, segment_means
 from pliks_ref.rotations import axis_angle_to_matrix
 from pliks_ref.skeleton import MIRROR_JOINTS
 
@@ -33,10 +33,8 @@ from pliks_ref.skeleton import MIRROR_JOINTS
 def limb_pairs(model, ids, gt_uvd: torch.Tensor, size: int):
     """Ground-truth 2D separation (px) and depth gap (m) of each distal segment and its mirror: two ``[B, 12]``."""
     seg = model.segments[ids]
-    onehot = torch.stack([seg == k for k in range(24)], 1).to(gt_uvd.dtype)  # [n, 24]
-    cnt = onehot.sum(0).clamp(min=1)
-    cen = torch.einsum("bni,nk->bki", to_pixels(gt_uvd[..., :2], size), onehot) / cnt[:, None]  # [B, 24, 2]
-    dep = torch.einsum("bn,nk->bk", gt_uvd[..., 2], onehot) / cnt  # [B, 24]
+    cen = segment_means(to_pixels(gt_uvd[..., :2], size), seg)[0]  # [B, 24, 2]
+    dep = segment_means(gt_uvd[..., 2:], seg)[0][..., 0]  # [B, 24]
     d, m = list(DISTAL_SEGMENTS), [MIRROR_JOINTS[k] for k in DISTAL_SEGMENTS]
     return (cen[:, d] - cen[:, m]).norm(dim=-1), (dep[:, d] - dep[:, m]).abs()
 
