@@ -31,8 +31,12 @@ Regulariser weights are in pixel units (:mod:`pliks_ref.pipeline`): the paper's 
 (measured: with 1.3 px of i.i.d. uv noise and w_beta = 0.1 / 1 / 10 / 100, PLIKS's MPJPE on exact
 rotations' ARE init was 226 / 76 / 58 / 58 mm, ARE alone 80 mm).
 
+Data: ``data_rounds`` consecutive blocks of epochs, each on its own rendered set (:mod:`.train_data`).
+
 Outputs in ``--out``: ``log.csv`` (one row per epoch: phase, lr, regulariser weights, mean loss
-terms, skipped steps, validation MPJPE / PA-MPJPE for ARE and PLIKS, seconds), ``last.pt``
+terms, skipped steps, validation MPJPE / PA-MPJPE for ARE and PLIKS, seconds of training, the epoch's
+``data_seed``, seconds spent rendering its set (``data_s``, 0 when cached or not a new round) and validating
+(``val_s``)), ``last.pt``
 (resumable: network, optimiser, epoch, config) and ``model.pt`` (network + config + final
 metrics, loadable by :func:`pliks_ref.evaluate.load_checkpoint` with ``weights_only=True``).
 """
@@ -52,6 +56,7 @@ from .config import build
 from .models.network import CONFIGS as NET_CONFIGS
 from .losses import LOSS_WEIGHTS, body_losses, heatmap_loss, mesh_loss, weighted_sum
 from .pipeline import are_stage, pliks_stage, targets
+from .train_data import data_round, dataset_paths, train_loader, val_loader
 
 __all__ = ["TrainConfig", "CONFIGS", "build", "dataset_paths", "load_init", "network_state", "parse_overrides", "learning_rate", "regularisers", "step_losses", "train"]
 
@@ -65,6 +70,7 @@ class TrainConfig:
     n_train: int = 20000
     n_val: int = 256
     data_seed: int = 0
+    data_rounds: int = 1  # epochs split into this many blocks, block r on the set at data_seed + r (train_data)
     val_seed: int = 10_000
     val_set: str = "wide"
     kid_fraction: float = 0.2
@@ -117,6 +123,12 @@ _SMALL_V5 = replace(_SMALL_V3, name="small_v5", init_from="", epochs_pre=26, epo
 # steps (40,000 x 13 epochs = 20,000 x 26), then 1 stabilisation and 1 PLIKS epoch of 40,000; ~2 h 25 min on 2 cores.
 _SMALL_V6 = replace(_SMALL_V5, name="small_v6", n_train=40_000, epochs_pre=13, epochs_pliks=1)
 
+# candidate v8 (issue 11, tenth session): v6's network from scratch on five rounds of 40,000 crops (data_rounds 5: three
+# epochs on each of the sets at seeds 0-4, 200,000 distinct crops), 14 ARE epochs then 1 PLIKS epoch at 1e-4, no
+# stabilisation epoch; one run in place of v7's two steps (~2 h 35 min expected on 2 cores, rendering included)
+_SMALL_V8 = replace(_SMALL_V6, name="small_v8", data_rounds=5, epochs_pre=14, epochs_stab=0, epochs_pliks=1,
+                    lr_pliks=1e-4)
+
 CONFIGS = {
     # under nbmake (notebook 06) and the DDP test: 64 px, 1024 images, ~105 s of training on 2 cores. An easier pose
     # distribution than the test sets' (spread 0.3, bodies turned at most 1 rad from the camera) so that a student sees
@@ -130,6 +142,7 @@ CONFIGS = {
     # network on 40,000 crops it never saw (data_seed 1), 2 ARE epochs at lr 5e-4 and 1 PLIKS epoch at 1e-4; ~40 min
     "small": replace(_SMALL_V6, name="small", init_from="runs/small_v6/model.pt", data_seed=1, epochs_pre=2,
                      lr_pre=5e-4, epochs_stab=0, epochs_pliks=1, lr_pliks=1e-4),
+    "small_v8": _SMALL_V8,
     "small_v6": _SMALL_V6,
     "small_v5": _SMALL_V5,
     # v4 (shipped before v5): small_v3's network trained on (the "longer training" lever of issue 11's study): 8 more
@@ -297,44 +310,6 @@ def step_losses(net, model, batch: dict, cfg: TrainConfig, phase: str, w_beta: f
     return terms
 
 
-def dataset_paths(cfg: TrainConfig, workers: int = 1, progress: bool = False):
-    """Render, or find in the cache, a config's training and validation sets: ``(train_path, val_path)``.
-
-    Both use the config's pose distribution (``pose_spread``, ``max_heading``; the defaults are the test sets');
-    the validation set is the ``val_set`` preset at ``val_seed``, without crop jitter.
-    """
-    from .data import generate
-
-    kw = dict(size=cfg.image_size, progress=progress, workers=workers, spread=cfg.pose_spread,
-              max_heading=cfg.max_heading)
-    return (generate(n=cfg.n_train, seed=cfg.data_seed, kid_fraction=cfg.kid_fraction, **kw),
-            generate(n=cfg.n_val, seed=cfg.val_seed, presets=(cfg.val_set,), jitter=False, **kw))
-
-
-def _loaders(cfg: TrainConfig, rank: int, world: int, progress: bool):
-    from .data import ImageDataset
-
-    workers = max(1, min(2, (os.cpu_count() or 1) // world))
-
-    def paths():  # render, or find in the cache
-        return dataset_paths(cfg, workers, progress and rank == 0)
-
-    if rank == 0:  # rank 0 renders; the others wait, then find the sets in the cache
-        train_path, val_path = paths()
-    if world > 1:
-        dist.barrier()
-    if rank != 0:
-        train_path, val_path = paths()
-    train_set = ImageDataset(train_path)
-    sampler = torch.utils.data.DistributedSampler(train_set, world, rank, shuffle=True, seed=cfg.seed) \
-        if world > 1 else None
-    g = torch.Generator().manual_seed(cfg.seed)
-    train_loader = torch.utils.data.DataLoader(train_set, batch_size=cfg.batch_size, shuffle=sampler is None,
-                                               sampler=sampler, drop_last=True, generator=g)
-    val_loader = torch.utils.data.DataLoader(ImageDataset(val_path), batch_size=cfg.batch_size, shuffle=False)
-    return train_loader, sampler, val_loader
-
-
 def train(config: str | TrainConfig = "tiny", out_dir: str | Path | None = None, device: str = "cpu",
           resume: bool = True, progress: bool = True, max_epochs: int | None = None, verbose: bool = True,
           **overrides) -> dict:
@@ -398,18 +373,22 @@ def train(config: str | TrainConfig = "tiny", out_dir: str | Path | None = None,
                                     f"run first (docs/results/training.md gives the commands)")
         load_init(net, cfg.init_from)
     ddp = torch.nn.parallel.DistributedDataParallel(net) if world > 1 else net
-    train_loader, sampler, val_loader = _loaders(cfg, rank, world, progress)
-    steps = len(train_loader)
+    val_data = val_loader(cfg, rank, world, progress)
     log_path = out_dir / "log.csv"
     end_epoch = cfg.epochs if max_epochs is None else min(cfg.epochs, max_epochs)
-    val = None
+    val, loader_round = None, None
     for epoch in range(start_epoch, end_epoch):
+        data_s = 0.0
+        if data_round(cfg, epoch) != loader_round:  # a new round: render (or find) its set
+            loader_round = data_round(cfg, epoch)
+            loader, sampler, data_s = train_loader(cfg, loader_round, rank, world, progress)
+            steps = len(loader)
         t0 = time.time()
         if sampler is not None:
             sampler.set_epoch(epoch)
         ddp.train()
         sums, count, skipped = {}, 0, 0
-        bar = tqdm(train_loader, desc=f"{cfg.name} epoch {epoch + 1}/{cfg.epochs}", disable=not (progress and rank == 0),
+        bar = tqdm(loader, desc=f"{cfg.name} epoch {epoch + 1}/{cfg.epochs}", disable=not (progress and rank == 0),
                    leave=False)
         for i, batch in enumerate(bar):
             phase, w_beta, w_pose = regularisers(cfg, epoch + i / steps)
@@ -443,10 +422,13 @@ def train(config: str | TrainConfig = "tiny", out_dir: str | Path | None = None,
         if world > 1:
             dist.barrier()
         if rank == 0:
-            val = evaluate(net, model, val_loader, cfg.image_size, modes=("are", "known"), w_beta=cfg.w_beta,
+            t_val = time.time()
+            val = evaluate(net, model, val_data, cfg.image_size, modes=("are", "known"), w_beta=cfg.w_beta,
                            w_joint=cfg.w_joint, device=device)
+            t_val = time.time() - t_val
             row = {"epoch": epoch + 1, "phase": phase, "lr": opt.param_groups[0]["lr"], "w_beta": w_beta,
                    "w_pose": w_pose, "steps": count, "skipped": skipped, "seconds": round(t_epoch, 1),
+                   "data_seed": cfg.data_seed + loader_round, "data_s": round(data_s, 1), "val_s": round(t_val, 1),
                    **{k: v / max(count, 1) for k, v in sorted(sums.items())},
                    **{f"val_{m}_{k}": val[m][k] for m in val if m != "pixels"
                       for k in ("mpjpe", "pa_mpjpe", "pve", "mrpe")},
