@@ -24,7 +24,8 @@ mirrored labels (``flip``; :func:`pliks_ref.data.flip_batch`), a bf16 backbone (
 pose distribution of the rendered sets (``pose_spread``, ``max_heading``; the test sets always use the defaults), and
 PLIKS's joint-consistency rows in the loop (``w_joint``, pixel units; :func:`pliks_ref.solver_base.joint_rows`), and
 an extra L1 term on the vertex depths, :math:`\lambda_d\,\mathrm{mean}|d - d^{gt}|` (``loss_weights["depth"]``,
-absent = 0).
+absent = 0), and the heatmap loss once more on the hidden vertices (``loss_weights["hidden"]``, absent = 0;
+:mod:`pliks_ref.learn.visibility`).
 
 Regulariser weights are in pixel units (:mod:`pliks_ref.pipeline`): the paper's 1 -> 0.1 for
 :math:`\omega_\beta` is in units it does not state; ours decays over the same decade, 100 -> 10
@@ -57,6 +58,7 @@ from .models.network import CONFIGS as NET_CONFIGS
 from .losses import LOSS_WEIGHTS, body_losses, heatmap_loss, mesh_loss, weighted_sum
 from .pipeline import are_stage, pliks_stage, targets
 from .train_data import data_round, dataset_paths, train_loader, val_loader
+from .visibility import vertex_visibility
 
 __all__ = ["TrainConfig", "CONFIGS", "build", "dataset_paths", "load_init", "network_state", "parse_overrides", "learning_rate", "regularisers", "step_losses", "train"]
 
@@ -296,6 +298,11 @@ def step_losses(net, model, batch: dict, cfg: TrainConfig, phase: str, w_beta: f
             hm.append(heatmap_loss(out["logits_d"], gt["uvd"][..., 2] / D, cfg.heatmap_sigma))
         terms["heatmap"] = 0.5 * sum(hm)  # u and v as before; d (when on) weighs as one more axis
         loss = loss + lw["heatmap"] * terms["heatmap"]
+    if lw.get("hidden", 0.0) > 0:  # L_H once more on the vertices the camera does not see (losses, visibility)
+        hidden = (~vertex_visibility(gt["verts"], batch["K"], S)[:, ids]).to(out["logits_u"].dtype)  # [B, n]
+        terms["hidden"] = 0.5 * (heatmap_loss(out["logits_u"], gt["uvd"][..., 0], cfg.heatmap_sigma, hidden)
+                                 + heatmap_loss(out["logits_v"], gt["uvd"][..., 1], cfg.heatmap_sigma, hidden))
+        loss = loss + lw["hidden"] * terms["hidden"]
     are = are_stage(model, out["uvd"], out["w"], out["betas"], out["cam"], S, ids)
     are_t = body_losses(are, gt)
     loss = loss + weighted_sum(are_t, lw)
