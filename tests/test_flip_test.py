@@ -94,9 +94,13 @@ def test_mirror_breakdown_tool_splits_the_rate(model):
     sep, gap = mb.limb_pairs(model, ids, g["uvd"], 64)
     assert sep.shape == gap.shape == (2, 12) and (sep > 1).all()      # zero pose: left and right limbs apart ...
     assert gap.max() < 0.1                                            # ... at about the same depth
+    vis, mvis = mb.limb_visibility(model, ids, g["verts"], sc.K_crop, 64)
+    assert vis.shape == mvis.shape == (2, 12) and ((vis >= 0) & (vis <= 1)).all()
+    assert (vis - mvis).abs().max() < 0.3  # zero pose, seen from the front: both sides about equally visible
     r = subprocess.run([sys.executable, str(root / "tools" / "mirror_breakdown.py"),
                         str(root / "data_samples" / "pliks_small.pt"), "--n", "32", "--seed", "10001", "--flip-test",
                         "--shift", "2"], capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stderr[-2000:]
     assert "by view" in r.stdout and "side view" in r.stdout and "> 40 px" in r.stdout
     assert "(flip test, shift 2 px)" in r.stdout and "| confused | chance |" in r.stdout
+    assert "against its mirror limb's" in r.stdout

@@ -8,7 +8,9 @@ a test seed) by
   camera (:math:`f_z < -0.5`), side view (:math:`|f_z| < 0.5`), facing away (:math:`f_z > 0.5`);
 * the ground-truth 2D **separation** of the limb and its mirror (pixels of the crop);
 * their ground-truth **depth gap** (metres), for pairs more than 40 px apart, i.e. where the limbs do not overlap
-  in the image and the confusion is a real side error rather than localisation.
+  in the image and the confusion is a real side error rather than localisation;
+* **visibility**: the share of the limb's predicted vertices the camera sees on the ground-truth body
+  (:func:`pliks_ref.learn.visibility.vertex_visibility`), alone and against its mirror limb's.
 
 Every row also gives the **chance** rate (:func:`pliks_ref.metrics.mirror_confusion_chance`): what errors of the same
 lengths would score in uniformly random directions. A rate well above it means the errors point toward the mirror limb.
@@ -25,6 +27,7 @@ import torch
 
 from pliks_ref.learn.evaluate import forward_tta
 from pliks_ref.learn.pipeline import targets, to_pixels
+from pliks_ref.learn.visibility import vertex_visibility
 from pliks_ref.metrics import DISTAL_SEGMENTS, mirror_confusion, mirror_confusion_chance, segment_means
 from pliks_ref.rotations import axis_angle_to_matrix
 from pliks_ref.skeleton import MIRROR_JOINTS
@@ -37,6 +40,16 @@ def limb_pairs(model, ids, gt_uvd: torch.Tensor, size: int):
     dep = segment_means(gt_uvd[..., 2:], seg)[0][..., 0]  # [B, 24]
     d, m = list(DISTAL_SEGMENTS), [MIRROR_JOINTS[k] for k in DISTAL_SEGMENTS]
     return (cen[:, d] - cen[:, m]).norm(dim=-1), (dep[:, d] - dep[:, m]).abs()
+
+
+def limb_visibility(model, ids, verts: torch.Tensor, K: torch.Tensor, size: int):
+    """Visible share of each distal segment's predicted vertices, and of its mirror's: two ``[B, 12]``.
+
+    ``verts [B, N, 3]`` ground-truth camera-frame vertices, ``K [B, 3, 3]`` crop intrinsics.
+    """
+    vis = vertex_visibility(verts, K, size)[:, ids].to(verts.dtype)  # [B, n]
+    frac = segment_means(vis[..., None], model.segments[ids])[0][..., 0]  # [B, 24]
+    return frac[:, list(DISTAL_SEGMENTS)], frac[:, [MIRROR_JOINTS[k] for k in DISTAL_SEGMENTS]]
 
 
 def _table(title: str, conf: torch.Tensor, chance: torch.Tensor, bins) -> None:
@@ -55,7 +68,7 @@ def main() -> None:
     ap.add_argument("--shift", type=int, default=0, help="> 0: and the shift test by this many px (.shift_test)")
     a = ap.parse_args()
     net, model, ck, size, ids, loader = load_validation(a)
-    conf, chance, fz, sep, gap = [], [], [], [], []
+    conf, chance, fz, sep, gap, vis, mvis = [], [], [], [], [], [], []
     with torch.no_grad():
         for b in loader:
             gt = targets(model, b["pose"], b["betas"], b["transl"], b["K"], size, ids)
@@ -66,7 +79,10 @@ def main() -> None:
             fz.append((axis_angle_to_matrix(b["pose"][:, 0].double()) @ torch.tensor([0.0, 0.0, 1.0]).double())[:, 2])
             s_, g_ = limb_pairs(model, ids, gt["uvd"], size)
             sep.append(s_); gap.append(g_)
+            v_, mv_ = limb_visibility(model, ids, gt["verts"], b["K"], size)
+            vis.append(v_); mvis.append(mv_)
     conf, chance, sep, gap = torch.cat(conf), torch.cat(chance), torch.cat(sep), torch.cat(gap)  # [B, 12]
+    vis, mvis = torch.cat(vis), torch.cat(mvis)  # [B, 12]
     fz = torch.cat(fz)[:, None].expand_as(conf)  # [B, 12]
     tta = (" (flip test" + (f", shift {a.shift} px" if a.shift else "") + ")") if a.flip_test else \
         (f" (shift {a.shift} px)" if a.shift else "")
@@ -84,6 +100,12 @@ def main() -> None:
     _table("pairs > 40 px apart, by their depth gap", conf, chance,
            [(f"{lo}–{hi} m" if hi else f"> {lo} m", far & (gap >= lo) & (gap < (hi or 1e9)))
             for lo, hi in ((0, 0.1), (0.1, 0.2), (0.2, 0.4), (0.4, None))])
+    _table("by the limb's visible share", conf, chance,
+           [(f"{name} %", (vis >= lo) & (vis < hi)) for name, lo, hi in (("0–20", 0, 0.2), ("20–50", 0.2, 0.5),
+                                                                        ("50–80", 0.5, 0.8), ("80–100", 0.8, 1.01))])
+    _table("by its visible share against its mirror limb's", conf, chance,
+           [("less visible by > 0.3", vis < mvis - 0.3), ("within 0.3", (vis - mvis).abs() <= 0.3),
+            ("more visible by > 0.3", vis > mvis + 0.3)])
 
 
 if __name__ == "__main__":
