@@ -10,6 +10,8 @@ The room, in the order of a run:
 * :mod:`.losses` – the training losses (appendix Eq. 1, plus the heatmap loss);
 * :mod:`.config` – a config dict -> its network (:func:`~pliks_ref.learn.config.build`);
 * :mod:`.train` – the schedule (pre-train, stabilise, PLIKS) and the loop (``python -m pliks_ref train``);
+* :mod:`.train_data` – which rendered set each epoch trains on (data rounds), and the run's loaders;
+* :mod:`.visibility` – which vertices the camera sees (a point z-buffer), for the hidden-vertex loss;
 * :mod:`.evaluate` – the ablation modes on held-out sets, checkpoints (``python -m pliks_ref eval``);
 * :mod:`.flip_test` – the flip test-time augmentation (``eval --flip-test on``).
 * :mod:`.shift_test` – the shift test-time augmentation, four translated crops (``eval --shift-test 4``).
