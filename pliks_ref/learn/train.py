@@ -127,7 +127,7 @@ _SMALL_V6 = replace(_SMALL_V5, name="small_v6", n_train=40_000, epochs_pre=13, e
 
 # candidate v8 (issue 11, tenth session): v6's network from scratch on five rounds of 40,000 crops (data_rounds 5: three
 # epochs on each of the sets at seeds 0-4, 200,000 distinct crops), 14 ARE epochs then 1 PLIKS epoch at 1e-4, no
-# stabilisation epoch; one run in place of v7's two steps (~2 h 35 min expected on 2 cores, rendering included)
+# stabilisation epoch; one run in place of v7's two steps (~2 h 32 min at v6's epoch speed, ~3 h at the tenth session's)
 _SMALL_V8 = replace(_SMALL_V6, name="small_v8", data_rounds=5, epochs_pre=14, epochs_stab=0, epochs_pliks=1,
                     lr_pliks=1e-4)
 

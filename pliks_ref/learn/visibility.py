@@ -1,8 +1,8 @@
 r"""Which mesh vertices a camera sees: a point z-buffer over the crop, for training targets (not in the paper).
 
-Issue 11's analysis (docs/results/training.md, tenth session): the distal limbs the network confuses with their
-mirror are mostly the *hidden* ones, a limb behind its mirror placed on the visible one. A loss that knows which
-vertices are hidden needs their visibility for every training crop; rendering a z-buffer per crop in the loop would add
+Issue 11's analysis (docs/results/training.md, tenth session): a distal limb hidden behind its mirror is confused
+with it far more often than others (16 % against 6 %; a quarter of all confusions), placed on the visible one. A loss
+that knows which vertices are hidden needs their visibility for every training crop; rendering a z-buffer per crop in the loop would add
 about half a training step (~7 ms a crop on one core), so this module approximates it from the ground-truth vertices alone.
 
 **Point z-buffer.** Project every vertex :math:`X_i` (camera frame) with the crop intrinsics, :math:`p_i = \pi(K X_i)`
