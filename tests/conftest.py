@@ -1,3 +1,5 @@
+import os
+
 import numpy as np
 import pytest
 import torch
@@ -25,3 +27,16 @@ def open_model64():
     if not DEFAULT_MODEL_PATH.exists():
         pytest.skip("embedded open model not built")
     return BodyModel.load(dtype=torch.float64)
+
+
+@pytest.fixture(scope="module")
+def cache(tmp_path_factory):
+    """A fresh dataset cache (``PLIKS_CACHE``) for one test module; the old value is restored after it."""
+    root = tmp_path_factory.mktemp("cache")
+    old = os.environ.get("PLIKS_CACHE")
+    os.environ["PLIKS_CACHE"] = str(root)
+    yield root
+    if old is None:
+        os.environ.pop("PLIKS_CACHE")
+    else:
+        os.environ["PLIKS_CACHE"] = old

@@ -16,18 +16,6 @@ FAST = dict(n_train=32, n_val=8, batch_size=8, epochs_pre=1, epochs_stab=1, epoc
 
 
 @pytest.fixture(scope="module")
-def cache(tmp_path_factory):
-    root = tmp_path_factory.mktemp("cache")
-    old = os.environ.get("PLIKS_CACHE")
-    os.environ["PLIKS_CACHE"] = str(root)
-    yield root
-    if old is None:
-        os.environ.pop("PLIKS_CACHE")
-    else:
-        os.environ["PLIKS_CACHE"] = old
-
-
-@pytest.fixture(scope="module")
 def tiny_run(cache, tmp_path_factory):
     out = tmp_path_factory.mktemp("run")
     torch.set_num_threads(1)

@@ -1,7 +1,6 @@
 """Data rounds (`TrainConfig.data_rounds`, `pliks_ref.learn.train_data`): which set each epoch trains on, the sets
 really differ, the log records them, and a resumed run picks up the round it stopped in."""
 import csv
-import os
 from dataclasses import replace
 
 import pytest
@@ -11,18 +10,6 @@ from pliks_ref.learn.train import CONFIGS, TrainConfig, train
 from pliks_ref.learn.train_data import data_round, train_loader
 
 FAST = dict(n_train=16, n_val=8, batch_size=8, epochs_pre=2, epochs_stab=0, epochs_pliks=1)
-
-
-@pytest.fixture(scope="module")
-def cache(tmp_path_factory):
-    root = tmp_path_factory.mktemp("cache")
-    old = os.environ.get("PLIKS_CACHE")
-    os.environ["PLIKS_CACHE"] = str(root)
-    yield root
-    if old is None:
-        os.environ.pop("PLIKS_CACHE")
-    else:
-        os.environ["PLIKS_CACHE"] = old
 
 
 @pytest.mark.parametrize("E, R", [(1, 1), (3, 1), (3, 3), (15, 5), (14, 4), (7, 2), (10, 3)])
