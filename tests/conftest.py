@@ -40,3 +40,24 @@ def cache(tmp_path_factory):
         os.environ.pop("PLIKS_CACHE")
     else:
         os.environ["PLIKS_CACHE"] = old
+
+
+@pytest.fixture
+def tiny_step():
+    """``(model, net, batch)`` for one training step's losses: the body model with the kid blend, the ``tiny`` config's
+    network (eval mode, seed 0) and a batch of 2 random 64 px images with sampled poses 5 m from a 100 px-focal
+    camera (``batch["K"]`` its ``[2, 3, 3]`` intrinsics)."""
+    from dataclasses import asdict
+
+    from pliks_ref.learn import train as train_mod
+    from pliks_ref.learn.train import CONFIGS
+    from pliks_ref.poses import sample_poses
+
+    torch.manual_seed(0)
+    model = BodyModel.load(num_betas=11, kid=True)
+    net = train_mod.build(asdict(CONFIGS["tiny"]), model).eval()
+    B = 2
+    K = torch.tensor([[100.0, 0, 32], [0, 100, 32], [0, 0, 1]]).expand(B, 3, 3).clone()
+    batch = dict(image=torch.rand(B, 3, 64, 64), pose=sample_poses(B, seed=1), betas=torch.zeros(B, 11),
+                 transl=torch.tensor([[0.0, 0.0, 5.0]] * B), K=K)
+    return model, net, batch

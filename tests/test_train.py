@@ -310,23 +310,15 @@ def test_w_joint_reaches_the_solver_in_the_loop(monkeypatch):
     assert losses[0.0] != losses[1.0]
 
 
-def test_depth_weight_adds_the_depth_l1_term():
+def test_depth_weight_adds_the_depth_l1_term(tiny_step):
     """``loss_weights["depth"]`` adds exactly ``λ_d · mean|d - d_gt|`` to the loss; absent or 0, the loss is unchanged."""
-    from dataclasses import asdict, replace
+    from dataclasses import replace
 
-    from pliks_ref import BodyModel
-    from pliks_ref.poses import sample_poses
     from pliks_ref.learn import train as train_mod
     from pliks_ref.learn.pipeline import targets
 
-    torch.manual_seed(0)
-    model = BodyModel.load(num_betas=11, kid=True)
-    net = train_mod.build(asdict(CONFIGS["tiny"]), model).eval()
-    B = 2
-    K = torch.tensor([[100.0, 0, 32], [0, 100, 32], [0, 0, 1]]).expand(B, 3, 3).clone()
-    batch = dict(image=torch.rand(B, 3, 64, 64), pose=sample_poses(B, seed=1), betas=torch.zeros(B, 11),
-                 transl=torch.tensor([[0.0, 0.0, 5.0]] * B), K=K)
-    base = CONFIGS["tiny"]
+    model, net, batch = tiny_step
+    K, base = batch["K"], CONFIGS["tiny"]
     with torch.no_grad():
         t0 = train_mod.step_losses(net, model, batch, base, "pre", 10.0, 0.0)
         t_zero = train_mod.step_losses(net, model, batch, replace(base, loss_weights=dict(base.loss_weights, depth=0.0)),

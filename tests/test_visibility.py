@@ -63,24 +63,17 @@ def test_weighted_heatmap_loss_is_the_mean_over_the_weighted_vertices():
         heatmap_loss(logits, coord, weight=-mask)
 
 
-def test_hidden_weight_adds_the_hidden_vertex_heatmap_term():
+def test_hidden_weight_adds_the_hidden_vertex_heatmap_term(tiny_step):
     """``loss_weights["hidden"]`` adds ``λ · ½ (L_H^u + L_H^v)`` over the hidden vertices; absent, nothing changes."""
-    from dataclasses import asdict, replace
+    from dataclasses import replace
 
     from pliks_ref.learn import train as train_mod
     from pliks_ref.learn.losses import heatmap_loss
     from pliks_ref.learn.pipeline import targets
     from pliks_ref.learn.train import CONFIGS
-    from pliks_ref.poses import sample_poses
 
-    torch.manual_seed(0)
-    model = BodyModel.load(num_betas=11, kid=True)
-    net = train_mod.build(asdict(CONFIGS["tiny"]), model).eval()
-    B = 2
-    K = torch.tensor([[100.0, 0, 32], [0, 100, 32], [0, 0, 1]]).expand(B, 3, 3).clone()
-    batch = dict(image=torch.rand(B, 3, 64, 64), pose=sample_poses(B, seed=1), betas=torch.zeros(B, 11),
-                 transl=torch.tensor([[0.0, 0.0, 5.0]] * B), K=K)
-    base = CONFIGS["tiny"]
+    model, net, batch = tiny_step
+    K, base = batch["K"], CONFIGS["tiny"]
     with torch.no_grad():
         t0 = train_mod.step_losses(net, model, batch, base, "pre", 10.0, 0.0)
         t3 = train_mod.step_losses(net, model, batch, replace(base, loss_weights=dict(base.loss_weights, hidden=3.0)),
