@@ -125,9 +125,10 @@ _SMALL_V5 = replace(_SMALL_V3, name="small_v5", init_from="", epochs_pre=26, epo
 # steps (40,000 x 13 epochs = 20,000 x 26), then 1 stabilisation and 1 PLIKS epoch of 40,000; ~2 h 25 min on 2 cores.
 _SMALL_V6 = replace(_SMALL_V5, name="small_v6", n_train=40_000, epochs_pre=13, epochs_pliks=1)
 
-# candidate v8 (issue 11, tenth session): v6's network from scratch on five rounds of 40,000 crops (data_rounds 5: three
-# epochs on each of the sets at seeds 0-4, 200,000 distinct crops), 14 ARE epochs then 1 PLIKS epoch at 1e-4, no
-# stabilisation epoch; one run in place of v7's two steps (~2 h 32 min at v6's epoch speed, ~3 h at the tenth session's)
+# v8 (issue 11, tenth/eleventh sessions; not shipped): v6's network from scratch on five rounds of 40,000 crops
+# (data_rounds 5: three epochs on each of the sets at seeds 0-4, 200,000 distinct crops), 14 ARE epochs then 1 PLIKS
+# epoch at 1e-4, no stabilisation epoch; one run in place of v7's two steps (~2 h 32 min at v6's epoch speed). It tied
+# v7 on ARE, pixels and the mirror rate and was 1.8 mm behind on validation PLIKS-known (training.md, tenth session)
 _SMALL_V8 = replace(_SMALL_V6, name="small_v8", data_rounds=5, epochs_pre=14, epochs_stab=0, epochs_pliks=1,
                     lr_pliks=1e-4)
 
