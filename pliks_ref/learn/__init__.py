@@ -9,6 +9,7 @@ The room, in the order of a run:
 * :mod:`.pipeline` – network outputs -> ARE -> PLIKS, the stages shared by training and evaluation;
 * :mod:`.losses` – the training losses (appendix Eq. 1, plus the heatmap loss);
 * :mod:`.config` – a config dict -> its network (:func:`~pliks_ref.learn.config.build`);
+* :mod:`.recipes` – :class:`~pliks_ref.learn.recipes.TrainConfig` and the named configs (``--config NAME``);
 * :mod:`.train` – the schedule (pre-train, stabilise, PLIKS) and the loop (``python -m pliks_ref train``);
 * :mod:`.train_data` – which rendered set each epoch trains on (data rounds), and the run's loaders;
 * :mod:`.visibility` – which vertices the camera sees (a point z-buffer), for the hidden-vertex loss;

@@ -2,7 +2,7 @@
 
 Its own module so that neither of the two imports the other for it (``evaluate`` needs only :func:`build`;
 ``train`` calls :func:`pliks_ref.learn.evaluate.evaluate` after each epoch). The configs themselves
-(:class:`~pliks_ref.learn.train.TrainConfig`, :data:`~pliks_ref.learn.train.CONFIGS`) are in :mod:`.train`.
+(:class:`~pliks_ref.learn.recipes.TrainConfig`, :data:`~pliks_ref.learn.recipes.CONFIGS`) are in :mod:`.recipes`.
 """
 from __future__ import annotations
 

@@ -26,7 +26,7 @@ IMAGE_MEAN = (0.485, 0.456, 0.406)
 IMAGE_STD = (0.229, 0.224, 0.225)
 
 #: Recommended configurations (``build_network(model, **CONFIGS["small"])``; ``small`` is the shipped checkpoint's
-#: network, :data:`pliks_ref.learn.train.CONFIGS` ``["small"]`` trains it). Sizes
+#: network, :data:`pliks_ref.learn.recipes.CONFIGS` ``["small"]`` trains it). Sizes
 #: from :func:`num_parameters` / :func:`checkpoint_mb`, speeds of the bare network from benchmarks/bench_network.py
 #: (batch 32, 2 CPU threads, forward + L1 backward + Adam). small: 4.43 M
 #: parameters (0.70 M in the backbone), 18.0 MB; one ARE-phase epoch of 20,000 crops ~250 s in training on 2 cores
