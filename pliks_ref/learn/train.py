@@ -306,7 +306,7 @@ def train(config: str | TrainConfig = "tiny", out_dir: str | Path | None = None,
             t_val = time.time() - t_val
             row = {"epoch": epoch + 1, "phase": phase, "lr": opt.param_groups[0]["lr"], "w_beta": w_beta,
                    "w_pose": w_pose, "steps": count, "skipped": skipped, "seconds": round(t_epoch, 1),
-                   "data_seed": cfg.data_seed + loader_round, "data_s": round(data_s, 1), "val_s": round(t_val, 1),
+                   "data_seed": cfg.data_seed + loader_round, "data_s": round(data_s, 3), "val_s": round(t_val, 3),
                    **{k: v / max(count, 1) for k, v in sorted(sums.items())},
                    **{f"val_{m}_{k}": val[m][k] for m in val if m != "pixels"
                       for k in ("mpjpe", "pa_mpjpe", "pve", "mrpe")},
