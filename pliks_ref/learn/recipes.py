@@ -1,8 +1,8 @@
 r"""The training recipes: :class:`TrainConfig` (everything a run depends on) and :data:`CONFIGS` (the named ones).
 
-Each shipped checkpoint records its config as a plain dict; :data:`CONFIGS` keeps every recipe that produced one
-(``small_v1`` ... ``small_v8``) with the measurement that retired it, so a row of ``docs/results/training.md`` names a
-config that still trains. ``small`` is the shipped checkpoint's recipe (``make train-small``); ``tiny`` is notebook
+Each shipped checkpoint records its config as a plain dict; :data:`CONFIGS` keeps the recipe of every checkpoint
+shipped so far and of the candidates measured against them (``small_v1`` ... ``small_v8``), each with the measurement
+that retired it, so a row of ``docs/results/training.md`` names a config that still trains. ``small`` is the shipped checkpoint's recipe (``make train-small``); ``tiny`` is notebook
 06's run; ``full`` the paper-scale schedule for a GPU. Used by :mod:`.train` (which re-exports these names),
 ``tools/ship_checkpoint.py`` (``--config-name``) and ``python -m pliks_ref train --config NAME --set KEY=VALUE``
 (:func:`parse_overrides`).
