@@ -17,7 +17,8 @@ marginal heatmaps (:func:`heatmap_loss`, the 1D-classification loss of SimCC): i
 :math:`P^u, P^v` a gradient, where :math:`L_M` through the soft-argmax gives the logits only the
 first moment's. Measured in ``docs/results/training.md`` (the learning study). With weight ``hidden`` > 0, the
 same cross-entropy once more over the vertices the camera does not see (:mod:`pliks_ref.learn.visibility`), the
-limbs that the network most often places on their visible mirror (tenth session).
+limbs that the network most often places on their visible mirror (tenth session; measured in the eleventh: no lever,
+off in every recipe).
 """
 from __future__ import annotations
 

@@ -2,8 +2,11 @@ r"""Which mesh vertices a camera sees: a point z-buffer over the crop, for train
 
 Issue 11's analysis (docs/results/training.md, tenth session): a distal limb hidden behind its mirror is confused
 with it far more often than others (16 % against 6 %; a quarter of all confusions), placed on the visible one. A loss
-that knows which vertices are hidden needs their visibility for every training crop; rendering a z-buffer per crop in the loop would add
-about half a training step (~7 ms a crop on one core), so this module approximates it from the ground-truth vertices alone.
+that knows which vertices are hidden needs their visibility for every training crop; rendering a z-buffer per crop in
+the loop would add about half a training step (~7 ms a crop on one core), so this module approximates it from the
+ground-truth vertices alone. Measured (eleventh session, arm H3 against its control E1): the hidden-vertex term
+(``loss_weights["hidden"]`` = 3) moved the hidden limbs' confusion 13.0 -> 12.4 % and cost 0.8 mm of PLIKS-known, so
+no recipe uses it.
 
 **Point z-buffer.** Project every vertex :math:`X_i` (camera frame) with the crop intrinsics, :math:`p_i = \pi(K X_i)`
 (pixels), and bin it into square cells of ``cell`` pixels, :math:`c_i = \lfloor p_i / \mathrm{cell} \rfloor`. The
