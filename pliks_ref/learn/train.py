@@ -25,7 +25,9 @@ pose distribution of the rendered sets (``pose_spread``, ``max_heading``; the te
 PLIKS's joint-consistency rows in the loop (``w_joint``, pixel units; :func:`pliks_ref.solver_base.joint_rows`), and
 an extra L1 term on the vertex depths, :math:`\lambda_d\,\mathrm{mean}|d - d^{gt}|` (``loss_weights["depth"]``,
 absent = 0), and the heatmap loss once more on the hidden vertices (``loss_weights["hidden"]``, absent = 0;
-:mod:`pliks_ref.learn.visibility`).
+:mod:`pliks_ref.learn.visibility`), and a part-segmentation cross-entropy on an auxiliary head
+(``loss_weights["parts"]``, absent = 0, with ``backbone_kw["parts"]`` = 24): which segment the camera sees in each
+stride-4 cell, :func:`pliks_ref.learn.visibility.part_map`.
 
 Regulariser weights are in pixel units (:mod:`pliks_ref.pipeline`): the paper's 1 -> 0.1 for
 :math:`\omega_\beta` is in units it does not state; ours decays over the same decade, 100 -> 10
@@ -59,15 +61,16 @@ from .losses import body_losses, heatmap_loss, mesh_loss, weighted_sum
 from .pipeline import are_stage, pliks_stage, targets
 from .recipes import CONFIGS, TrainConfig, _plain, fill_defaults, parse_overrides, same_config
 from .train_data import data_round, dataset_paths, train_loader, val_loader
-from .visibility import vertex_visibility
+from .visibility import part_map, vertex_visibility
 
 __all__ = ["TrainConfig", "CONFIGS", "build", "dataset_paths", "fill_defaults", "load_init", "network_state",
            "parse_overrides", "learning_rate", "regularisers", "same_config", "step_losses", "train"]
 
 
 #: parameters a network may lack in an ``init_from`` checkpoint: the mesh head's optional levers, zero-initialised
-#: (:class:`pliks_ref.models.heads.MeshHead`), so the loaded network starts from the checkpoint's output.
-_NEW_HEAD_KEYS = ("mesh_head.pa_", "mesh_head.layout_mlp.")
+#: (:class:`pliks_ref.models.heads.MeshHead`), and the part head (read by the training loss only), so the loaded
+#: network starts from the checkpoint's output.
+_NEW_HEAD_KEYS = ("mesh_head.pa_", "mesh_head.layout_mlp.", "part_head.")
 
 
 def network_state(path, arg: str = "init_from") -> dict:
@@ -174,6 +177,13 @@ def step_losses(net, model, batch: dict, cfg: TrainConfig, phase: str, w_beta: f
         terms["hidden"] = 0.5 * (heatmap_loss(out["logits_u"], gt["uvd"][..., 0], cfg.heatmap_sigma, hidden)
                                  + heatmap_loss(out["logits_v"], gt["uvd"][..., 1], cfg.heatmap_sigma, hidden))
         loss = loss + lw["hidden"] * terms["hidden"]
+    if lw.get("parts", 0.0) > 0:  # part segmentation: which limb the camera sees in each stride-4 cell (visibility)
+        if "logits_parts" not in out:
+            raise ValueError('loss_weights["parts"] > 0 needs a network with a part head (backbone_kw parts=24)')
+        logits = out["logits_parts"]  # [B, P + 1, h, h]
+        lab = part_map(gt["verts"], batch["K"], S, model.segments, cell=S // logits.shape[-1])  # [B, h, h]
+        terms["parts"] = torch.nn.functional.cross_entropy(logits.float(), lab)
+        loss = loss + lw["parts"] * terms["parts"]
     are = are_stage(model, out["uvd"], out["w"], out["betas"], out["cam"], S, ids)
     are_t = body_losses(are, gt)
     loss = loss + weighted_sum(are_t, lw)

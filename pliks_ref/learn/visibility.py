@@ -20,13 +20,21 @@ Measured against the rasteriser's triangle z-buffer (:func:`vertex_visibility_na
 cells or other tolerances agree less), and per body segment the visible fractions correlate at 0.90, with 96 % of the
 segments on the same side of "mostly hidden" (under 20 % visible). The loss needs the hidden limbs, and those
 come out right. ``tests/test_visibility.py`` holds it to these figures.
+
+**Part map** (twelfth session; the target of the part-segmentation term ``loss_weights["parts"]``). The same point
+z-buffer on the backbone's stride-4 grid labels each cell with the body segment of its nearest vertex,
+
+.. math::  y_c = 1 + s_{i^*(c)}, \quad i^*(c) = \arg\min_{i: c_i = c} Z_i \qquad (y_c = 0 \text{ where no vertex falls}),
+
+with :math:`s_i` the vertex's segment (argmax of its skinning weights, ``BodyModel.segments``). It tells every cell
+which limb the camera sees there, left and right apart: the evidence a network needs to keep a limb off its mirror.
 """
 from __future__ import annotations
 
 import numpy as np
 import torch
 
-__all__ = ["vertex_visibility", "vertex_visibility_naive"]
+__all__ = ["vertex_visibility", "vertex_visibility_naive", "part_map", "part_map_naive"]
 
 
 def _check(verts, K, size, cell, tol):
@@ -95,4 +103,67 @@ def vertex_visibility_naive(verts, faces, K, size: int, tol: float = 0.02) -> to
         ix = np.clip(np.rint(uv).astype(np.int64), 0, size - 1)  # the rasteriser samples integer pixel centres
         zb = depth[ix[:, 1], ix[:, 0]]  # [N] the visible surface's depth at the vertex's pixel
         out[b] = torch.from_numpy(inside & (V[:, 2] <= zb + tol))
+    return out
+
+
+def part_map(verts: torch.Tensor, K: torch.Tensor, size: int, segments: torch.Tensor, cell: int = 4) -> torch.Tensor:
+    r"""Segment label of the nearest vertex in each ``cell``-pixel cell (module docstring, "Part map").
+
+    Args:
+        verts: ``[B, N, 3]`` camera-frame vertices (metres, z forward).
+        K: ``[B, 3, 3]`` crop intrinsics (pixels).
+        size: crop side ``S`` in pixels (a multiple of ``cell``).
+        segments: ``[N]`` long, each vertex's segment in ``[0, 24)``.
+        cell: cell side in pixels (4: the backbone's stride-4 feature map).
+
+    Returns:
+        ``[B, S/cell, S/cell]`` long: 0 where no vertex inside the crop falls in the cell, else ``1 + segment`` of
+        the cell's nearest vertex (rows = v, columns = u). No gradient.
+    """
+    _check(verts, K, size, cell, 0.0)
+    if not isinstance(cell, int) or size % cell:
+        raise ValueError(f"cell must be an int dividing size={size}, got {cell!r}")
+    if segments.shape != verts.shape[1:2] or segments.dtype != torch.long:
+        raise ValueError(f"segments must be a LongTensor [N] = [{verts.shape[1]}], got {segments.dtype} "
+                         f"{list(segments.shape)}")
+    with torch.no_grad():
+        B, N, _ = verts.shape
+        g = size // cell
+        p = (K[:, None] @ verts[..., None])[..., 0]  # [B, N, 3]
+        z = verts[..., 2]  # [B, N]
+        uv = p[..., :2] / p[..., 2:].clamp(min=1e-9)  # [B, N, 2] pixels
+        inside = (z > 1e-6) & (uv >= 0).all(-1) & (uv < size).all(-1)  # [B, N]
+        c = (uv / cell).floor().clamp(0, g - 1).long()  # [B, N, 2]
+        flat = (c[..., 1] * g + c[..., 0]) + torch.arange(B, device=verts.device)[:, None] * (g * g)  # [B, N]
+        zz = torch.where(inside, z, torch.full_like(z, float("inf")))
+        zmin = torch.full((B * g * g,), float("inf"), dtype=z.dtype, device=z.device)
+        zmin.scatter_reduce_(0, flat.flatten(), zz.flatten(), reduce="amin")  # [B * g * g]
+        win = inside & (zz == zmin[flat])  # [B, N] the nearest vertex of its cell (ties: the largest index)
+        idx = torch.where(win, torch.arange(N, device=verts.device), torch.full_like(flat, -1))  # [B, N]
+        best = torch.full((B * g * g,), -1, dtype=torch.long, device=verts.device)
+        best.scatter_reduce_(0, flat.flatten(), idx.flatten(), reduce="amax")  # [B * g * g] winner's index or -1
+        lab = torch.where(best >= 0, 1 + segments.to(verts.device)[best.clamp(min=0)], torch.zeros_like(best))
+        return lab.reshape(B, g, g)  # [B, g, g]
+
+
+def part_map_naive(verts, K, size: int, segments, cell: int = 4) -> torch.Tensor:
+    """:func:`part_map` by a plain loop over vertices (slow; for tests): each cell keeps its nearest vertex."""
+    B, N, _ = verts.shape
+    g = size // cell
+    out = torch.zeros(B, g, g, dtype=torch.long)
+    for b in range(B):
+        best = {}
+        for i in range(N):
+            X = verts[b, i].double()
+            if X[2] <= 1e-6:
+                continue
+            q = K[b].double() @ X
+            u, v = float(q[0] / q[2]), float(q[1] / q[2])
+            if not (0 <= u < size and 0 <= v < size):
+                continue
+            key = (int(v // cell), int(u // cell))
+            if key not in best or float(X[2]) <= best[key][0]:
+                best[key] = (float(X[2]), i)
+        for (r, col), (_, i) in best.items():
+            out[b, r, col] = 1 + int(segments[i])
     return out

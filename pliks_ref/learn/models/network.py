@@ -51,7 +51,7 @@ class PliksNet(nn.Module):
                  vertex_ids: torch.Tensor | None = None, adjacency: torch.Tensor | None = None,
                  width: int | None = None, kid: bool = True, kernel: int = 1, soft_argmax: bool = True,
                  bf16: bool = False, pixel_aligned: int = 0, layout: int = 0, depth_range: float = 0.0,
-                 **backbone_kwargs):
+                 parts: int = 0, **backbone_kwargs):
         """Args:
             backbone: ``"hrnet"`` or ``"resnet"``.
             image_size: ``S`` (square crops); divisible by the backbone's ``min_divisor``
@@ -68,6 +68,10 @@ class PliksNet(nn.Module):
                 switch: the weights stay float32, so a checkpoint loads either way.
             pixel_aligned, layout, depth_range: the mesh head's optional levers (:class:`~pliks_ref.models.heads.MeshHead`;
                 0 = off).
+            parts: number of body segments of an auxiliary part-segmentation head (0 = none): a 1x1 convolution
+                ``C -> parts + 1`` on the backbone's features, trained by ``loss_weights["parts"]`` against
+                :func:`pliks_ref.learn.visibility.part_map` (class 0 = background). Training only: inference
+                does not read it.
             **backbone_kwargs: passed to :class:`HRNetEncoder` / :class:`ResNetEncoder`.
         """
         super().__init__()
@@ -99,6 +103,9 @@ class PliksNet(nn.Module):
         self.mesh_head = MeshHead(C, n, h, kernel=kernel, soft_argmax=soft_argmax,
                                   pixel_aligned=pixel_aligned, layout=layout, depth_range=depth_range)
         self.param_head = ParamRegressor(C, num_betas=num_betas, kid=kid)
+        if not (isinstance(parts, int) and parts >= 0):
+            raise ValueError(f"parts must be an int >= 0 (0 = no part head), got {parts!r}")
+        self.part_head = nn.Conv2d(C, parts + 1, 1) if parts else None
         A = (adjacency if adjacency.is_sparse else adjacency.to_sparse()).coalesce()
         self.register_buffer("vertex_ids", vertex_ids.clone())
         self.register_buffer("adj_indices", A.indices().clone())
@@ -132,7 +139,8 @@ class PliksNet(nn.Module):
             dict with ``uvd [B, n, 3]`` (u, v normalised crop coords in [-1, 1], d root-relative
             depth in metres), ``w [B, n]`` in (0, 1), ``betas [B, num_betas]``, ``cam [B, 3]``
             (s, tx, ty; see :class:`~pliks_ref.models.heads.ParamRegressor`), and the marginal
-            heatmap logits ``logits_u``, ``logits_v``, ``logits_d [B, n, S/4]`` (Eq. 1's :math:`P^u, P^v, P^d`).
+            heatmap logits ``logits_u``, ``logits_v``, ``logits_d [B, n, S/4]`` (Eq. 1's :math:`P^u, P^v, P^d`);
+            with a part head, ``logits_parts [B, parts + 1, S/4, S/4]``.
         """
         S = self.image_size
         if not isinstance(image, torch.Tensor) or image.dim() != 4 or tuple(image.shape[1:]) != (3, S, S):
@@ -149,7 +157,10 @@ class PliksNet(nn.Module):
             F = self.backbone(x)  # [B, C, S/4, S/4]
         uvd, w, Pu, Pv, Pd = self.mesh_head(F, self.adjacency(), return_logits=True)
         betas, cam = self.param_head(F)
-        return {"uvd": uvd, "w": w, "betas": betas, "cam": cam, "logits_u": Pu, "logits_v": Pv, "logits_d": Pd}
+        out = {"uvd": uvd, "w": w, "betas": betas, "cam": cam, "logits_u": Pu, "logits_v": Pv, "logits_d": Pd}
+        if self.part_head is not None:
+            out["logits_parts"] = self.part_head(F)  # [B, parts + 1, S/4, S/4]
+        return out
 
 
 def build_network(model, backbone: str = "hrnet", image_size: int = 128, per_segment: int = 40,
