@@ -10,6 +10,8 @@ from pliks_ref.learn.flip_test import flip_test, subset_mirror, unflip_outputs
 from pliks_ref.learn.models import build_network
 from pliks_ref.learn.models.subset import vertex_subset
 from pliks_ref.learn.pipeline import targets
+from pliks_ref.learn.visibility import part_map
+from pliks_ref.skeleton import MIRROR_JOINTS
 from pliks_ref.synth import make_scenes
 
 
@@ -97,6 +99,12 @@ def test_mirror_breakdown_tool_splits_the_rate(model):
     vis, mvis = mb.limb_visibility(model, ids, g["verts"], sc.K_crop, 64)
     assert vis.shape == mvis.shape == (2, 12) and ((vis >= 0) & (vis <= 1)).all()
     assert (vis - mvis).abs().max() < 0.3  # zero pose, seen from the front: both sides about equally visible
+    lab = part_map(g["verts"], sc.K_crop, 64, model.segments)  # [2, 16, 16]
+    right = mb.part_head_counts(lab, lab)  # a perfect part head
+    assert right[0] == (lab > 0).sum() and right[1] == right[0] and right[3] == right[2] > 0 and right[4] == 0
+    swapped = torch.tensor([0] + [1 + MIRROR_JOINTS[k] for k in range(24)])[lab]  # every label on its mirror
+    wrong = mb.part_head_counts(swapped, lab)
+    assert wrong[2] == right[2] and wrong[3] == 0 and wrong[4] == wrong[2]
     r = subprocess.run([sys.executable, str(root / "tools" / "mirror_breakdown.py"),
                         str(root / "data_samples" / "pliks_small.pt"), "--n", "32", "--seed", "10001", "--flip-test",
                         "--shift", "2"], capture_output=True, text=True, timeout=300)

@@ -12,6 +12,10 @@ a test seed) by
 * **visibility**: the share of the limb's predicted vertices the camera sees on the ground-truth body
   (:func:`pliks_ref.learn.visibility.vertex_visibility`), alone and against its mirror limb's.
 
+For a network with a part head (``backbone_kw["parts"]``), it also scores the head's labels (no test-time
+augmentation) against :func:`pliks_ref.learn.visibility.part_map`: the accuracy on the body's cells, and on the
+distal limbs' cells the share labelled with their own segment and with their mirror's.
+
 Every row also gives the **chance** rate (:func:`pliks_ref.metrics.mirror_confusion_chance`): what errors of the same
 lengths would score in uniformly random directions. A rate well above it means the errors point toward the mirror limb.
 
@@ -27,7 +31,7 @@ import torch
 
 from pliks_ref.learn.evaluate import forward_tta
 from pliks_ref.learn.pipeline import targets, to_pixels
-from pliks_ref.learn.visibility import vertex_visibility
+from pliks_ref.learn.visibility import part_map, vertex_visibility
 from pliks_ref.metrics import DISTAL_SEGMENTS, mirror_confusion, mirror_confusion_chance, segment_means
 from pliks_ref.rotations import axis_angle_to_matrix
 from pliks_ref.skeleton import MIRROR_JOINTS
@@ -52,6 +56,21 @@ def limb_visibility(model, ids, verts: torch.Tensor, K: torch.Tensor, size: int)
     return frac[:, list(DISTAL_SEGMENTS)], frac[:, [MIRROR_JOINTS[k] for k in DISTAL_SEGMENTS]]
 
 
+def part_head_counts(pred: torch.Tensor, lab: torch.Tensor) -> torch.Tensor:
+    """Counts that score a part head's labels ``pred`` against :func:`~pliks_ref.learn.visibility.part_map`'s ``lab``.
+
+    Both are ``[B, h, h]`` long part labels (0 background, ``1 + segment``). Returns ``[5]`` (float64): body cells, body
+    cells labelled right, distal-limb cells, distal-limb cells labelled with their own segment, and with their mirror's.
+    """
+    mirror_label = torch.arange(25)  # part label -> its mirror's; background -> background
+    mirror_label[1:] = 1 + torch.tensor([MIRROR_JOINTS[k] for k in range(24)])
+    distal = torch.zeros(25, dtype=torch.bool)
+    distal[[1 + k for k in DISTAL_SEGMENTS]] = True
+    body, dist = lab > 0, distal[lab]  # [B, h, h]
+    return torch.tensor([body.sum(), (pred == lab)[body].sum(), dist.sum(), (pred == lab)[dist].sum(),
+                         (pred == mirror_label[lab])[dist].sum()], dtype=torch.float64)
+
+
 def _table(title: str, conf: torch.Tensor, chance: torch.Tensor, bins) -> None:
     print(f"\n{title}\n| bin | share of the pairs | confused | chance |\n|---|---|---|---|")
     for name, mask in bins:
@@ -69,6 +88,8 @@ def main() -> None:
     a = ap.parse_args()
     net, model, ck, size, ids, loader = load_validation(a)
     conf, chance, fz, sep, gap, vis, mvis = [], [], [], [], [], [], []
+    parts = getattr(net, "part_head", None) is not None
+    cells = torch.zeros(5, dtype=torch.float64)  # part_head_counts, summed over the batches
     with torch.no_grad():
         for b in loader:
             gt = targets(model, b["pose"], b["betas"], b["transl"], b["K"], size, ids)
@@ -81,6 +102,10 @@ def main() -> None:
             sep.append(s_); gap.append(g_)
             v_, mv_ = limb_visibility(model, ids, gt["verts"], b["K"], size)
             vis.append(v_); mvis.append(mv_)
+            if parts:
+                logits = net(b["image"])["logits_parts"]  # [B, 25, h, h]
+                lab = part_map(gt["verts"], b["K"], size, model.segments, cell=size // logits.shape[-1])  # [B, h, h]
+                cells += part_head_counts(logits.argmax(1), lab)
     conf, chance, sep, gap = torch.cat(conf), torch.cat(chance), torch.cat(sep), torch.cat(gap)  # [B, 12]
     vis, mvis = torch.cat(vis), torch.cat(mvis)  # [B, 12]
     fz = torch.cat(fz)[:, None].expand_as(conf)  # [B, 12]
@@ -89,6 +114,10 @@ def main() -> None:
     print(f"{a.ckpt}: {a.set} n = {a.n} seed {a.seed}{tta}: mirror confusion "
           f"{100 * float(conf.float().mean()):.1f} % of {conf.numel()} distal limbs (chance at the same error lengths "
           f"{100 * float(chance.mean()):.1f} %)")
+    if parts:
+        print(f"part head (no test-time augmentation): {100 * float(cells[1] / cells[0]):.1f} % of {int(cells[0])} body "
+              f"cells labelled right; distal-limb cells: {100 * float(cells[3] / cells[2]):.1f} % their own segment, "
+              f"{100 * float(cells[4] / cells[2]):.1f} % the mirror segment")
     _table("by view (the body's forward axis in the camera frame)", conf, chance,
            [("facing the camera", fz < -0.5), ("side view", fz.abs() <= 0.5), ("facing away", fz > 0.5)])
     _table("by the 2D separation of the limb and its mirror", conf, chance,

@@ -28,6 +28,11 @@ z-buffer on the backbone's stride-4 grid labels each cell with the body segment 
 
 with :math:`s_i` the vertex's segment (argmax of its skinning weights, ``BodyModel.segments``). It tells every cell
 which limb the camera sees there, left and right apart: the evidence a network needs to keep a limb off its mirror.
+Against the rasteriser (each vertex's segment rendered as its colour; the test's 12 crops), on the cells both call
+body the label is the cell's majority segment 88 % of the time and one of the segments it shows 97 % of the time.
+Measured (twelfth session, arm DP1 against v7's step 2): the term (weight 1) left every validation number level or a
+little worse, the mirror rate 8.3 -> 8.5 % in the loop; the part head's own labels confuse the same limbs, so the
+left/right error is in the backbone's features. No recipe uses it.
 """
 from __future__ import annotations
 
