@@ -26,26 +26,26 @@ def _vertex_terms(plan, uv, K, R, beta, w):
     q = K[None, :, :2, :] - uv.transpose(0, 1)[..., None] * e3  # [n, B, 2, 3] rows K_r - u_r e3
     if w is not None:
         q = q * w.T[..., None, None]
-    Q = (q[..., :, None] * q[..., None, :]).sum(2)  # [n, B, 3, 3]: sum_r q_r q_r^T
+    Q = q.transpose(-1, -2) @ q  # [n, B, 3, 3]: sum_r q_r q_r^T
     Rb = _spmm(plan.W_sp, R.transpose(0, 1)).reshape(-1, B, 3, 3)  # [n, B, 3, 3] = sum_j W_ij R_j
     return x, h, Q, Rb
 
 
 def _rhs_moments_torch(plan, Q, h, Rb, X):
     """``U [B,24,3,4]`` and ``u_beta [B,nb]`` for vertex positions ``X [n,B,3]`` (c, or X(x) when refining)."""
-    QX = (Q * X[..., None, :]).sum(-1)  # [n, B, 3]
+    QX = (Q @ X[..., None])[..., 0]  # [n, B, 3]
     U = _spmm(plan.Wt_sp, QX[..., :, None] * h[..., None, :])  # [24, B, 3, 4]
     # u_beta[b, l] = sum_i B_i[:, l] . (Rb_i^T Q_i X_i)
-    ub = torch.einsum("ndl,nbd->bl", plan.sd, (Rb * QX[..., :, None]).sum(-2))
+    ub = torch.einsum("ndl,nbd->bl", plan.sd, (Rb.transpose(-1, -2) @ QX[..., None])[..., 0])  # Rb^T Q X: [n, B, 3]
     return U.transpose(0, 1), ub
 
 
 def _moments_torch(plan, uv, K, R, beta, w):
     """Pure-torch moments ``(S [B,np,60], V [B,24,3,4,nb], BB [B,nb,nb], U [B,24,3,4], ub [B,nb])`` (module doc)."""
     x, h, Q, Rb = _vertex_terms(plan, uv, K, R, beta, w)
-    c = (Rb * x[..., None, :]).sum(-1)  # [n, B, 3]
+    c = (Rb @ x[..., None])[..., 0]  # [n, B, 3]
     G = torch.einsum("nbcd,ndl->nbcl", Rb, plan.sd)  # [n, B, 3, nb]
-    QG = (Q[..., :, :, None] * G[..., None, :, :]).sum(-2)  # [n, B, 3, nb]
+    QG = Q @ G  # [n, B, 3, nb]
     F = Q[..., _U3[0], _U3[1]][..., :, None] * (h[..., _U4[0]] * h[..., _U4[1]])[..., None, :]  # [n, B, 6, 10]
     S = _spmm(plan.P_sp, F)  # [np, B, 6, 10]
     V = _spmm(plan.Wt_sp, QG[..., :, None, :] * h[..., None, :, None])  # [24, B, 3, 4, nb]
@@ -60,7 +60,7 @@ def _linear_verts(plan, x, Rb, R, omega, dbeta, t):
     T12 = torch.cat([Rlin, t[..., None]], -1)  # [B, 24, 3, 4]
     Bl = _spmm(plan.W_sp, T12.transpose(0, 1)).reshape(-1, x.shape[1], 3, 4)  # [n, B, 3, 4]
     sdb = torch.einsum("ncl,bl->nbc", plan.sd, dbeta)  # [n, B, 3]: B_i dbeta
-    return (Bl[..., :3] * x[..., None, :]).sum(-1) + Bl[..., 3] + (Rb * sdb[..., None, :]).sum(-1)
+    return (Bl[..., :3] @ x[..., None])[..., 0] + Bl[..., 3] + (Rb @ sdb[..., None])[..., 0]  # [n, B, 3]
 
 
 def _skew(v):
