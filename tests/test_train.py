@@ -39,10 +39,12 @@ def test_small_continues_small_v6():
     (data_seed) and its own short schedule; nothing else differs."""
     from dataclasses import asdict
 
-    v6, v7 = asdict(CONFIGS["small_v6"]), asdict(CONFIGS["small"])
+    v6, step2 = asdict(CONFIGS["small_v6"]), asdict(CONFIGS["small"])
     schedule = {"name", "init_from", "data_seed", "epochs_pre", "lr_pre", "epochs_stab", "lr_pliks"}  # epochs_pliks: 1 both
-    assert {k for k in v6 if v6[k] != v7[k]} == schedule
-    assert v7["init_from"] == "runs/small_v6/model.pt" and v7["data_seed"] != v6["data_seed"]
+    assert {k for k in v6 if v6[k] != step2[k]} == schedule
+    assert step2["init_from"] == "runs/small_v6/model.pt" and step2["data_seed"] != v6["data_seed"]
+    v7 = asdict(CONFIGS["small_v7"])  # v9's step 2 is v7's at twice the ARE learning rate
+    assert {k for k in v7 if v7[k] != step2[k]} == {"name", "lr_pre"} and step2["lr_pre"] == 2 * v7["lr_pre"]
     assert regularisers(CONFIGS["small"], 0.0)[0] == "pre" and regularisers(CONFIGS["small"], 2.0)[0] == "pliks"
 
 

@@ -1,7 +1,7 @@
 r"""The training recipes: :class:`TrainConfig` (everything a run depends on) and :data:`CONFIGS` (the named ones).
 
 Each shipped checkpoint records its config as a plain dict; :data:`CONFIGS` keeps the recipe of every checkpoint
-shipped so far and of the candidates measured against them (``small_v1`` ... ``small_v8``), each with the measurement
+shipped so far and of the candidates measured against them (``small_v1`` ... ``small_v8``; v9 is ``small``), each with the measurement
 that retired it, so a row of ``docs/results/training.md`` names a config that still trains. ``small`` is the shipped checkpoint's recipe (``make train-small``); ``tiny`` is notebook
 06's run; ``full`` the paper-scale schedule for a GPU. Used by :mod:`.train` (which re-exports these names),
 ``tools/ship_checkpoint.py`` (``--config-name``) and ``python -m pliks_ref train --config NAME --set KEY=VALUE``
@@ -87,6 +87,11 @@ _SMALL_V6 = replace(_SMALL_V5, name="small_v6", n_train=40_000, epochs_pre=13, e
 _SMALL_V8 = replace(_SMALL_V6, name="small_v8", data_rounds=5, epochs_pre=14, epochs_stab=0, epochs_pliks=1,
                     lr_pliks=1e-4)
 
+# v7 (shipped before v9), step 2 of 2 after small_v6: 40,000 crops v6 never saw (data_seed 1), 2 ARE epochs at
+# lr 5e-4 -> 5e-5 and 1 PLIKS epoch at 1e-4 -> 1e-5, no stabilisation epoch; ~40 min
+_SMALL_V7 = replace(_SMALL_V6, name="small_v7", init_from="runs/small_v6/model.pt", data_seed=1, epochs_pre=2,
+                    lr_pre=5e-4, epochs_stab=0, epochs_pliks=1, lr_pliks=1e-4)
+
 CONFIGS = {
     # under nbmake (notebook 06) and the DDP test: 64 px, 1024 images, ~105 s of training on 2 cores. An easier pose
     # distribution than the test sets' (spread 0.3, bodies turned at most 1 rad from the camera) so that a student sees
@@ -96,10 +101,12 @@ CONFIGS = {
                         per_segment=40, batch_size=16, epochs_pre=8, epochs_stab=1, epochs_pliks=1, lr_pre=3e-3,
                         lr_pliks=5e-4, flip=0.5, pose_spread=0.3, max_heading=1.0,
                         loss_weights=dict(LOSS_WEIGHTS, heatmap=1.0)),
-    # the shipped checkpoint (v7; docs/results/training.md, "The shipped checkpoint v7"), step 2 of 2: small_v6's
-    # network on 40,000 crops it never saw (data_seed 1), 2 ARE epochs at lr 5e-4 and 1 PLIKS epoch at 1e-4; ~40 min
-    "small": replace(_SMALL_V6, name="small", init_from="runs/small_v6/model.pt", data_seed=1, epochs_pre=2,
-                     lr_pre=5e-4, epochs_stab=0, epochs_pliks=1, lr_pliks=1e-4),
+    # the shipped checkpoint (v9; docs/results/training.md, "The shipped checkpoint v9"), step 2 of 2: small_v6's
+    # network on 40,000 crops it never saw (data_seed 1), 2 ARE epochs at lr 1e-3 and 1 PLIKS epoch at 1e-4; ~40 min.
+    # v7's step 2 at twice its ARE learning rate (arm L1, twelfth session), so it costs what v7's did
+    "small": replace(_SMALL_V7, name="small", lr_pre=1e-3),
+    # v7 (shipped before v9): the same step 2 at lr 5e-4 (arm D of the eighth session)
+    "small_v7": _SMALL_V7,
     "small_v8": _SMALL_V8,
     "small_v6": _SMALL_V6,
     "small_v5": _SMALL_V5,

@@ -1,0 +1,8 @@
+# issue 11: v7's step 2 at a higher learning rate. The eighth session found that v6 learns from unseen crops at
+# lr 5e-4 (arm D, 2.5x v6's final ARE rate; shipped as v7's step 2) but not at 2e-4 (arm B). This arm asks whether
+# the rate is still the lever above 5e-4: the same start (runs/small_v6/model.pt), crops (data_seed 1) and schedule
+# as `--config small`, so its cost is v7's; the only difference:
+#   L1: the 2 ARE epochs at lr 1e-3 -> 1e-4 (cosine) instead of 5e-4 -> 5e-5.
+# Compared on validation (seed 10000) at v7's inference; shipped through tools/ship_checkpoint.py only if it wins there.
+set -e
+python -m pliks_ref train --config small --out runs/step2_lr/L1 --no-progress --set lr_pre=1e-3
