@@ -346,4 +346,4 @@ def test_resume_tolerates_fields_added_with_their_defaults():
     old = {k: v for k, v in saved.items() if k != "w_joint"}  # as written by an earlier version
     assert same_config(old, cfg)
     assert not same_config(old, replace(cfg, w_joint=0.3))
-    assert not same_config(saved, replace(cfg, lr_pre=1e-3))
+    assert not same_config(saved, replace(cfg, lr_pre=2 * cfg.lr_pre))
