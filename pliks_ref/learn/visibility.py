@@ -69,18 +69,29 @@ def vertex_visibility(verts: torch.Tensor, K: torch.Tensor, size: int, cell: flo
     """
     _check(verts, K, size, cell, tol)
     with torch.no_grad():
-        B, N, _ = verts.shape
-        p = (K[:, None] @ verts[..., None])[..., 0]  # [B, N, 3]
-        z = verts[..., 2]  # [B, N]
-        uv = p[..., :2] / p[..., 2:].clamp(min=1e-9)  # [B, N, 2] pixels
-        inside = (z > 1e-6) & (uv >= 0).all(-1) & (uv < size).all(-1)  # [B, N]
-        g = int(np.ceil(size / cell))  # cells per side
-        c = (uv / cell).floor().clamp(0, g - 1).long()  # [B, N, 2]
-        flat = (c[..., 1] * g + c[..., 0]) + torch.arange(B, device=verts.device)[:, None] * (g * g)  # [B, N]
-        zz = torch.where(inside, z, torch.full_like(z, float("inf")))
-        zmin = torch.full((B * g * g,), float("inf"), dtype=z.dtype, device=z.device)
-        zmin.scatter_reduce_(0, flat.flatten(), zz.flatten(), reduce="amin")  # [B * g * g]
-        return inside & (z <= zmin[flat] + tol)
+        inside, zz, flat, zmin, _ = _zbuffer(verts, K, size, cell)
+        return inside & (zz <= zmin[flat] + tol)
+
+
+def _zbuffer(verts: torch.Tensor, K: torch.Tensor, size: int, cell: float):
+    """The point z-buffer of the module docstring, shared by :func:`vertex_visibility` and :func:`part_map`.
+
+    Returns ``inside [B, N]`` (in the crop, in front of the camera), ``zz [B, N]`` (depth, ``inf`` outside),
+    ``flat [B, N]`` (each vertex's cell, flattened over the batch), ``zmin [B g g]`` (each cell's nearest depth) and
+    ``g`` (cells per side, :math:`\lceil S / \mathrm{cell} \rceil`). Call under ``torch.no_grad``.
+    """
+    B = verts.shape[0]
+    p = (K[:, None] @ verts[..., None])[..., 0]  # [B, N, 3]
+    z = verts[..., 2]  # [B, N]
+    uv = p[..., :2] / p[..., 2:].clamp(min=1e-9)  # [B, N, 2] pixels
+    inside = (z > 1e-6) & (uv >= 0).all(-1) & (uv < size).all(-1)  # [B, N]
+    g = int(np.ceil(size / cell))  # cells per side
+    c = (uv / cell).floor().clamp(0, g - 1).long()  # [B, N, 2]
+    flat = (c[..., 1] * g + c[..., 0]) + torch.arange(B, device=verts.device)[:, None] * (g * g)  # [B, N]
+    zz = torch.where(inside, z, torch.full_like(z, float("inf")))
+    zmin = torch.full((B * g * g,), float("inf"), dtype=z.dtype, device=z.device)
+    zmin.scatter_reduce_(0, flat.flatten(), zz.flatten(), reduce="amin")  # [B * g * g]
+    return inside, zz, flat, zmin, g
 
 
 def vertex_visibility_naive(verts, faces, K, size: int, tol: float = 0.02) -> torch.Tensor:
@@ -133,16 +144,7 @@ def part_map(verts: torch.Tensor, K: torch.Tensor, size: int, segments: torch.Te
                          f"{list(segments.shape)}")
     with torch.no_grad():
         B, N, _ = verts.shape
-        g = size // cell
-        p = (K[:, None] @ verts[..., None])[..., 0]  # [B, N, 3]
-        z = verts[..., 2]  # [B, N]
-        uv = p[..., :2] / p[..., 2:].clamp(min=1e-9)  # [B, N, 2] pixels
-        inside = (z > 1e-6) & (uv >= 0).all(-1) & (uv < size).all(-1)  # [B, N]
-        c = (uv / cell).floor().clamp(0, g - 1).long()  # [B, N, 2]
-        flat = (c[..., 1] * g + c[..., 0]) + torch.arange(B, device=verts.device)[:, None] * (g * g)  # [B, N]
-        zz = torch.where(inside, z, torch.full_like(z, float("inf")))
-        zmin = torch.full((B * g * g,), float("inf"), dtype=z.dtype, device=z.device)
-        zmin.scatter_reduce_(0, flat.flatten(), zz.flatten(), reduce="amin")  # [B * g * g]
+        inside, zz, flat, zmin, g = _zbuffer(verts, K, size, cell)
         win = inside & (zz == zmin[flat])  # [B, N] the nearest vertex of its cell (ties: the largest index)
         idx = torch.where(win, torch.arange(N, device=verts.device), torch.full_like(flat, -1))  # [B, N]
         best = torch.full((B * g * g,), -1, dtype=torch.long, device=verts.device)
