@@ -6,3 +6,6 @@
 # Compared on validation (seed 10000) at v7's inference; shipped through tools/ship_checkpoint.py only if it wins there.
 set -e
 python -m pliks_ref train --config small --out runs/step2_lr/L1 --no-progress --set lr_pre=1e-3
+# L1 won on validation and was shipped as v9 (`small` now has lr_pre 1e-3). Keep pushing the lever:
+#   L2: the 2 ARE epochs at lr 2e-3 -> 2e-4 (twice v9's), everything else as `--config small`.
+python -m pliks_ref train --config small --out runs/step2_lr/L2 --no-progress --set lr_pre=2e-3
