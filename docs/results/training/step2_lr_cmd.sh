@@ -7,5 +7,7 @@
 set -e
 python -m pliks_ref train --config small --out runs/step2_lr/L1 --no-progress --set lr_pre=1e-3
 # L1 won on validation and was shipped as v9 (`small` now has lr_pre 1e-3). Keep pushing the lever:
-#   L2: the 2 ARE epochs at lr 2e-3 -> 2e-4 (twice v9's), everything else as `--config small`.
+#   L2: the 2 ARE epochs at lr 2e-3 -> 2e-4 (twice v9's), everything else as `--config small`. Started in the twelfth
+#       session, stopped inside its first epoch when the session's time ran short (it shared the cores with a
+#       clean-clone CI run); not measured yet.
 python -m pliks_ref train --config small --out runs/step2_lr/L2 --no-progress --set lr_pre=2e-3
