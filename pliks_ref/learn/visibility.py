@@ -74,7 +74,7 @@ def vertex_visibility(verts: torch.Tensor, K: torch.Tensor, size: int, cell: flo
 
 
 def _zbuffer(verts: torch.Tensor, K: torch.Tensor, size: int, cell: float):
-    """The point z-buffer of the module docstring, shared by :func:`vertex_visibility` and :func:`part_map`.
+    r"""The point z-buffer of the module docstring, shared by :func:`vertex_visibility` and :func:`part_map`.
 
     Returns ``inside [B, N]`` (in the crop, in front of the camera), ``zz [B, N]`` (depth, ``inf`` outside),
     ``flat [B, N]`` (each vertex's cell, flattened over the batch), ``zmin [B g g]`` (each cell's nearest depth) and
