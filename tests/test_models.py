@@ -6,8 +6,8 @@ import pytest
 import torch
 
 from pliks_ref import BodyModel
-from pliks_ref.learn.models import (CONFIGS, HRNetEncoder, PliksNet, ResNetEncoder, build_network, checkpoint_mb,
-                              gcn_adjacency, num_components, soft_argmax_1d, subset_adjacency, vertex_subset)
+from pliks_ref.learn.models import (CONFIGS, GlobalContext, HRNetEncoder, PliksNet, ResNetEncoder, build_network, checkpoint_mb,
+                              cell_grid, gcn_adjacency, num_components, soft_argmax_1d, subset_adjacency, vertex_subset)
 from pliks_ref.learn.models.heads import MeshHead, ParamRegressor
 
 torch.set_num_threads(1)
@@ -32,6 +32,65 @@ def make_net(graph, backbone, S, **kw):
     ids, A = graph
     return PliksNet(backbone, image_size=S, vertex_ids=ids, adjacency=A, **TINY[backbone], **kw)
 
+
+
+# ----------------------------------------------------------------------------- global context
+def test_cell_grid_centres():
+    g = cell_grid(2, 3)
+    assert g.shape == (6, 2)
+    assert torch.allclose(g[0], torch.tensor([-2 / 3, -0.5])) and torch.allclose(g[5], torch.tensor([2 / 3, 0.5]))
+    assert torch.allclose(g.mean(0), torch.zeros(2), atol=1e-7)  # centred, row-major: x varies fastest
+    assert torch.allclose(g[1] - g[0], torch.tensor([2 / 3, 0.0]))
+
+
+@pytest.mark.parametrize("shape", [(1, 16, 4, 4), (3, 16, 2, 5)])
+def test_global_context_identity_at_init_and_fast_equals_naive(shape):
+    torch.manual_seed(0)
+    ctx = GlobalContext(16, heads=4).double()
+    x = torch.randn(*shape, dtype=torch.float64)
+    assert torch.equal(ctx(x), x)  # zero output projection: exactly the identity
+    torch.nn.init.normal_(ctx.proj.weight)
+    y, y_naive = ctx(x), ctx.forward_naive(x)
+    assert y.shape == x.shape and not torch.allclose(y, x)
+    assert torch.allclose(y, y_naive, atol=1e-12)
+
+
+def test_global_context_mixes_every_cell_and_trains():
+    torch.manual_seed(0)
+    ctx = GlobalContext(8, heads=2).double()
+    torch.nn.init.normal_(ctx.proj.weight)
+    x = torch.randn(1, 8, 3, 3, dtype=torch.float64, requires_grad=True)
+    ctx(x)[0, :, 0, 0].sum().backward()  # one output cell ...
+    assert (x.grad.abs().sum(1)[0] > 0).all()  # ... reads every input cell (a 3x3 conv would read 4 of 9)
+    ctx2 = GlobalContext(8, heads=2)  # at init only the zero projection gets a gradient, so the block can leave 0
+    z = torch.randn(2, 8, 3, 3)
+    (ctx2(z) * torch.randn(2, 8, 3, 3)).sum().backward()
+    assert ctx2.proj.weight.grad.abs().sum() > 0 and ctx2.qkv.weight.grad.abs().sum() == 0
+
+
+def test_global_context_bad_args():
+    with pytest.raises(ValueError, match="divisible by heads"):
+        GlobalContext(10, heads=4)
+    with pytest.raises(ValueError, match="must have shape"):
+        GlobalContext(8, heads=2)(torch.zeros(1, 6, 2, 2))
+    with pytest.raises(ValueError, match="context_heads"):
+        HRNetEncoder(width=8, stem_width=8, context_heads=-1)
+    with pytest.raises(ValueError, match="divisible by heads"):
+        HRNetEncoder(width=8, stem_width=8, context_heads=5)  # coarsest branch: 32 channels
+
+
+def test_hrnet_with_context_starts_as_without():
+    torch.manual_seed(0)
+    a = HRNetEncoder(width=8, stem_width=8).eval()
+    b = HRNetEncoder(width=8, stem_width=8, context_heads=4).eval()
+    missing, unexpected = b.load_state_dict(a.state_dict(), strict=False)
+    assert not unexpected and missing and all(k.startswith("context.") for k in missing)
+    x = torch.rand(2, 3, 64, 64)
+    with torch.no_grad():
+        assert torch.equal(a(x), b(x))
+    torch.nn.init.normal_(b.context.proj.weight, std=0.1)
+    with torch.no_grad():
+        assert not torch.allclose(a(x), b(x))  # the layer sits in the forward pass
 
 # ----------------------------------------------------------------------------- subset / graph
 def test_subset_size_and_determinism(body):
@@ -261,3 +320,23 @@ def test_overfits_a_fixed_batch(graph):
         opt.step()
         losses.append(loss.item())
     assert losses[-1] < 0.4 * losses[0], losses[::10]
+
+
+def test_load_init_into_a_network_with_context(body, tmp_path):
+    from dataclasses import asdict, replace
+
+    from pliks_ref.learn import train as train_mod
+    from pliks_ref.learn.recipes import CONFIGS as TRAIN_CONFIGS
+
+    base = TRAIN_CONFIGS["tiny"]
+    torch.manual_seed(0)
+    net = train_mod.build(asdict(base), body).eval()
+    torch.save({"network": net.state_dict()}, tmp_path / "model.pt")
+    cnet = train_mod.build(asdict(replace(base, backbone_kw=dict(base.backbone_kw, context_heads=4))), body).eval()
+    assert sorted(train_mod.load_init(cnet, tmp_path / "model.pt")) == sorted(
+        f"backbone.context.{k}" for k in ("norm.weight", "norm.bias", "pos.weight", "pos.bias", "qkv.weight",
+                                          "qkv.bias", "proj.weight", "proj.bias"))
+    x = torch.rand(2, 3, 64, 64)
+    with torch.no_grad():
+        a, b = net(x), cnet(x)
+    assert all(torch.equal(a[k], b[k]) for k in ("uvd", "w", "betas", "cam"))

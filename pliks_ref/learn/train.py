@@ -68,9 +68,10 @@ __all__ = ["TrainConfig", "CONFIGS", "build", "dataset_paths", "fill_defaults", 
 
 
 #: parameters a network may lack in an ``init_from`` checkpoint: the mesh head's optional levers, zero-initialised
-#: (:class:`pliks_ref.models.heads.MeshHead`), and the part head (read by the training loss only), so the loaded
+#: (:class:`pliks_ref.models.heads.MeshHead`), the part head (read by the training loss only) and the backbone's
+#: global-context layer (identity at its init, :class:`pliks_ref.models.context.GlobalContext`), so the loaded
 #: network starts from the checkpoint's output.
-_NEW_HEAD_KEYS = ("mesh_head.pa_", "mesh_head.layout_mlp.", "part_head.")
+_NEW_HEAD_KEYS = ("mesh_head.pa_", "mesh_head.layout_mlp.", "part_head.", "backbone.context.")
 
 
 def network_state(path, arg: str = "init_from") -> dict:
