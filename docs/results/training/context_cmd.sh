@@ -1,0 +1,13 @@
+# issue 11, thirteenth session: global context against the left/right confusion. The twelfth session's part-segmentation
+# arm (DP1) showed the error lives in the backbone's features at a confused limb's own pixels; whether a limb is the
+# left or the right one in a side view depends on where the body faces (head, torso), often outside a 3x3-conv stack's
+# effective window at 128 px. One zero-initialised self-attention layer (pliks_ref.learn.models.context.GlobalContext,
+# 4 heads, 37,728 parameters) on HRNet's coarsest branch (96 channels at stride 16, an 8x8 map) lets every cell read
+# every other; identity at init, so it starts from v6's output exactly.
+#   GC1: `--config small` (v9's step 2: v6's network, 40,000 unseen crops at data_seed 1, 2 ARE epochs at lr 1e-3,
+#        1 PLIKS epoch at 1e-4) with context_heads 4; everything else equal, so the control is v9 itself
+#        (arm L1 of step2_lr_cmd.sh).
+# Compared on validation (seed 10000) at v9's inference; shipped through tools/ship_checkpoint.py only if it wins there.
+set -e
+python -m pliks_ref train --config small --out runs/context/GC1 --no-progress --set \
+  'backbone_kw={"width":24,"stem_width":16,"modules":[1,1],"blocks":2,"kernel":1,"bf16":true,"depth_range":1.0,"layout":256,"context_heads":4}'
