@@ -68,6 +68,19 @@ def test_global_context_mixes_every_cell_and_trains():
     assert ctx2.proj.weight.grad.abs().sum() > 0 and ctx2.qkv.weight.grad.abs().sum() == 0
 
 
+
+def test_global_context_runs_in_float32_under_bf16_autocast():
+    torch.manual_seed(0)
+    ctx = GlobalContext(16, heads=4)
+    torch.nn.init.normal_(ctx.proj.weight, std=0.1)
+    x = torch.randn(2, 16, 4, 4)
+    with torch.autocast("cpu", dtype=torch.bfloat16):
+        y = ctx(x)  # float32 in, float32 out: the block ignores the autocast
+        y16 = ctx(x.bfloat16())  # bf16 in, bf16 out
+    assert y.dtype == torch.float32 and y16.dtype == torch.bfloat16
+    assert torch.equal(y, ctx(x))
+    assert torch.allclose(y16.float(), ctx(x.bfloat16().float()).bfloat16().float())
+
 def test_global_context_bad_args():
     with pytest.raises(ValueError, match="divisible by heads"):
         GlobalContext(10, heads=4)

@@ -73,12 +73,20 @@ class GlobalContext(nn.Module):
         return Y.transpose(1, 2).reshape(B, C, H, W)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        """Args: x: ``[B, C, H, W]``. Returns: ``[B, C, H, W]``, ``x`` plus its attention read-out."""
-        X, q, k, v = self._tokens(x)
-        return self._out(X, Fn.scaled_dot_product_attention(q, k, v), x.shape)
+        """Args: x: ``[B, C, H, W]``. Returns: ``[B, C, H, W]``, ``x`` plus its attention read-out.
+
+        Runs in float32 (float64 stays float64) even under a bf16 autocast: the layer is ~0.1 % of the backbone's
+        FLOPs, and CPU bf16 matrix products of these shapes measured 10x slower than float32 (batch 32, 96 channels,
+        8x8 cells: 160 ms against 16 ms forward + backward, 1 thread).
+        """
+        with torch.autocast(x.device.type, enabled=False):
+            xf = x.float() if x.dtype in (torch.bfloat16, torch.float16) else x
+            X, q, k, v = self._tokens(xf)
+            y = self._out(X, Fn.scaled_dot_product_attention(q, k, v), xf.shape)
+        return y.to(x.dtype)
 
     def forward_naive(self, x: torch.Tensor) -> torch.Tensor:
-        """:meth:`forward` with the softmax written out (slow, for the tests)."""
+        """:meth:`forward` with the softmax written out, at the input's dtype (slow, for the tests)."""
         X, q, k, v = self._tokens(x)
         d = q.shape[-1]
         att = torch.softmax(q @ k.transpose(-1, -2) / d ** 0.5, dim=-1)  # [B, heads, HW, HW]
