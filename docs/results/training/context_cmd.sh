@@ -7,6 +7,8 @@
 #   GC1: `--config small` (v9's step 2: v6's network, 40,000 unseen crops at data_seed 1, 2 ARE epochs at lr 1e-3,
 #        1 PLIKS epoch at 1e-4) with context_heads 4; everything else equal, so the control is v9 itself
 #        (arm L1 of step2_lr_cmd.sh).
+# A first GC1 start ran the layer under the backbone's bf16 autocast and was 10x slower in it (no epoch in 19 min);
+# stopped and restarted after the layer was made to run in float32.
 # Compared on validation (seed 10000) at v9's inference; shipped through tools/ship_checkpoint.py only if it wins there.
 set -e
 python -m pliks_ref train --config small --out runs/context/GC1 --no-progress --set \
