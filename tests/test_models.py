@@ -6,7 +6,7 @@ import pytest
 import torch
 
 from pliks_ref import BodyModel
-from pliks_ref.learn.models import (CONFIGS, GlobalContext, HRNetEncoder, PliksNet, ResNetEncoder, build_network, checkpoint_mb,
+from pliks_ref.learn.models import (CONFIGS, GlobalContext, HRNetEncoder, bf16_native, PliksNet, ResNetEncoder, build_network, checkpoint_mb,
                               cell_grid, gcn_adjacency, num_components, soft_argmax_1d, subset_adjacency, vertex_subset)
 from pliks_ref.learn.models.heads import MeshHead, ParamRegressor
 
@@ -353,3 +353,29 @@ def test_load_init_into_a_network_with_context(body, tmp_path):
     with torch.no_grad():
         a, b = net(x), cnet(x)
     assert all(torch.equal(a[k], b[k]) for k in ("uvd", "w", "betas", "cam"))
+
+
+def test_bf16_only_where_the_hardware_has_it(graph, monkeypatch):
+    from pliks_ref.learn.models import network as network_mod
+
+    monkeypatch.delenv("PLIKS_REF_BF16", raising=False)
+    assert bf16_native("cpu") == network_mod._cpu_bf16_units()
+    assert bf16_native("mps") is False
+    net = make_net(graph, "hrnet", 64, bf16=True).eval()
+    x = torch.rand(2, 3, 64, 64, generator=torch.Generator().manual_seed(3))
+    monkeypatch.setenv("PLIKS_REF_BF16", "0")  # forced off: the float32 network exactly
+    assert not net.uses_bf16("cpu")
+    with torch.no_grad():
+        ref = net(x)
+        net.bf16 = False
+        assert torch.equal(net(x)["uvd"], ref["uvd"])
+        net.bf16 = True
+    monkeypatch.setenv("PLIKS_REF_BF16", "1")  # forced on (emulated where the CPU lacks bf16): close to float32
+    assert net.uses_bf16("cpu") and not make_net(graph, "hrnet", 64).uses_bf16("cpu")
+    with torch.no_grad():
+        out = net(x)
+    assert out["uvd"].dtype == torch.float32
+    assert not torch.equal(out["uvd"], ref["uvd"]) and (out["uvd"] - ref["uvd"]).abs().max() < 0.05 * 64
+    monkeypatch.setenv("PLIKS_REF_BF16", "maybe")
+    with pytest.raises(ValueError, match="PLIKS_REF_BF16"):
+        bf16_native("cpu")

@@ -68,7 +68,7 @@ def main(argv=None) -> int:
     if args.init:
         from pliks_ref.learn.train import load_init
         load_init(net, args.init)
-    if getattr(net, "bf16", False):
+    if net.uses_bf16(torch.device(dev).type):
         net.backbone.to(memory_format=torch.channels_last)
     n_params = sum(p.numel() for p in net.parameters())
     n_backbone = sum(p.numel() for p in net.backbone.parameters())
