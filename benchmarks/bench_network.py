@@ -47,6 +47,7 @@ from pliks_ref.learn.models import CONFIGS, bf16_native, build_network, checkpoi
 CASES = {
     "small (recommended)": {k: v for k, v in CONFIGS["small"].items() if k != "per_segment"},
     "tiny (recommended)": {k: v for k, v in CONFIGS["tiny"].items() if k != "per_segment"},
+    "small + context 4": {**{k: v for k, v in CONFIGS["small"].items() if k != "per_segment"}, "context_heads": 4},
     "hrnet w16 s16 near": dict(backbone="hrnet", image_size=128, width=16, blocks=1, stem_width=16,
                                head_upsample="nearest"),
     "hrnet w16 s16": dict(backbone="hrnet", image_size=128, width=16, blocks=1, stem_width=16),
