@@ -13,3 +13,7 @@
 set -e
 python -m pliks_ref train --config small --out runs/context/GC1 --no-progress --set \
   'backbone_kw={"width":24,"stem_width":16,"modules":[1,1],"blocks":2,"kernel":1,"bf16":true,"depth_range":1.0,"layout":256,"context_heads":4}'
+# Outcome (fifteenth session, 2026-12-22): epoch 1 (ARE) took 1,675 s in float32 on an AMD EPYC Zen 3 (no bf16 units;
+# bf16_native() switched the autocast off) and ended behind L1 on every number: ARE 133.5 / PA 89.1 against 131.4 / 87.7,
+# PLIKS-known 156.7 against 154.2, px 2.57 / 8.07 against 2.55 / 7.78, mirror 9.2 % against 8.1 %
+# (context_GC1_log.csv). The machine was restarted during epoch 2; not rerun (about 1 h 45 min to its end there).
