@@ -16,4 +16,5 @@ python -m pliks_ref train --config small --out runs/context/GC1 --no-progress --
 # Outcome (fifteenth session, 2026-12-22): epoch 1 (ARE) took 1,675 s in float32 on an AMD EPYC Zen 3 (no bf16 units;
 # bf16_native() switched the autocast off) and ended behind L1 on every number: ARE 133.5 / PA 89.1 against 131.4 / 87.7,
 # PLIKS-known 156.7 against 154.2, px 2.57 / 8.07 against 2.55 / 7.78, mirror 9.2 % against 8.1 %
-# (context_GC1_log.csv). The machine was restarted during epoch 2; not rerun (about 1 h 45 min to its end there).
+# (context_GC1_log.csv). The machine was restarted during epoch 2. (A quiet machine of the same type ran an epoch in
+# 647 s the next session: the 1,675 s was that day's contention.)
