@@ -40,11 +40,13 @@ def test_small_continues_small_v6():
     from dataclasses import asdict
 
     v6, step2 = asdict(CONFIGS["small_v6"]), asdict(CONFIGS["small"])
-    schedule = {"name", "init_from", "data_seed", "epochs_pre", "lr_pre", "epochs_stab", "lr_pliks"}  # epochs_pliks: 1 both
+    # epochs_pliks: 1 both; lr_pre: 2e-3 both (v6 ends its cosine at 2e-4, step 2 restarts it at 2e-3)
+    schedule = {"name", "init_from", "data_seed", "epochs_pre", "epochs_stab", "lr_pliks"}
     assert {k for k in v6 if v6[k] != step2[k]} == schedule
     assert step2["init_from"] == "runs/small_v6/model.pt" and step2["data_seed"] != v6["data_seed"]
-    v7 = asdict(CONFIGS["small_v7"])  # v9's step 2 is v7's at twice the ARE learning rate
-    assert {k for k in v7 if v7[k] != step2[k]} == {"name", "lr_pre"} and step2["lr_pre"] == 2 * v7["lr_pre"]
+    v7, v9 = asdict(CONFIGS["small_v7"]), asdict(CONFIGS["small_v9"])  # v10's step 2 is v7's at 4x, v9's at 2x the lr
+    assert {k for k in v7 if v7[k] != step2[k]} == {"name", "lr_pre"} and step2["lr_pre"] == 4 * v7["lr_pre"]
+    assert {k for k in v9 if v9[k] != step2[k]} == {"name", "lr_pre"} and step2["lr_pre"] == 2 * v9["lr_pre"]
     assert regularisers(CONFIGS["small"], 0.0)[0] == "pre" and regularisers(CONFIGS["small"], 2.0)[0] == "pliks"
 
 

@@ -101,10 +101,12 @@ CONFIGS = {
                         per_segment=40, batch_size=16, epochs_pre=8, epochs_stab=1, epochs_pliks=1, lr_pre=3e-3,
                         lr_pliks=5e-4, flip=0.5, pose_spread=0.3, max_heading=1.0,
                         loss_weights=dict(LOSS_WEIGHTS, heatmap=1.0)),
-    # the shipped checkpoint (v9; docs/results/training.md, "The shipped checkpoint v9"), step 2 of 2: small_v6's
-    # network on 40,000 crops it never saw (data_seed 1), 2 ARE epochs at lr 1e-3 and 1 PLIKS epoch at 1e-4; ~40 min.
-    # v7's step 2 at twice its ARE learning rate (arm L1, twelfth session), so it costs what v7's did
-    "small": replace(_SMALL_V7, name="small", lr_pre=1e-3),
+    # the shipped checkpoint (v10; docs/results/training.md, "The shipped checkpoint v10"), step 2 of 2: small_v6's
+    # network on 40,000 crops it never saw (data_seed 1), 2 ARE epochs at lr 2e-3 and 1 PLIKS epoch at 1e-4; ~37 min.
+    # v7's step 2 at four times its ARE learning rate (arm L2, sixteenth session), so it costs what v7's did
+    "small": replace(_SMALL_V7, name="small", lr_pre=2e-3),
+    # v9 (shipped before v10): the same step 2 at lr 1e-3 (arm L1 of the twelfth session)
+    "small_v9": replace(_SMALL_V7, name="small_v9", lr_pre=1e-3),
     # v7 (shipped before v9): the same step 2 at lr 5e-4 (arm D of the eighth session)
     "small_v7": _SMALL_V7,
     "small_v8": _SMALL_V8,
