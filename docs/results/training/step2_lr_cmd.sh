@@ -9,5 +9,8 @@ python -m pliks_ref train --config small --out runs/step2_lr/L1 --no-progress --
 # L1 won on validation and was shipped as v9 (`small` now has lr_pre 1e-3). Keep pushing the lever:
 #   L2: the 2 ARE epochs at lr 2e-3 -> 2e-4 (twice v9's), everything else as `--config small`. Started in the twelfth
 #       session, stopped inside its first epoch when the session's time ran short (it shared the cores with a
-#       clean-clone CI run); not measured yet.
+#       clean-clone CI run); measured in the sixteenth session (2026-12-22, float32 on an AMD EPYC Zen 3, alone on
+#       the cores): epochs 647 + 645 + 905 s; validation grid best 111.9 mm against v9's 112.9, so shipped as v10
+#       (`small` now has lr_pre 2e-3; v9's step 2 is `small_v9`); held-out level with v9 (training.md).
 python -m pliks_ref train --config small --out runs/step2_lr/L2 --no-progress --set lr_pre=2e-3
+python tools/ship_checkpoint.py runs/step2_lr/L2/model.pt data_samples/pliks_small.pt --config-name small
