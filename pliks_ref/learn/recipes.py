@@ -1,7 +1,7 @@
 r"""The training recipes: :class:`TrainConfig` (everything a run depends on) and :data:`CONFIGS` (the named ones).
 
 Each shipped checkpoint records its config as a plain dict; :data:`CONFIGS` keeps the recipe of every checkpoint
-shipped so far and of the candidates measured against them (``small_v1`` ... ``small_v8``; v9 is ``small``), each with the measurement
+shipped so far and of the candidates measured against them (``small_v1`` ... ``small_v9``; v10 is ``small``), each with the measurement
 that retired it, so a row of ``docs/results/training.md`` names a config that still trains. ``small`` is the shipped checkpoint's recipe (``make train-small``); ``tiny`` is notebook
 06's run; ``full`` the paper-scale schedule for a GPU. Used by :mod:`.train` (which re-exports these names),
 ``tools/ship_checkpoint.py`` (``--config-name``) and ``python -m pliks_ref train --config NAME --set KEY=VALUE``
@@ -93,12 +93,14 @@ _SMALL_V7 = replace(_SMALL_V6, name="small_v7", init_from="runs/small_v6/model.p
                     lr_pre=5e-4, epochs_stab=0, epochs_pliks=1, lr_pliks=1e-4)
 
 CONFIGS = {
-    # under nbmake (notebook 06) and the DDP test: 64 px, 1024 images, ~105 s of training on 2 cores. An easier pose
+    # under nbmake (notebook 06) and the DDP test: 64 px, 1024 images, ~90 s of training on 2 cores. An easier pose
     # distribution than the test sets' (spread 0.3, bodies turned at most 1 rad from the camera) so that a student sees
-    # the network learn within the notebook's budget (measured: pixels 6.9 -> 3.4 px, PLIKS-known PA-MPJPE -26 %)
+    # the network learn within the notebook's budget. Measured (docs/results/training.md, sixteenth session): pixels
+    # 6.5 -> 2.9 px and PLIKS-known PA-MPJPE -32 % in float32, 6.5 -> 2.8 px and -28 % in bf16; 8 epochs at lr 3e-3
+    # (before) gave -23 % in float32, -26 % in bf16
     "tiny": TrainConfig(name="tiny", image_size=64, n_train=1024, n_val=64, backbone="hrnet",
                         backbone_kw=dict(width=8, stem_width=16, modules=(1, 1), blocks=1, kernel=1, bf16=True),
-                        per_segment=40, batch_size=16, epochs_pre=8, epochs_stab=1, epochs_pliks=1, lr_pre=3e-3,
+                        per_segment=40, batch_size=16, epochs_pre=10, epochs_stab=1, epochs_pliks=1, lr_pre=5e-3,
                         lr_pliks=5e-4, flip=0.5, pose_spread=0.3, max_heading=1.0,
                         loss_weights=dict(LOSS_WEIGHTS, heatmap=1.0)),
     # the shipped checkpoint (v10; docs/results/training.md, "The shipped checkpoint v10"), step 2 of 2: small_v6's
