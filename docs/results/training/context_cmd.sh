@@ -18,3 +18,9 @@ python -m pliks_ref train --config small --out runs/context/GC1 --no-progress --
 # PLIKS-known 156.7 against 154.2, px 2.57 / 8.07 against 2.55 / 7.78, mirror 9.2 % against 8.1 %
 # (context_GC1_log.csv). The machine was restarted during epoch 2. (A quiet machine of the same type ran an epoch in
 # 647 s the next session: the 1,675 s was that day's contention.)
+# GC2 (sixteenth session): the same layer on v10's step 2 (`small` now has lr_pre 2e-3), so its control is arm L2
+# (v10 itself), both in float32 on the same AMD Zen 3 machine; log context_GC2_log.csv.
+python -m pliks_ref train --config small --out runs/context/GC2 --no-progress --set \
+  'backbone_kw={"width":24,"stem_width":16,"modules":[1,1],"blocks":2,"kernel":1,"bf16":true,"depth_range":1.0,"layout":256,"context_heads":4}'
+# Outcome: epochs 621 + 643 s; after its two ARE epochs GC2 was behind L2 on ARE and PA-MPJPE (131.3 / 88.0 against
+# 130.5 / 86.0) and level on the mirror rate (8.2 % both); stopped before its PLIKS epoch (training.md).
