@@ -26,7 +26,8 @@ tiny (hrnet w8 s16)    64    28      65          492 (476)    0.40M   1.82
 channels_last where :func:`pliks_ref.learn.models.bf16_native` finds bf16 units, float32 elsewhere), ``fp32``,
 ``bf16`` (forced, emulated where the CPU has no bf16 units) or ``both`` (fp32 and forced bf16 rows per case, with
 their train-step ratio, in one run). On an AMD EPYC Zen 3 (AVX2 only, no bf16 units) forced bf16 made ``small``'s
-train step 5.9x slower than float32 (docs/results/training.md, "Thirteenth and fourteenth sessions").
+network train step 6.9x slower than float32 (``--precision both --only small``; docs/results/training.md, "Thirteenth
+to sixteenth sessions").
 
 Two threads are only faster on a *quiet* machine: while another process keeps both cores busy,
 ``--threads 2`` fell to 49 img/s (small) against 106-111 img/s with ``--threads 1`` (OpenMP

@@ -26,7 +26,6 @@ from .subset import subset_adjacency, vertex_subset
 __all__ = ["PliksNet", "build_network", "CONFIGS", "num_parameters", "checkpoint_mb", "bf16_native"]
 
 
-
 @functools.lru_cache(maxsize=None)
 def _cpu_bf16_units() -> bool:
     """AVX-512 BF16 or AMX tiles on this CPU (PyTorch's own CPU-feature probes; False where they are missing)."""
