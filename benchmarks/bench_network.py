@@ -96,9 +96,7 @@ def time_case(model: BodyModel, kw: dict, batch: int, repeats: int, per_segment:
 
 def _time_net(net, S: int, batch: int, repeats: int) -> dict:
     """Median forward / train-step times of one built network (see :func:`time_case`)."""
-    bf16 = net.uses_bf16("cpu")
-    if bf16:  # as pliks_ref.learn.train does
-        net.backbone.to(memory_format=torch.channels_last)
+    bf16 = net.prepare_backbone("cpu")  # as pliks_ref.learn.train does
     x = torch.rand(batch, 3, S, S)
     target = torch.zeros(batch, net.num_verts, 3)
     opt = torch.optim.Adam(net.parameters(), lr=1e-4)

@@ -6,7 +6,7 @@ import pytest
 import torch
 
 from pliks_ref import BodyModel
-from pliks_ref.learn.models import (CONFIGS, GlobalContext, HRNetEncoder, bf16_native, PliksNet, ResNetEncoder, build_network, checkpoint_mb,
+from pliks_ref.learn.models import (CONFIGS, GlobalContext, HRNetEncoder, PliksNet, ResNetEncoder, bf16_native, build_network, checkpoint_mb,
                               cell_grid, gcn_adjacency, num_components, soft_argmax_1d, subset_adjacency, vertex_subset)
 from pliks_ref.learn.models.heads import MeshHead, ParamRegressor
 
@@ -372,6 +372,11 @@ def test_bf16_only_where_the_hardware_has_it(graph, monkeypatch):
         net.bf16 = True
     monkeypatch.setenv("PLIKS_REF_BF16", "1")  # forced on (emulated where the CPU lacks bf16): close to float32
     assert net.uses_bf16("cpu") and not make_net(graph, "hrnet", 64).uses_bf16("cpu")
+    fp32_net = make_net(graph, "hrnet", 64)
+    assert not fp32_net.prepare_backbone("cpu") and net.prepare_backbone("cpu")  # channels_last weights in bf16 only
+    conv = next(m for m in net.backbone.modules() if isinstance(m, torch.nn.Conv2d))
+    conv32 = next(m for m in fp32_net.backbone.modules() if isinstance(m, torch.nn.Conv2d))
+    assert conv.weight.is_contiguous(memory_format=torch.channels_last) and conv32.weight.is_contiguous()
     with torch.no_grad():
         out = net(x)
     assert out["uvd"].dtype == torch.float32

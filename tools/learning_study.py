@@ -68,8 +68,7 @@ def main(argv=None) -> int:
     if args.init:
         from pliks_ref.learn.train import load_init
         load_init(net, args.init)
-    if net.uses_bf16(torch.device(dev).type):
-        net.backbone.to(memory_format=torch.channels_last)
+    net.prepare_backbone(torch.device(dev).type)
     n_params = sum(p.numel() for p in net.parameters())
     n_backbone = sum(p.numel() for p in net.backbone.parameters())
     opt = torch.optim.Adam(net.parameters(), lr=cfg.lr_pre, fused=True)  # as pliks_ref.train

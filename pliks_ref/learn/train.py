@@ -240,8 +240,7 @@ def train(config: str | TrainConfig = "tiny", out_dir: str | Path | None = None,
 
     model = BodyModel.load(num_betas=cfg.num_betas, kid=True, device=device)
     net = build(asdict(cfg), model).to(device)
-    if net.uses_bf16(torch.device(device).type):
-        net.backbone.to(memory_format=torch.channels_last)
+    net.prepare_backbone(torch.device(device).type)
     flip_gen = torch.Generator().manual_seed(cfg.seed + 7919 * rank)
     # fused Adam (one kernel for all parameters: measured 17 % faster per CPU step for `small`); denormals flushed
     # (Adam's second moments of rarely-used weights decay into denormals, whose arithmetic is ~100x slower on x86)

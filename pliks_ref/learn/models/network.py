@@ -169,6 +169,16 @@ class PliksNet(nn.Module):
         """Whether the backbone runs under a bf16 autocast on ``device_type``: ``bf16`` and :func:`bf16_native`."""
         return self.bf16 and bf16_native(device_type)
 
+    def prepare_backbone(self, device_type: str) -> bool:
+        """Store the backbone's weights channels_last where it runs in bf16 on ``device_type`` (its inputs already are).
+
+        Called once before training or timing; a no-op in float32. Returns :meth:`uses_bf16`.
+        """
+        bf16 = self.uses_bf16(device_type)
+        if bf16:
+            self.backbone.to(memory_format=torch.channels_last)
+        return bf16
+
     def forward(self, image: torch.Tensor) -> dict[str, torch.Tensor]:
         """Run the network.
 
