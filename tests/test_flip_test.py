@@ -11,7 +11,9 @@ from pliks_ref.learn.models import build_network
 from pliks_ref.learn.models.subset import vertex_subset
 from pliks_ref.learn.pipeline import targets
 from pliks_ref.learn.visibility import part_map
-from pliks_ref.skeleton import MIRROR_JOINTS
+from pliks_ref.metrics import DISTAL_SEGMENTS
+from pliks_ref.poses import named_pose
+from pliks_ref.skeleton import LIMBS, MIRROR_JOINTS
 from pliks_ref.synth import make_scenes
 
 
@@ -105,10 +107,18 @@ def test_mirror_breakdown_tool_splits_the_rate(model):
     swapped = torch.tensor([0] + [1 + MIRROR_JOINTS[k] for k in range(24)])[lab]  # every label on its mirror
     wrong = mb.part_head_counts(swapped, lab)
     assert wrong[2] == right[2] and wrong[3] == 0 and wrong[4] == wrong[2]
+    sil, img = mb.swap_change(model, sc.pose, sc.betas, sc.transl, sc.K_crop, 64)
+    assert sil.shape == img.shape == (2, 12)
+    assert sil.max() == 0 and img.max() == 0  # zero pose: the swapped body is the same body
+    walk = named_pose("walk", torch.float64).expand(2, 24, 3).clone()
+    sil, img = mb.swap_change(model, walk, sc.betas, sc.transl, sc.K_crop, 64)
+    legs = [i for i, k in enumerate(DISTAL_SEGMENTS) if k in LIMBS["legs"]]
+    assert (sil[:, legs] > 0.01).all() and (img[:, legs] > 1).all()  # a stride, swapped, looks different
     r = subprocess.run([sys.executable, str(root / "tools" / "mirror_breakdown.py"),
                         str(root / "data_samples" / "pliks_small.pt"), "--n", "32", "--seed", "10001", "--flip-test",
-                        "--shift", "2"], capture_output=True, text=True, timeout=300)
+                        "--shift", "2", "--swap", "--bodies"], capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stderr[-2000:]
     assert "by view" in r.stdout and "side view" in r.stdout and "> 40 px" in r.stdout
-    assert "(flip test, shift 2 px)" in r.stdout and "| confused | chance |" in r.stdout
-    assert "against its mirror limb's" in r.stdout
+    assert "(flip test, shift 2 px)" in r.stdout and "| confused | chance | points of the rate |" in r.stdout
+    assert "against its mirror limb's" in r.stdout and "changes the silhouette" in r.stdout
+    assert "PLIKS-known body (the checkpoint's inference): mirror confusion" in r.stdout
