@@ -116,9 +116,11 @@ def test_mirror_breakdown_tool_splits_the_rate(model):
     assert (sil[:, legs] > 0.01).all() and (img[:, legs] > 1).all()  # a stride, swapped, looks different
     r = subprocess.run([sys.executable, str(root / "tools" / "mirror_breakdown.py"),
                         str(root / "data_samples" / "pliks_small.pt"), "--n", "32", "--seed", "10001", "--flip-test",
-                        "--shift", "2", "--swap", "--bodies"], capture_output=True, text=True, timeout=300)
+                        "--shift", "2", "--swap", "--bodies", "--average",
+                        str(root / "data_samples" / "pliks_small.pt")], capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stderr[-2000:]
     assert "by view" in r.stdout and "side view" in r.stdout and "> 40 px" in r.stdout
+    assert "pliks_small.pt + " in r.stdout  # the ensemble (here of the network with itself)
     assert "(flip test, shift 2 px)" in r.stdout and "| confused | chance | points of the rate |" in r.stdout
     assert "against its mirror limb's" in r.stdout and "changes the silhouette" in r.stdout
     assert "PLIKS-known body (the checkpoint's inference): mirror confusion" in r.stdout

@@ -18,7 +18,8 @@ a test seed) by
   swap barely changes the image is an ambiguity of the renderer's images; one where it changes them a lot is the
   network's to fix.
 
-With ``--bodies`` it also scores the fitted bodies: the vertices of the ARE and the PLIKS-known bodies (the
+With ``--average B.pt [C.pt ...]`` it scores the mean of the (test-time augmented) outputs of ``ckpt`` and those
+networks, an ensemble. With ``--bodies`` it also scores the fitted bodies: the vertices of the ARE and the PLIKS-known bodies (the
 checkpoint's inference settings), projected into the crop, in place of the network's.
 
 For a network with a part head (``backbone_kw["parts"]``), it also scores the head's labels (no test-time
@@ -31,7 +32,7 @@ lengths would score in uniformly random directions. A rate well above it means t
 Usage::
 
     python tools/mirror_breakdown.py data_samples/pliks_small.pt --n 256 --seed 10000 [--flip-test] [--shift 4] \
-        [--swap] [--bodies]
+        [--swap] [--bodies] [--average OTHER.pt ...]
 
 Prints one table per split (share of the limb pairs, confusion rate, chance rate).
 """
@@ -41,7 +42,7 @@ import numpy as np
 import torch
 
 from pliks_ref.learn.data.render import render_mesh
-from pliks_ref.learn.evaluate import forward_tta, inference_joint, inference_params
+from pliks_ref.learn.evaluate import forward_tta, inference_joint, inference_params, load_checkpoint
 from pliks_ref.learn.pipeline import are_stage, fixed_intrinsics, pliks_stage, targets, to_pixels
 from pliks_ref.learn.visibility import part_map, vertex_visibility
 from pliks_ref.metrics import DISTAL_SEGMENTS, mirror_confusion, mirror_confusion_chance, segment_means
@@ -151,8 +152,13 @@ def main() -> None:
     ap.add_argument("--swap", action="store_true", help="split by how much a left/right swap of the limb changes "
                     "the image (renders every crop twice per limb pair: ~2 s per 64 crops)")
     ap.add_argument("--bodies", action="store_true", help="also score the fitted ARE and PLIKS-known bodies")
+    ap.add_argument("--average", nargs="+", default=[], metavar="CKPT",
+                    help="average the outputs of ckpt and these networks (same vertex subset)")
     a = ap.parse_args()
     net, model, ck, size, ids, loader = load_validation(a)
+    others = [load_checkpoint(p)[0] for p in a.average]
+    if any(not torch.equal(o.vertex_ids, ids) for o in others):
+        raise ValueError("--average: every network must use the same vertex subset as ckpt")
     conf, chance, fz, sep, gap, vis, mvis = [], [], [], [], [], [], []
     swap_sil, swap_img, bodies = [], [], {}
     parts = getattr(net, "part_head", None) is not None
@@ -161,6 +167,9 @@ def main() -> None:
         for b in loader:
             gt = targets(model, b["pose"], b["betas"], b["transl"], b["K"], size, ids)
             out = forward_tta(net, model, b["image"], a.flip_test, a.shift)
+            if others:
+                outs = [out] + [forward_tta(o, model, b["image"], a.flip_test, a.shift) for o in others]
+                out = {k: sum(o[k] for o in outs) / len(outs) for k in ("uvd", "w", "betas", "cam")}
             uv, uv_gt = to_pixels(out["uvd"][..., :2], size), to_pixels(gt["uvd"][..., :2], size)  # [B, n, 2]
             conf.append(mirror_confusion(uv, uv_gt, model.segments[ids]))
             chance.append(mirror_confusion_chance(uv, uv_gt, model.segments[ids]))
@@ -184,7 +193,7 @@ def main() -> None:
     fz = torch.cat(fz)[:, None].expand_as(conf)  # [B, 12]
     tta = (" (flip test" + (f", shift {a.shift} px" if a.shift else "") + ")") if a.flip_test else \
         (f" (shift {a.shift} px)" if a.shift else "")
-    print(f"{a.ckpt}: {a.set} n = {a.n} seed {a.seed}{tta}: mirror confusion "
+    print(f"{a.ckpt}{''.join(' + ' + p for p in a.average)}: {a.set} n = {a.n} seed {a.seed}{tta}: mirror confusion "
           f"{100 * float(conf.float().mean()):.1f} % of {conf.numel()} distal limbs (chance at the same error lengths "
           f"{100 * float(chance.mean()):.1f} %)")
     for name, c in bodies.items():
