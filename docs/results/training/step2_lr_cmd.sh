@@ -14,3 +14,7 @@ python -m pliks_ref train --config small --out runs/step2_lr/L1 --no-progress --
 #       (`small` now has lr_pre 2e-3; v9's step 2 is `small_v9`); held-out level with v9 (training.md).
 python -m pliks_ref train --config small --out runs/step2_lr/L2 --no-progress --set lr_pre=2e-3
 python tools/ship_checkpoint.py runs/step2_lr/L2/model.pt data_samples/pliks_small.pt --config-name small
+# L2's open question (sixteenth session's note): is the gain per doubling still there above 2e-3? Measured in the
+# seventeenth session (2026-12-22, float32 on an AMD EPYC Zen 3, after arm X1 of beyond_budget_cmd.sh had finished):
+#   L3: the 2 ARE epochs at lr 4e-3 -> 4e-4 (twice v10's), everything else as `--config small`.
+python -m pliks_ref train --config small --out runs/step2_lr/L3 --no-progress --set lr_pre=4e-3
