@@ -17,4 +17,5 @@ python tools/ship_checkpoint.py runs/step2_lr/L2/model.pt data_samples/pliks_sma
 # L2's open question (sixteenth session's note): is the gain per doubling still there above 2e-3? Measured in the
 # seventeenth session (2026-12-22, float32 on an AMD EPYC Zen 3, after arm X1 of beyond_budget_cmd.sh had finished):
 #   L3: the 2 ARE epochs at lr 4e-3 -> 4e-4 (twice v10's), everything else as `--config small`.
+#       Result: epochs 698 + 652 + 883 s; validation grid best 113.3 mm against v10's 111.9, so not shipped.
 python -m pliks_ref train --config small --out runs/step2_lr/L3 --no-progress --set lr_pre=4e-3
