@@ -134,6 +134,6 @@ def test_heatmap_loss_minimum_and_mask():
     assert perfect.grad[0, :2].abs().max() < 1e-12  # stationary at the label
     assert perfect.grad[0, 2].abs().max() == 0  # outside the crop: no gradient
     worse = heatmap_loss(perfect.detach().roll(1, -1), coord)
-    assert float(worse) > float(base)
+    assert float(worse) > float(base.detach())
     with pytest.raises(ValueError, match="logits must be"):
         heatmap_loss(perfect.detach(), coord[:, :2])
