@@ -74,8 +74,8 @@ def swap_limbs(pose: torch.Tensor, joints: tuple[int, ...] = LIMBS["legs"]) -> t
     r"""Trade a left limb for the right one: the joints ``joints`` take the mirrored pose of their counterparts.
 
     .. math::
-        	heta'_k = ig(\mathrm{mirror}(	heta)ig)_k = S\,	heta_{m(k)} \quad (k \in 	exttt{joints}),
-        \qquad 	heta'_k = 	heta_k \ 	ext{otherwise}, \qquad S = \mathrm{diag}(1, -1, -1)
+        \theta'_k = \big(\mathrm{mirror}(\theta)\big)_k = \mathrm{diag}(1, -1, -1)\,\theta_{m(k)}
+        \quad (k \in \texttt{joints}), \qquad \theta'_k = \theta_k \ \text{otherwise}
 
     (:func:`mirror_pose`, axis-angle form). With a left/right symmetric template the new left limb is the old right
     limb reflected through the sagittal plane of its parent (the pelvis for the legs, the upper spine for the arms),

@@ -41,6 +41,7 @@ from __future__ import annotations
 import numpy as np
 import torch
 
+from pliks_ref.camera import project
 from pliks_ref.learn.data.render import render_mesh
 from pliks_ref.learn.evaluate import forward_tta, inference_joint, inference_params, load_checkpoint
 from pliks_ref.learn.pipeline import are_stage, fixed_intrinsics, pliks_stage, targets, to_pixels
@@ -95,7 +96,7 @@ def swap_change(model, pose: torch.Tensor, betas: torch.Tensor, transl: torch.Te
             union = ma | mb
             sil[name][i] = (ma ^ mb).sum() / max(int(union.sum()), 1)
             img[name][i] = np.abs(ia.astype(np.float64) - ib).mean(-1)[union].mean() if union.any() else 0.0
-    limb = ["legs" if MIRROR_JOINTS[k] in LIMBS["legs"] else "arms" for k in DISTAL_SEGMENTS]
+    limb = ["legs" if k in LIMBS["legs"] else "arms" for k in DISTAL_SEGMENTS]
     return (torch.from_numpy(np.stack([sil[n] for n in limb], 1)), torch.from_numpy(np.stack([img[n] for n in limb], 1)))
 
 
@@ -109,13 +110,9 @@ def body_pixels(model, ids, out: dict, batch: dict, size: int, ck: dict) -> dict
     are = are_stage(model, out["uvd"], out["w"], out["betas"], out["cam"], size, ids)
     known = pliks_stage(model, out["uvd"], out["w"], out["betas"], out["cam"], size, ids, are.R_world, batch["K"],
                         w_beta=wb, w_pose=wp, w_joint=inference_joint(ck))
-
-    def proj(verts, K):  # [B, N, 3], [B, 3, 3] -> [B, n, 2] pixels
-        p = (K[:, None] @ verts[:, ids, :, None])[..., 0]  # [B, n, 3]
-        return p[..., :2] / p[..., 2:]
-
-    Kf = fixed_intrinsics(size, batch=out["uvd"].shape[0], dtype=out["uvd"].dtype, device=out["uvd"].device)
-    return {"ARE body": proj(are.verts, Kf), "PLIKS-known body": proj(known.verts, batch["K"].to(known.verts.dtype))}
+    Kf = fixed_intrinsics(size, batch=out["uvd"].shape[0], dtype=are.verts.dtype, device=are.verts.device)
+    return {"ARE body": project(are.verts[:, ids], Kf),  # [B, n, 2]
+            "PLIKS-known body": project(known.verts[:, ids], batch["K"].to(known.verts.dtype))}
 
 
 def part_head_counts(pred: torch.Tensor, lab: torch.Tensor) -> torch.Tensor:
