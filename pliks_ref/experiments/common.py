@@ -52,7 +52,7 @@ def paper_lift_K(crop_size: int = PAPER_CROP, batch: int = 1, dtype=torch.float6
     r"""Eq. 2's fixed lift intrinsics :math:`K_f` for a ``crop_size`` crop, ``[batch, 3, 3]``.
 
     .. math::
-        K_f = egin{bmatrix} f & 0 & S/2 \ 0 & f & S/2 \ 0 & 0 & 1 \end{bmatrix}, \qquad
+        K_f = \begin{bmatrix} f & 0 & S/2 \\ 0 & f & S/2 \\ 0 & 0 & 1 \end{bmatrix}, \qquad
         f = 1000\,\mathrm{px} \cdot S / 224
 
     (the paper's "fixed focal length of 1000" on its 224 px crops, scaled with the crop so that the
