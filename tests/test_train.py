@@ -186,7 +186,7 @@ def test_step_from_a_collapsed_prediction_has_finite_gradients():
     batch = dict(image=torch.rand(B, 3, 64, 64), pose=sample_poses(B, seed=1), betas=torch.zeros(B, 11),
                  transl=torch.tensor([[0.0, 0.0, 5.0]] * B), K=K)
     out = net(batch["image"])
-    assert float(out["uvd"].std(1).max()) < 1e-6  # collapsed
+    assert float(out["uvd"].detach().std(1).max()) < 1e-6  # collapsed
     terms = step_losses(net, model, batch, cfg, "pre", 0.0, 0.0)
     terms["loss"].backward()
     grads = [p.grad for p in net.parameters() if p.grad is not None]
