@@ -377,6 +377,7 @@ def test_bf16_only_where_the_hardware_has_it(graph, monkeypatch):
     conv = next(m for m in net.backbone.modules() if isinstance(m, torch.nn.Conv2d))
     conv32 = next(m for m in fp32_net.backbone.modules() if isinstance(m, torch.nn.Conv2d))
     assert conv.weight.is_contiguous(memory_format=torch.channels_last) and conv32.weight.is_contiguous()
+    assert not conv32.weight.is_contiguous(memory_format=torch.channels_last)  # a 3x3 stem: the layouts differ
     with torch.no_grad():
         out = net(x)
     assert out["uvd"].dtype == torch.float32

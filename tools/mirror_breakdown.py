@@ -84,18 +84,25 @@ def swap_change(model, pose: torch.Tensor, betas: torch.Tensor, transl: torch.Te
     grey = np.full((model.num_verts, 3), 0.7)
     lit = np.asarray(light, np.float64) / np.linalg.norm(light)
     B = pose.shape[0]
-    base = model(betas=betas, pose=pose, transl=transl, pose_blendshapes=False).verts.double().numpy()  # [B, N, 3]
+    Ks = K.double().numpy()  # [B, 3, 3]
+
+    def render(verts):  # [B, N, 3] camera frame -> B pairs (image [S, S, 3] float64, mask [S, S])
+        out = []
+        for v, k in zip(verts, Ks):
+            image, mask, _ = render_mesh(v, faces, k, (size, size), grey, light_dir=lit)
+            out.append((image.astype(np.float64), mask))
+        return out
+
+    base = render(model(betas=betas, pose=pose, transl=transl, pose_blendshapes=False).verts.double().numpy())
     sil, img = {}, {}
     for name, js in LIMBS.items():
-        sw = model(betas=betas, pose=swap_limbs(pose, js), transl=transl, pose_blendshapes=False).verts.double().numpy()
+        sw = render(model(betas=betas, pose=swap_limbs(pose, js), transl=transl,
+                          pose_blendshapes=False).verts.double().numpy())
         sil[name], img[name] = np.zeros(B), np.zeros(B)
-        for i in range(B):
-            k = K[i].double().numpy()
-            ia, ma, _ = render_mesh(base[i], faces, k, (size, size), grey, light_dir=lit)
-            ib, mb, _ = render_mesh(sw[i], faces, k, (size, size), grey, light_dir=lit)
+        for i, ((ia, ma), (ib, mb)) in enumerate(zip(base, sw)):
             union = ma | mb
             sil[name][i] = (ma ^ mb).sum() / max(int(union.sum()), 1)
-            img[name][i] = np.abs(ia.astype(np.float64) - ib).mean(-1)[union].mean() if union.any() else 0.0
+            img[name][i] = np.abs(ia - ib).mean(-1)[union].mean() if union.any() else 0.0
     limb = ["legs" if k in LIMBS["legs"] else "arms" for k in DISTAL_SEGMENTS]
     return (torch.from_numpy(np.stack([sil[n] for n in limb], 1)), torch.from_numpy(np.stack([img[n] for n in limb], 1)))
 
