@@ -256,5 +256,7 @@ class BodyModel(nn.Module):
                           joints_rest=out.joints_rest)
 
     def extra_repr(self) -> str:
+        """The sizes, dtype and the model file's *name* (not its absolute path: a printed model, e.g. in a committed
+        notebook, must not show the machine's directory layout; ``self.source`` keeps the full path)."""
         return (f"num_verts={self.num_verts}, num_joints=24, num_betas={self.num_betas}, kid={self.kid}, "
-                f"dtype={self.dtype}, source='{self.source}'")
+                f"dtype={self.dtype}, source='{Path(self.source).name}'")

@@ -246,3 +246,20 @@ def test_kid_direction(m):
 
 def test_posedirs_zero(m):
     assert not np.any(m["posedirs"])
+
+
+def test_repr_names_the_file_not_its_directory(tmp_path):
+    """``repr(model)`` shows the model file's name; the absolute path (the machine's layout) stays out of it."""
+    import shutil
+
+    from pliks_ref.body_model import DEFAULT_MODEL_PATH, BodyModel
+
+    copy = tmp_path / "deep" / "dir" / "my_model.npz"
+    copy.parent.mkdir(parents=True)
+    shutil.copy(DEFAULT_MODEL_PATH, copy)
+    m = BodyModel.load(copy)
+    text = repr(m)
+    assert "source='my_model.npz'" in text
+    assert str(tmp_path) not in text and str(copy.parent) not in text
+    assert m.source == str(copy)  # the full path is kept for error messages
+    assert "source='open_body_model.npz'" in repr(BodyModel.load())
