@@ -13,7 +13,7 @@ exact uv of all vertices, ``R_init`` = the true world rotations each perturbed b
 Usage::
 
     python benchmarks/bench_temporal.py --frames 100          # one row
-    python benchmarks/bench_temporal.py --frames 100 1000     # the issue's table (T = 1,000: ~1-2 GB)
+    python benchmarks/bench_temporal.py --frames 100 1000     # docs/results/solver_benchmark.md (T = 1,000: ~1-2 GB)
 """
 from __future__ import annotations
 

@@ -10,8 +10,9 @@ The package, room by room (the README's layout block):
 
 * the body and the camera: ``rotations``, ``lbs`` (SMPL forward model), ``body_model``, ``smpl_io``,
   ``skeleton``, ``poses``, ``camera``, ``synth`` (test scenes), ``metrics``, ``viz``;
-* the method as the paper writes it: ``are``, ``pliks`` (+ ``pliks_naive``), what both solvers share
-  ``solver_base``; ``fast/`` the structured solver that never builds A (``pliks.solve``'s default);
+* the method as the paper writes it: ``are``, ``pliks`` (+ ``pliks_naive``), what every solver shares ``system``
+  (the unknowns, the result, :class:`SolveOptions`, the regulariser rows) and ``checks`` (input checks, rank
+  diagnosis); ``fast/`` the structured solver that never builds A (``pliks.solve``'s default);
 * ``learn/``: data, network, pipeline, losses, training and evaluation (notebook 06);
 * ``experiments/``: the paper's experiments and the iterative-fit baseline; ``demo/``: ``make demo``.
 """
@@ -19,8 +20,10 @@ from .are import estimate_rotations, kabsch, relative_to_world, world_to_relativ
 from .body_model import DEFAULT_MODEL_PATH, BodyModel, BodyOutput
 from .pliks import PliksResult, build_system, solve
 from .skeleton import JOINT_NAMES, PARENTS
+from .system import SolveOptions
 from . import _old_paths  # noqa: F401,E402  (old import paths of the modules moved into learn/)
 
 __version__ = "0.1.0"
 __all__ = ["BodyModel", "BodyOutput", "DEFAULT_MODEL_PATH", "JOINT_NAMES", "PARENTS", "estimate_rotations", "kabsch",
-           "world_to_relative", "relative_to_world", "solve", "build_system", "PliksResult", "__version__"]
+           "world_to_relative", "relative_to_world", "solve", "build_system", "PliksResult", "SolveOptions",
+           "__version__"]

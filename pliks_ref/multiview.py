@@ -47,17 +47,20 @@ mean of all views' world rotations (``"mean"``, below).
 """
 from __future__ import annotations
 
+from dataclasses import replace
+
 import torch
 
 from . import pliks
 from .camera import check_intrinsics
+from .checks import (ROTATION_TOL, RankDeficientError, check_confidences, check_pass_options, check_rotations,
+                     check_tensor, check_vertex_ids, check_weight, rank_cause)
 from .fast import rotate_unknowns, solve_views_structured, views_normal_equations
-from .solver_base import (J, ROTATION_TOL, PliksResult, RankDeficientError, check_confidences, check_pass_options,
-                          check_rotations, check_tensor, check_vertex_ids, check_weight, num_unknowns, positive,
-                          rank_cause, regulariser_rows)
+from .system import (J, MultiviewOptions, PliksResult, SolveOptions, make_options, num_unknowns, positive,
+                     regulariser_rows)
 
 __all__ = ["solve", "solve_naive", "build_system", "normal_equations", "world_rotations", "are_init",
-           "look_at", "project_views", "validate_inputs"]
+           "look_at", "project_views", "validate_inputs", "MultiviewOptions"]
 
 
 # ---------------------------------------------------------------- cameras and initialisation
@@ -159,16 +162,25 @@ def _expand_rig(uv, K, R_cam, t_cam):
     return K, R_cam, t_cam
 
 
-def validate_inputs(model, uv, K, R_cam, t_cam, R_init, w, betas_init, beta_prior, w_beta, w_pose, iters,
-                    vertex_ids, linearize, linear_model, depth_prior=None, w_depth=0.0) -> None:
+def validate_inputs(model, uv, K, R_cam, t_cam, R_init, w=None, betas_init=None, *, vertex_ids=None,
+                    options: MultiviewOptions) -> None:
     """Every check of :func:`solve`'s arguments (shapes, finiteness, rotations, weights); raises naming the argument.
 
-    The single-view checks of :func:`pliks_ref.solver_base.validate_inputs` for the shared arguments, per view
+    The single-view checks of :func:`pliks_ref.checks.validate_inputs` for the shared arguments, per view
     where the argument has a view dimension; the equation count is ``2 n C`` image rows.
+
+    Args:
+        model, uv ``[B, C, n, 2]``, K, R_cam ``[B, C, 3, 3]``, t_cam ``[B, C, 3]``, R_init ``[B, 24, 3, 3]``,
+        w ``[B, C, n]``, betas_init ``[B, nb]``, vertex_ids ``[n]``: as :func:`solve` (rigs with a batch dimension);
+        options: the :class:`~pliks_ref.system.MultiviewOptions`.
     """
-    if positive(w_depth) or depth_prior is not None:
+    o = options
+    if positive(o.w_depth) or o.depth_prior is not None:
         raise ValueError("multi-view solve does not support depth_prior / w_depth: the root depth is camera-specific "
                          "and C >= 2 calibrated views determine it (for C = 1 use pliks_ref.pliks.solve)")
+    if not (isinstance(o.w_joint, (int, float)) and o.w_joint == 0):
+        raise ValueError(f"multi-view solve does not support w_joint (the joint-consistency rows; leave it 0), got "
+                         f"{o.w_joint!r}")
     if not isinstance(uv, torch.Tensor) or uv.dim() != 4 or uv.shape[-1] != 2:
         raise ValueError(f"uv must have shape [B, C, n, 2], got {list(getattr(uv, 'shape', [])) or type(uv).__name__}")
     B, C, n = uv.shape[:3]
@@ -196,13 +208,13 @@ def validate_inputs(model, uv, K, R_cam, t_cam, R_init, w, betas_init, beta_prio
         if dead:
             raise ValueError(f"w is all zero (in every view) for batch elements {dead}: nothing constrains the "
                              f"per-joint translations t")
-    for name, x in (("betas_init", betas_init), ("beta_prior", beta_prior)):
+    for name, x in (("betas_init", betas_init), ("beta_prior", o.beta_prior)):
         if x is not None:
             check_tensor(name, x, (B, nb), f"B, num_betas={nb}")
-    for name, x in (("w_beta", w_beta), ("w_pose", w_pose)):
-        check_weight(name, x, B)
-    check_pass_options(iters, linearize, linear_model)
-    rows = 2 * n * C + (nb if positive(w_beta) else 0) + (3 * J if positive(w_pose) else 0)
+    for name in ("w_beta", "w_pose"):
+        check_weight(name, getattr(o, name), B)
+    check_pass_options(o.iters, o.linearize, o.linear_model, method=o.method, solve_dtype=o.solve_dtype)
+    rows = 2 * n * C + (nb if positive(o.w_beta) else 0) + (3 * J if positive(o.w_pose) else 0)
     if rows < num_unknowns(nb):
         raise ValueError(f"{n} vertices in {C} views give {rows} equations for {num_unknowns(nb)} unknowns; use more "
                          f"vertices, views or regularisers")
@@ -226,7 +238,8 @@ def normal_equations(model, uv, K, R_cam, t_cam, R_world, betas=None, w=None, ve
     Returns:
         ``A^T A`` and ``A^T b`` of :func:`build_system`'s image rows (no regulariser rows), never building ``A``.
     """
-    return views_normal_equations(model, uv, K, R_cam, t_cam, R_world, betas, w, vertex_ids, linear_model, fused)
+    return views_normal_equations(model, uv, K, R_cam, t_cam, R_world, betas, w, vertex_ids=vertex_ids,
+                                  linear_model=linear_model, fused=fused)
 
 
 def build_system(model, uv, K, R_cam, t_cam, R_world, betas=None, w=None, vertex_ids=None, linear_model="blended",
@@ -245,48 +258,55 @@ def build_system(model, uv, K, R_cam, t_cam, R_world, betas=None, w=None, vertex
     for c in range(C):
         Rc, tc, Kc = R_cam[:, c].to(dt), t_cam[:, c].to(dt), K[:, c].to(dt)
         wc = None if w is None else w[:, c].to(dt)
-        A1, b1 = pliks.build_system(model, uv[:, c], Kc, Rc[:, None] @ R, bl, wc, vertex_ids, linear_model)
+        A1, b1 = pliks.build_system(model, uv[:, c], Kc, Rc[:, None] @ R, bl, wc, vertex_ids=vertex_ids,
+                                    linear_model=linear_model)
         Kt = (Kc @ tc[..., None])[..., 0]  # [B, 3]
         qt = Kt[:, None, :2] - uv[:, c] * tc[:, None, 2:]  # [B, n, 2]: (K_r - u_r e3)^T t_c
         if wc is not None:
             qt = qt * wc[..., None]
         rows_A.append(rotate_unknowns(A1.transpose(1, 2), Rc, nb, True).transpose(1, 2))  # A' T_c
         rows_b.append(b1 - qt.reshape(B, 2 * n))
-    Ar, br = regulariser_rows(model, R, bl, num_unknowns(nb), w_beta, beta_prior, w_pose)
+    Ar, br = regulariser_rows(model, R, bl, num_unknowns(nb),
+                              options=SolveOptions(w_beta=w_beta, beta_prior=beta_prior, w_pose=w_pose))
     if Ar is not None:
         rows_A.append(Ar), rows_b.append(br)
     return torch.cat(rows_A, 1), torch.cat(rows_b, 1)
 
 
 # ---------------------------------------------------------------- solvers
-def _checked(model, uv, K, R_cam, t_cam, R_init, w, betas_init, w_beta, beta_prior, w_pose, depth_prior, w_depth,
-             iters, vertex_ids, linearize, linear_model, solve_dtype, check_front, fused=None, step=None):
-    """Validate, then :func:`pliks_ref.fast.solve_views_structured` (``step``: the dense pass); rank errors named."""
+def _checked(model, uv, K, R_cam, t_cam, R_init, w=None, betas_init=None, *, vertex_ids,
+             options: MultiviewOptions):
+    """Validate, then :func:`pliks_ref.fast.solve_views_structured` (a dense ``method``: the dense pass of
+    :func:`build_system`); rank errors get their cause."""
+    o = options
     K, R_cam, t_cam = _expand_rig(uv, K, R_cam, t_cam)
-    validate_inputs(model, uv, K, R_cam, t_cam, R_init, w, betas_init, beta_prior, w_beta, w_pose, iters, vertex_ids,
-                    linearize, linear_model, depth_prior, w_depth)
-    if solve_dtype not in (torch.float32, torch.float64):
-        raise TypeError(f"solve_dtype must be torch.float32 or torch.float64, got {solve_dtype}")
+    validate_inputs(model, uv, K, R_cam, t_cam, R_init, w, betas_init, vertex_ids=vertex_ids, options=o)
     if uv.shape[0] == 0:  # an empty batch: empty results of the right shapes
         e = lambda *s: uv.new_zeros((0,) + s)  # noqa: E731
         return PliksResult(pose=e(J, 3), R_world=e(J, 3, 3), betas=e(model.num_betas), transl=e(3),
-                           verts=e(model.num_verts, 3), joints=e(J, 3), t=e(J, 3), residuals=e(iters))
+                           verts=e(model.num_verts, 3), joints=e(J, 3), t=e(J, 3), residuals=e(o.iters))
+
+    def dense_step(uv_, K_, Rc, tc, R, b_lin, w_, options):  # the stacked A and pliks.solve_least_squares
+        A, b = build_system(model, uv_, K_, Rc, tc, R, b_lin, w_, vertex_ids=vertex_ids,
+                            linear_model=options.linear_model, w_beta=options.w_beta, beta_prior=options.beta_prior,
+                            w_pose=options.w_pose)
+        return pliks.solve_least_squares(A, b, options.method)
+
     try:
-        return solve_views_structured(model, uv, K, R_cam, t_cam, R_init, w, betas_init, w_beta, beta_prior, w_pose,
-                                      iters, vertex_ids, linearize, linear_model, solve_dtype, check_front, fused,
-                                      step)
+        return solve_views_structured(model, uv, K, R_cam, t_cam, R_init, w, betas_init, vertex_ids=vertex_ids,
+                                      options=o, step=None if o.method == "structured" else dense_step)
     except RankDeficientError as e:  # name the cause from the confidences summed over the views
         if e.cause is not None:
             raise
-        cause = rank_cause(model, None if w is None else w.sum(1), e.batch, vertex_ids, linear_model, w_beta)
+        cause = rank_cause(model, None if w is None else w.sum(1), e.batch, vertex_ids=vertex_ids,
+                           linear_model=o.linear_model, w_beta=o.w_beta)
         raise RankDeficientError(e.batch, cause) from None
 
 
 def solve(model, uv: torch.Tensor, K: torch.Tensor, R_cam: torch.Tensor, t_cam: torch.Tensor, R_init: torch.Tensor,
-          w: torch.Tensor | None = None, vertex_ids: torch.Tensor | None = None, iters: int = 3, w_beta=0.0,
-          beta_prior: torch.Tensor | None = None, w_pose=0.0, betas_init: torch.Tensor | None = None,
-          linearize: str = "current", linear_model: str = "blended", solve_dtype: torch.dtype = torch.float64,
-          check_front: bool = True, fused: bool | None = None, depth_prior=None, w_depth=0.0) -> PliksResult:
+          w: torch.Tensor | None = None, *, vertex_ids: torch.Tensor | None = None,
+          betas_init: torch.Tensor | None = None, options: MultiviewOptions | None = None,
+          **option_kw) -> PliksResult:
     r"""Multi-view PLIKS: pose, shape and world translation from C calibrated views (structured; never builds A).
 
     .. math::
@@ -297,6 +317,8 @@ def solve(model, uv: torch.Tensor, K: torch.Tensor, R_cam: torch.Tensor, t_cam: 
     The passes, updates and ``linearize`` / ``linear_model`` are those of :func:`pliks_ref.pliks.solve`; each pass
     solves the summed normal equations (module docstring) by Jacobi-scaled Cholesky with one step of iterative
     refinement. For C = 1 and identity extrinsics it is single-view ``pliks.solve(method="structured")``.
+    The options are keywords (the fields of :class:`~pliks_ref.system.MultiviewOptions`) or one
+    ``options=MultiviewOptions(...)``; giving both raises ``TypeError``.
 
     Args:
         model: :class:`~pliks_ref.body_model.BodyModel`.
@@ -306,29 +328,29 @@ def solve(model, uv: torch.Tensor, K: torch.Tensor, R_cam: torch.Tensor, t_cam: 
         R_init: ``[B, 24, 3, 3]`` initial world rotations (:func:`are_init`).
         w: ``[B, C, n]`` confidences >= 0 per view and vertex (default ones; 0 = not seen in that view).
         vertex_ids: optional ``[n]`` vertex indices of ``uv``'s vertices (default all N).
-        iters: passes; w_beta, beta_prior, w_pose, betas_init: as in :func:`pliks_ref.pliks.solve`.
+        betas_init: ``[B, nb]`` initial shape (default zeros).
+        options: a :class:`~pliks_ref.system.MultiviewOptions`, instead of the keywords below.
+        iters: passes (default 3); w_beta, beta_prior, w_pose: as in :func:`pliks_ref.pliks.solve`.
         linearize, linear_model, solve_dtype: as in :func:`pliks_ref.pliks.solve`.
         check_front: raise if a vertex with w > 0 in a view ends up behind that camera.
         fused: None = numba kernels when possible, False = pure torch (differentiable path).
-        depth_prior, w_depth: not supported (module docstring): raise ``ValueError`` when given.
+        method: ``"structured"`` (default) or a dense method (:func:`solve_naive`).
+        depth_prior, w_depth, w_joint: not supported (module docstring): raise ``ValueError`` when given.
 
     Returns:
-        :class:`~pliks_ref.solver_base.PliksResult` in the world frame (``residuals``: the w-weighted RMS
+        :class:`~pliks_ref.system.PliksResult` in the world frame (``residuals``: the w-weighted RMS
         reprojection error in pixels over all views and vertices, per pass).
     """
-    return _checked(model, uv, K, R_cam, t_cam, R_init, w, betas_init, w_beta, beta_prior, w_pose, depth_prior,
-                    w_depth, iters, vertex_ids, linearize, linear_model, solve_dtype, check_front, fused)
+    opts = make_options(MultiviewOptions, options, option_kw, "solve")
+    return _checked(model, uv, K, R_cam, t_cam, R_init, w, betas_init, vertex_ids=vertex_ids, options=opts)
 
 
-def solve_naive(model, uv, K, R_cam, t_cam, R_init, w=None, vertex_ids=None, iters=3, w_beta=0.0, beta_prior=None,
-                w_pose=0.0, betas_init=None, linearize="current", linear_model="blended",
-                solve_dtype=torch.float64, check_front=True, method="cholesky", depth_prior=None,
-                w_depth=0.0) -> PliksResult:
+def solve_naive(model, uv, K, R_cam, t_cam, R_init, w=None, *, vertex_ids=None, betas_init=None,
+                options: MultiviewOptions | None = None, **option_kw) -> PliksResult:
     """:func:`solve` with the dense stacked system (:func:`build_system`) and
-    :func:`pliks_ref.pliks.solve_least_squares` (``method``: ``"cholesky"``, ``"lstsq"`` or ``"qr"``): the reference."""
-    def step(uv_, K_, Rc, tc, R, b_lin, w_, bprior):
-        A, b = build_system(model, uv_, K_, Rc, tc, R, b_lin, w_, vertex_ids, linear_model, w_beta, bprior, w_pose)
-        return pliks.solve_least_squares(A, b, method)
-
-    return _checked(model, uv, K, R_cam, t_cam, R_init, w, betas_init, w_beta, beta_prior, w_pose, depth_prior,
-                    w_depth, iters, vertex_ids, linearize, linear_model, solve_dtype, check_front, step=step)
+    :func:`pliks_ref.pliks.solve_least_squares`: the reference. ``method``: ``"cholesky"`` (the default, also for
+    ``"structured"``), ``"lstsq"`` or ``"qr"``; the other arguments as :func:`solve`."""
+    opts = make_options(MultiviewOptions, options, option_kw, "solve_naive")
+    if opts.method == "structured":
+        opts = replace(opts, method="cholesky")
+    return _checked(model, uv, K, R_cam, t_cam, R_init, w, betas_init, vertex_ids=vertex_ids, options=opts)

@@ -34,7 +34,7 @@ that appends rows :math:`\omega(\cdot)`, pass :math:`\omega^2`):
   another fit's ``joints[:, 0, 2]``) or the root's skinning translation :math:`t_{0,z}`
   (``"t"``, the appendix literally);
 * joint consistency (not in the paper): :math:`\sqrt{\omega_J}\,(R_c j_c + t_c - R_p j_c - t_p)` for every joint
-  :math:`c` with parent :math:`p`, linearised (:func:`pliks_ref.solver_base.joint_rows`): the free per-joint
+  :math:`c` with parent :math:`p`, linearised (:func:`pliks_ref.system.joint_rows`): the free per-joint
   translations of Eq. 6 tied to the kinematic tree, so that a segment's pixels also inform its neighbours.
 
 Scale of the weights: the image rows are in metres x pixels (:math:`w Z` times a pixel error) and
@@ -55,7 +55,9 @@ body: shape and depth absorb the misfit).
 
 Derived in ``notebooks/03_linearised_rotation.ipynb`` (the linear model, blended vs segment, convergence) and
 ``notebooks/04_dlt_system.ipynb`` (the system A x = b, its structure and regularisers); the structured
-assembly that never builds A is :mod:`pliks_ref.fast`; what both share is :mod:`pliks_ref.solver_base`.
+assembly that never builds A is :mod:`pliks_ref.fast`; what both share is :mod:`pliks_ref.system` (the unknowns,
+the result, the options :class:`~pliks_ref.system.SolveOptions`, the regulariser rows) and :mod:`pliks_ref.checks`
+(the input checks).
 """
 from __future__ import annotations
 
@@ -64,13 +66,13 @@ import torch
 from .are import world_to_relative
 from .fast import solve_structured
 from .lbs import blend_shapes, lbs
+from .checks import RankDeficientError, rank_cause, singular_error, validate_inputs
 from .rotations import axis_angle_to_matrix, matrix_to_axis_angle, skew
-from .solver_base import (J, PliksResult, cast_inputs, few_threads, model_arrays, num_unknowns, regulariser_rows,
-                          model_transl, root_rest_joint, singular_error, unpack, validate_inputs,
-                          RankDeficientError, rank_cause)
+from .system import (J, PliksResult, SolveOptions, cast_inputs, few_threads, make_options, model_arrays, model_transl,
+                     num_unknowns, regulariser_rows, root_rest_joint, unpack)
 
-__all__ = ["PliksResult", "num_unknowns", "unpack", "build_system", "linear_model_verts", "pose_from_solution",
-           "solve_least_squares", "solve"]
+__all__ = ["PliksResult", "SolveOptions", "num_unknowns", "unpack", "build_system", "linear_model_verts",
+           "pose_from_solution", "solve_least_squares", "solve"]
 
 
 def build_system(model, uv: torch.Tensor, K: torch.Tensor, R_world: torch.Tensor, betas: torch.Tensor | None = None,
@@ -112,9 +114,16 @@ def build_system(model, uv: torch.Tensor, K: torch.Tensor, R_world: torch.Tensor
     Returns:
         ``(A [B, 2n + R, P], b [B, 2n + R])``, ``P = 144 + nb``.
     """
+    options = SolveOptions(linear_model=linear_model, w_beta=w_beta, beta_prior=beta_prior, w_pose=w_pose,
+                           depth_prior=depth_prior, w_depth=w_depth, depth_target=depth_target, w_joint=w_joint)
+    return _build_system(model, uv, K, R_world, betas, w, vertex_ids=vertex_ids, options=options)
+
+
+def _build_system(model, uv, K, R_world, betas, w, *, vertex_ids, options: SolveOptions):
+    """:func:`build_system` with its options in a :class:`~pliks_ref.system.SolveOptions` (the dense passes')."""
     dtype = uv.dtype
     B, n = uv.shape[:2]
-    tmpl, sd, W = model_arrays(model, vertex_ids, linear_model, dtype)
+    tmpl, sd, W = model_arrays(model, vertex_ids, options.linear_model, dtype)
     nb = sd.shape[-1]
     R = R_world.to(dtype)
     K = K.to(dtype)
@@ -143,8 +152,7 @@ def build_system(model, uv: torch.Tensor, K: torch.Tensor, R_world: torch.Tensor
     b = -(q * c[:, :, None, :]).sum(-1)  # [B, n, 2]
     A, b = A.reshape(B, 2 * n, -1), b.reshape(B, 2 * n)  # [B, 2n, P], [B, 2n]
     P = A.shape[-1]
-    Ar, br = regulariser_rows(model, R, bl, P, w_beta, beta_prior, w_pose, depth_prior, w_depth, depth_target,
-                              w_joint)
+    Ar, br = regulariser_rows(model, R, bl, P, options=options)
     if Ar is None:  # no regulariser: avoid copying A
         return A, b
     return torch.cat([A, Ar], dim=1), torch.cat([b, br], dim=1)
@@ -262,16 +270,13 @@ def pose_from_solution(model, R_world: torch.Tensor, betas: torch.Tensor, t0: to
     transl = model_transl(R_world[:, 0], j0, t0)  # [B, 3]
     R_rel = world_to_relative(R_world, model.parents)  # [B, 24, 3, 3]
     out = lbs(betas, R_rel, model.v_template.to(dtype), model.shapedirs.to(dtype), None, model.J_regressor.to(dtype),
-              model.parents, model.weights.to(dtype), transl)
+              model.parents, model.weights.to(dtype), transl=transl)
     return out, R_rel, transl
 
 
 def solve(model, uv: torch.Tensor, K: torch.Tensor, R_init: torch.Tensor, w: torch.Tensor | None = None,
-          betas_init: torch.Tensor | None = None, w_beta=0.0, beta_prior: torch.Tensor | None = None, w_pose=0.0,
-          depth_prior: torch.Tensor | None = None, w_depth=0.0, iters: int = 1, method: str = "structured",
-          vertex_ids: torch.Tensor | None = None, linearize: str = "current", linear_model: str = "blended",
-          depth_target: str = "joint", solve_dtype: torch.dtype = torch.float64,
-          check_front: bool = True, w_joint=0.0) -> PliksResult:
+          betas_init: torch.Tensor | None = None, *, vertex_ids: torch.Tensor | None = None,
+          options: SolveOptions | None = None, **option_kw) -> PliksResult:
     r"""PLIKS: pose, shape and translation from 2D vertices by (iterated) linear least squares (Eqs. 6-7).
 
     .. math::
@@ -300,6 +305,10 @@ def solve(model, uv: torch.Tensor, K: torch.Tensor, R_init: torch.Tensor, w: tor
     unknowns, a rank-deficient system, and (``check_front``) a solution with a used vertex at
     :math:`z \le 0` (behind the camera: inconsistent ``uv``/``K``/``R_init``).
 
+    The options (everything after ``vertex_ids``) are keywords, the fields of
+    :class:`~pliks_ref.system.SolveOptions` (defaults and shapes documented there), or one ``options=SolveOptions(...)``;
+    giving both raises ``TypeError``.
+
     Args:
         model: :class:`~pliks_ref.body_model.BodyModel` (``num_betas`` = nb; kid models work as is).
         uv: ``[B, n, 2]`` pixels of the used vertices in the image of ``K``.
@@ -308,13 +317,15 @@ def solve(model, uv: torch.Tensor, K: torch.Tensor, R_init: torch.Tensor, w: tor
         R_init: ``[B, 24, 3, 3]`` initial world rotations (ARE's :func:`~pliks_ref.are.estimate_rotations`).
         w: ``[B, n]`` per-vertex confidences >= 0 (default ones); rows are multiplied by ``w``.
         betas_init: ``[B, nb]`` initial shape :math:`\tilde\beta` (default zeros).
-        w_beta, beta_prior: shape regulariser (float or ``[B]``) and ``[B, nb]`` prior (default zeros).
-        w_pose: pose (stabilisation) regulariser on each pass's :math:`\omega` (float or ``[B]``).
-        depth_prior, w_depth: ``[B]`` root depth target (metres) and its weight; see ``depth_target``.
+        vertex_ids: optional ``[n]`` indices of the vertices in ``uv`` (default all ``N``).
+        options: a :class:`~pliks_ref.system.SolveOptions`, instead of the keywords below.
+        w_beta, beta_prior: shape regulariser (float or ``[B]``) and ``[B, nb]`` prior (default zeros; Eq. 7).
+        w_pose: pose (stabilisation) regulariser on each pass's :math:`\omega` (float or ``[B]``; appendix Sec. 1.2).
+        depth_prior, w_depth: ``[B]`` root depth target (metres) and its weight (appendix Sec. 3.2); see
+            ``depth_target``.
         iters: number of passes (1 = the paper).
         method: ``"structured"`` (default: :math:`A^\top A` from per-vertex blocks, :mod:`pliks_ref.fast`),
             or a dense :math:`A` and ``"cholesky"``, ``"lstsq"``, ``"qr"`` (:func:`solve_least_squares`).
-        vertex_ids: optional ``[n]`` indices of the vertices in ``uv`` (default all ``N``).
         linearize: ``"current"`` or ``"template"`` (above).
         linear_model: ``"blended"`` (default) or ``"segment"`` (module docstring).
         depth_target: ``"joint"`` (posed root joint depth, default) or ``"t"`` (:math:`t_{0,z}`).
@@ -327,53 +338,47 @@ def solve(model, uv: torch.Tensor, K: torch.Tensor, R_init: torch.Tensor, w: tor
     Returns:
         :class:`PliksResult` in the dtype of ``uv``.
     """
+    opts = make_options(SolveOptions, options, option_kw, "solve")
     if isinstance(K, torch.Tensor) and K.shape == (3, 3) and isinstance(uv, torch.Tensor) and uv.dim() == 3:
         K = K.expand(uv.shape[0], 3, 3)  # one camera for the whole batch
-    validate_inputs(model, uv, K, R_init, w, betas_init, beta_prior, depth_prior, w_beta, w_pose, w_depth, iters, method,
-              vertex_ids, linearize, linear_model, depth_target, w_joint)
-    if solve_dtype not in (torch.float32, torch.float64):
-        raise TypeError(f"solve_dtype must be torch.float32 or torch.float64, got {solve_dtype}")
+    validate_inputs(model, uv, K, R_init, w, betas_init, vertex_ids=vertex_ids, options=opts)
     if uv.shape[0] == 0:  # an empty batch: empty results of the right shapes, for every method
         e = lambda *s: uv.new_zeros((0,) + s)  # noqa: E731
         return PliksResult(pose=e(J, 3), R_world=e(J, 3, 3), betas=e(model.num_betas), transl=e(3),
-                           verts=e(model.num_verts, 3), joints=e(J, 3), t=e(J, 3), residuals=e(iters))
+                           verts=e(model.num_verts, 3), joints=e(J, 3), t=e(J, 3), residuals=e(opts.iters))
     try:
-        if method == "structured":  # A never built (pliks_ref/fast/); the dense loop below is the reference
-            return solve_structured(model, uv, K, R_init, w, betas_init, w_beta, beta_prior, w_pose, depth_prior,
-                                    w_depth, iters, vertex_ids, linearize, linear_model, depth_target, solve_dtype,
-                                    check_front, w_joint)
-        return _solve_dense(model, uv, K, R_init, w, betas_init, w_beta, beta_prior, w_pose, depth_prior, w_depth,
-                            iters, method, vertex_ids, linearize, linear_model, depth_target, solve_dtype, check_front,
-                            w_joint)
+        if opts.method == "structured":  # A never built (pliks_ref/fast/); the dense loop below is the reference
+            return solve_structured(model, uv, K, R_init, w, betas_init, vertex_ids=vertex_ids, options=opts)
+        return _solve_dense(model, uv, K, R_init, w, betas_init, vertex_ids=vertex_ids, options=opts)
     except RankDeficientError as e:  # name the cause (zero weights on a joint, scaling, a rigid shape space)
         if e.cause is not None:
             raise
-        cause = rank_cause(model, w, e.batch, vertex_ids, linear_model, w_beta)
+        cause = rank_cause(model, w, e.batch, vertex_ids=vertex_ids, linear_model=opts.linear_model,
+                           w_beta=opts.w_beta)
         raise RankDeficientError(e.batch, cause) from None
 
 
-def _solve_dense(model, uv, K, R_init, w, betas_init, w_beta, beta_prior, w_pose, depth_prior, w_depth, iters, method,
-                 vertex_ids, linearize, linear_model, depth_target, solve_dtype, check_front, w_joint=0.0) -> PliksResult:
+def _solve_dense(model, uv, K, R_init, w, betas_init, *, vertex_ids, options: SolveOptions) -> PliksResult:
     """:func:`solve`'s dense path (``A`` built, :func:`solve_least_squares`); inputs already validated."""
-    out_dtype, dt = uv.dtype, solve_dtype
+    out_dtype, dt = uv.dtype, options.solve_dtype
     B, n = uv.shape[:2]
     nb = model.num_betas
-    uv_, K_, R, w_, beta0, bprior, dprior = cast_inputs(dt, nb, uv, K, R_init, w, betas_init, beta_prior, depth_prior)
+    uv_, K_, R, w_, beta0, opts = cast_inputs(dt, nb, uv=uv, K=K, R_init=R_init, w=w, betas_init=betas_init,
+                                              options=options)
     idx = slice(None) if vertex_ids is None else vertex_ids
     wsum = None if w_ is None else w_.sum(-1)
     betas, residuals = beta0, []
-    for _ in range(iters):
-        b_lin = betas if linearize == "current" else beta0
-        A, b = build_system(model, uv_, K_, R, b_lin, w_, vertex_ids, linear_model, w_beta, bprior, w_pose,
-                            dprior, w_depth, depth_target, w_joint)
-        x = solve_least_squares(A, b, method)  # [B, P]
+    for _ in range(opts.iters):
+        b_lin = betas if opts.linearize == "current" else beta0
+        A, b = _build_system(model, uv_, K_, R, b_lin, w_, vertex_ids=vertex_ids, options=opts)
+        x = solve_least_squares(A, b, opts.method)  # [B, P]
         omega, dbeta, t = unpack(x, nb)
         R = axis_angle_to_matrix(omega) @ R  # exact rotation update
         betas = b_lin + dbeta
         out, R_rel, transl = pose_from_solution(model, R, betas, t[:, 0], dt)
         Xv = out.verts[:, idx]  # [B, n, 3]
         z = Xv[..., 2]
-        if check_front and (z <= 0).any():
+        if opts.check_front and (z <= 0).any():
             bad = (z <= 0).any(-1).nonzero().flatten().tolist()
             raise ValueError(f"the solved body has vertices behind the camera (z <= 0) for batch elements {bad}: "
                              f"uv, K and R_init are inconsistent (check K's pixel frame and R_init's convention)")

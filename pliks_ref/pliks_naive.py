@@ -8,8 +8,8 @@ from __future__ import annotations
 import torch
 
 from .lbs import blend_shapes
-from .solver_base import J, model_arrays, num_unknowns
 from .rotations import skew
+from .system import J, model_arrays, num_unknowns
 
 __all__ = ["build_system_naive"]
 

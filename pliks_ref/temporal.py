@@ -56,26 +56,26 @@ refinement with the normal-equation residual follows (as the single-view solver)
 :math:`O(T\,(144^3 + 144^2 n_\beta))`, memory :math:`O(T\,144^2)`: linear in T; the dense
 :math:`(144T + n_\beta)^2` matrix is never formed. :func:`solve_naive` builds the dense stacked system (small T).
 
-Not supported: the depth prior, per-frame shape, ``method=`` choices.
+Not supported: the depth prior, the joint-consistency rows, per-frame shape.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import torch
 
 from . import pliks
 from .are import world_to_relative
 from .camera import check_intrinsics
+from .checks import (RankDeficientError, check_confidences, check_pass_options, check_rotations, check_tensor,
+                     check_vertex_ids, check_weight, rank_cause)
 from .fast import normal_equations
 from .lbs import blend_shapes, rigid_transforms, vertices_to_joints
 from .rotations import axis_angle_to_matrix, matrix_to_axis_angle, skew
-from .solver_base import (J, PliksResult, RankDeficientError, check_confidences, check_pass_options, check_rotations,
-                          check_tensor, check_vertex_ids, check_weight, positive, rank_cause, root_rest_joint,
-                          model_transl)
+from .system import J, PliksResult, TemporalOptions, make_options, model_transl, positive, root_rest_joint
 
 __all__ = ["solve", "solve_naive", "rotation_rows", "smoothness_blocks", "chain_solve", "validate_inputs",
-           "TemporalResult"]
+           "TemporalResult", "TemporalOptions"]
 
 NL = 6 * J  # frame-local unknowns [omega (72), t (72)]
 POSE_CHUNK = 32  # frames skinned at once (bounds the [N, chunk, 3, 4] skinning temporaries)
@@ -83,7 +83,7 @@ POSE_CHUNK = 32  # frames skinned at once (bounds the [N, chunk, 3, 4] skinning 
 
 @dataclass
 class TemporalResult(PliksResult):
-    """:class:`~pliks_ref.solver_base.PliksResult` with batch dimension T (frames); ``betas [T, nb]`` rows identical.
+    """:class:`~pliks_ref.system.PliksResult` with batch dimension T (frames); ``betas [T, nb]`` rows identical.
 
     Extra attribute ``beta [nb]``: the one shared shape.
     """
@@ -273,9 +273,13 @@ def chain_solve(A, Bb, C, D, r, rz):
 
 
 # ---------------------------------------------------------------- input checks
-def validate_inputs(model, uv, K, R_init, w, betas_init, beta_prior, lambda_pose, lambda_transl, w_beta, w_pose,
-                    iters, vertex_ids, linearize, linear_model, transl_joints) -> None:
-    """Every check of :func:`solve`'s arguments; raises ``ValueError`` / ``TypeError`` naming the argument and shape."""
+def validate_inputs(model, uv, K, R_init, w=None, betas_init=None, *, vertex_ids=None,
+                    options: TemporalOptions) -> None:
+    """Every check of :func:`solve`'s arguments (``options``: its :class:`~pliks_ref.system.TemporalOptions`);
+    raises ``ValueError`` / ``TypeError`` naming the argument and shape."""
+    o = options
+    if positive(o.w_depth) or o.depth_prior is not None or not (isinstance(o.w_joint, (int, float)) and o.w_joint == 0):
+        raise ValueError("temporal solve does not support depth_prior / w_depth or w_joint (leave them unset)")
     if not isinstance(uv, torch.Tensor) or uv.dim() != 3 or uv.shape[-1] != 2:
         raise ValueError(f"uv must have shape [T, n, 2] (T frames), got "
                          f"{list(getattr(uv, 'shape', [])) or type(uv).__name__}")
@@ -293,18 +297,18 @@ def validate_inputs(model, uv, K, R_init, w, betas_init, beta_prior, lambda_pose
         dead = check_confidences(w, (T, n), "T, n confidences per frame and vertex")
         if dead:
             raise ValueError(f"w is all zero for frames {dead}: nothing constrains their per-joint translations t")
-    for name, x in (("betas_init", betas_init), ("beta_prior", beta_prior)):
+    for name, x in (("betas_init", betas_init), ("beta_prior", o.beta_prior)):
         if x is not None:
             check_tensor(name, x, (nb,), f"num_betas={nb}: one shape shared by all frames")
-    for name, x in (("lambda_pose", lambda_pose), ("lambda_transl", lambda_transl), ("w_beta", w_beta),
-                    ("w_pose", w_pose)):
+    for name in ("lambda_pose", "lambda_transl", "w_beta", "w_pose"):
+        x = getattr(o, name)
         if isinstance(x, torch.Tensor) and x.dim() > 0:
             raise ValueError(f"{name} must be a float >= 0 (one weight for the sequence), got a tensor of shape "
                              f"{list(x.shape)}")
         check_weight(name, x, T)
-    check_pass_options(iters, linearize, linear_model)
-    if transl_joints not in ("all", "root"):
-        raise ValueError(f"transl_joints must be 'all' or 'root', got {transl_joints!r}")
+    check_pass_options(o.iters, o.linearize, o.linear_model, method=o.method, solve_dtype=o.solve_dtype)
+    if o.transl_joints not in ("all", "root"):
+        raise ValueError(f"transl_joints must be 'all' or 'root', got {o.transl_joints!r}")
     if 2 * n < NL:
         raise ValueError(f"{n} vertices give {2 * n} equations per frame for its {NL} frame-local unknowns "
                          f"(omega, t); use more vertices")
@@ -338,28 +342,33 @@ def _pose(model, R_world, beta, t0, dtype):
     return torch.cat(verts), joints, transl, R_rel
 
 
-def _fast_step(model, uv, K, R, b_lin, w, vertex_ids, linear_model, w_beta, bprior, w_pose, lp, lt, tj):
+def _fast_step(model, uv, K, R, b_lin, w, *, vertex_ids, options: TemporalOptions):
     """One pass's ``(omega [T, 24, 3], dbeta [nb], t [T, 24, 3])``: structured frames + block Thomas + Schur."""
-    T, nb = uv.shape[0], model.num_betas
+    o = options  # as _run passes them: beta_prior [nb] in the solve dtype, the smoothness weights floats
+    T, nb, w_beta, bprior = uv.shape[0], model.num_betas, o.w_beta, o.beta_prior
     loc, bsl = _local_index(nb, uv.device), slice(3 * J, 3 * J + nb)
-    Nf, rf = normal_equations(model, uv, K, R, b_lin.expand(T, nb), w, vertex_ids, linear_model, w_pose=w_pose)
-    o, tt = slice(0, 3 * J), slice(3 * J + nb, 6 * J + nb)
-    A = torch.cat([torch.cat([Nf[:, o, o], Nf[:, o, tt]], 2), torch.cat([Nf[:, tt, o], Nf[:, tt, tt]], 2)], 1)
+    Nf, rf = normal_equations(model, uv, K, R, b_lin.expand(T, nb), w, vertex_ids=vertex_ids,
+                              linear_model=o.linear_model, w_pose=o.w_pose)
+    om, tt = slice(0, 3 * J), slice(3 * J + nb, 6 * J + nb)
+    A = torch.cat([torch.cat([Nf[:, om, om], Nf[:, om, tt]], 2), torch.cat([Nf[:, tt, om], Nf[:, tt, tt]], 2)], 1)
     # A [T, 144, 144]: the (omega, t) rows and columns (slices: index_select on dim 2 was 10x slower)
     C = Nf[:, loc, bsl]  # [T, 144, nb]: the border
     D = Nf[:, bsl, bsl].sum(0) + float(w_beta) * torch.eye(nb, dtype=uv.dtype, device=uv.device)
     rz = rf[:, bsl].sum(0) + float(w_beta) * (bprior - b_lin)
-    diag, off, rs = smoothness_blocks(R, lp, lt, tj)
+    diag, off, rs = smoothness_blocks(R, o.lambda_pose, o.lambda_transl, o.transl_joints)
     y, z = chain_solve(A + _blockdiag(diag), off, C, D, rf[:, loc] + rs, rz)
     return y[:, :3 * J].reshape(T, J, 3), z, y[:, 3 * J:].reshape(T, J, 3)
 
 
-def _dense_system(model, uv, K, R, b_lin, w, vertex_ids, linear_model, w_beta, bprior, w_pose, lp, lt, tj):
+def _dense_system(model, uv, K, R, b_lin, w, *, vertex_ids, options: TemporalOptions):
     """The dense stacked system ``(A [T M + R_s, 144 T + nb], b)`` of one pass; columns ``[y_0 .. y_{T-1}, dbeta]``."""
+    o = options
     T, nb = uv.shape[0], model.num_betas
     dt, dev = uv.dtype, uv.device
+    w_beta, bprior, lp, lt, tj = o.w_beta, o.beta_prior, o.lambda_pose, o.lambda_transl, o.transl_joints
     loc, bsl = _local_index(nb, dev), slice(3 * J, 3 * J + nb)
-    A1, b1 = pliks.build_system(model, uv, K, R, b_lin.expand(T, nb), w, vertex_ids, linear_model, w_pose=w_pose)
+    A1, b1 = pliks.build_system(model, uv, K, R, b_lin.expand(T, nb), w, vertex_ids=vertex_ids,
+                                linear_model=o.linear_model, w_pose=o.w_pose)
     M, P = A1.shape[1], NL * T + nb
     rows_A, rows_b = [], []
     for f in range(T):  # image (+ pose) rows of frame f
@@ -389,48 +398,47 @@ def _dense_system(model, uv, K, R, b_lin, w, vertex_ids, linear_model, w_beta, b
     return torch.cat(rows_A), torch.cat(rows_b)
 
 
-def _naive_step(model, uv, K, R, b_lin, w, vertex_ids, linear_model, w_beta, bprior, w_pose, lp, lt, tj):
+def _naive_step(model, uv, K, R, b_lin, w, *, vertex_ids, options: TemporalOptions):
     """One pass of :func:`solve_naive`: the dense stacked system and :func:`pliks_ref.pliks.solve_least_squares`."""
     T, nb = uv.shape[0], model.num_betas
-    A, b = _dense_system(model, uv, K, R, b_lin, w, vertex_ids, linear_model, w_beta, bprior, w_pose, lp, lt, tj)
-    x = pliks.solve_least_squares(A[None], b[None], "cholesky")[0]  # [144 T + nb]
+    A, b = _dense_system(model, uv, K, R, b_lin, w, vertex_ids=vertex_ids, options=options)
+    x = pliks.solve_least_squares(A[None], b[None], options.method)[0]  # [144 T + nb]
     y = x[:NL * T].reshape(T, NL)  # [T, 144]
     return y[:, :3 * J].reshape(T, J, 3), x[NL * T:], y[:, 3 * J:].reshape(T, J, 3)
 
 
-def _run(model, uv, K, R_init, w, betas_init, lambda_pose, lambda_transl, w_beta, beta_prior, w_pose, iters,
-         vertex_ids, linearize, linear_model, transl_joints, solve_dtype, check_front, step) -> TemporalResult:
-    """Validate, then the Gauss-Newton passes with ``step`` (fast or naive); rank errors get their cause."""
+def _run(model, uv, K, R_init, w, betas_init, *, vertex_ids, options: TemporalOptions) -> TemporalResult:
+    """Validate, then the Gauss-Newton passes (:func:`_fast_step`, or :func:`_naive_step` for a dense ``method``);
+    rank errors get their cause."""
     if isinstance(K, torch.Tensor) and K.shape == (3, 3) and isinstance(uv, torch.Tensor) and uv.dim() == 3:
         K = K.expand(uv.shape[0], 3, 3)  # one camera for every frame
-    validate_inputs(model, uv, K, R_init, w, betas_init, beta_prior, lambda_pose, lambda_transl, w_beta, w_pose,
-                    iters, vertex_ids, linearize, linear_model, transl_joints)
-    if solve_dtype not in (torch.float32, torch.float64):
-        raise TypeError(f"solve_dtype must be torch.float32 or torch.float64, got {solve_dtype}")
-    dt, out_dtype, nb = solve_dtype, uv.dtype, model.num_betas
+    validate_inputs(model, uv, K, R_init, w, betas_init, vertex_ids=vertex_ids, options=options)
+    step = _fast_step if options.method == "structured" else _naive_step
+    dt, out_dtype, nb = options.solve_dtype, uv.dtype, model.num_betas
     uv_, K_, R = uv.to(dt), K.to(dt), R_init.to(dt)
     w_ = None if w is None else w.to(dt)
     beta0 = uv_.new_zeros(nb) if betas_init is None else betas_init.to(dt)
-    bprior = uv_.new_zeros(nb) if beta_prior is None else beta_prior.to(dt)
+    bprior = uv_.new_zeros(nb) if options.beta_prior is None else options.beta_prior.to(dt)
+    o = replace(options, beta_prior=bprior, lambda_pose=float(options.lambda_pose),
+                lambda_transl=float(options.lambda_transl))
     idx = slice(None) if vertex_ids is None else vertex_ids
-    lp, lt, T = float(lambda_pose), float(lambda_transl), uv.shape[0]
+    T = uv.shape[0]
     beta, residuals = beta0, []
-    for _ in range(iters):
-        b_lin = beta if linearize == "current" else beta0
+    for _ in range(o.iters):
+        b_lin = beta if o.linearize == "current" else beta0
         try:
-            omega, dbeta, t = step(model, uv_, K_, R, b_lin, w_, vertex_ids, linear_model, w_beta, bprior, w_pose,
-                                   lp, lt, transl_joints)
+            omega, dbeta, t = step(model, uv_, K_, R, b_lin, w_, vertex_ids=vertex_ids, options=o)
         except RankDeficientError as e:
             if e.cause is not None:
                 raise
-            raise RankDeficientError(e.batch, "(frames) " + (rank_cause(model, w, e.batch, vertex_ids, linear_model,
-                                                                        w_beta) or "")) from None
+            cause = rank_cause(model, w, e.batch, vertex_ids=vertex_ids, linear_model=o.linear_model, w_beta=o.w_beta)
+            raise RankDeficientError(e.batch, "(frames) " + (cause or "")) from None
         R = axis_angle_to_matrix(omega) @ R  # exact rotation update
         beta = b_lin + dbeta
         verts, joints, transl, R_rel = _pose(model, R, beta, t[:, 0], dt)
         Xv = verts[:, idx]  # [T, n, 3]
         z = Xv[..., 2]
-        if check_front and (z <= 0).any():
+        if o.check_front and (z <= 0).any():
             bad = (z <= 0).any(-1).nonzero().flatten().tolist()
             raise ValueError(f"the solved body has vertices behind the camera (z <= 0) in frames {bad}: uv, K and "
                              f"R_init are inconsistent")
@@ -445,11 +453,8 @@ def _run(model, uv, K, R_init, w, betas_init, lambda_pose, lambda_transl, w_beta
 
 
 def solve(model, uv: torch.Tensor, K: torch.Tensor, R_init: torch.Tensor, w: torch.Tensor | None = None,
-          betas_init: torch.Tensor | None = None, lambda_pose: float = 0.0, lambda_transl: float = 0.0,
-          w_beta: float = 0.0, beta_prior: torch.Tensor | None = None, w_pose: float = 0.0, iters: int = 3,
-          vertex_ids: torch.Tensor | None = None, linearize: str = "current", linear_model: str = "blended",
-          transl_joints: str = "all", solve_dtype: torch.dtype = torch.float64,
-          check_front: bool = True) -> TemporalResult:
+          betas_init: torch.Tensor | None = None, *, vertex_ids: torch.Tensor | None = None,
+          options: TemporalOptions | None = None, **option_kw) -> TemporalResult:
     r"""Temporal PLIKS: per-frame pose and translation, one shared shape, smooth in time (module docstring).
 
     .. math::
@@ -461,27 +466,35 @@ def solve(model, uv: torch.Tensor, K: torch.Tensor, R_init: torch.Tensor, w: tor
     with a Schur complement on :math:`\delta\beta` (:func:`chain_solve`); updates as :func:`pliks_ref.pliks.solve`.
     For T = 1 and :math:`\lambda = 0` it is ``pliks.solve`` with the same arguments.
 
+    The options are keywords (the fields of :class:`~pliks_ref.system.TemporalOptions`) or one
+    ``options=TemporalOptions(...)``; giving both raises ``TypeError``.
+
     Args:
         model: :class:`~pliks_ref.body_model.BodyModel`.
         uv: ``[T, n, 2]`` pixels of the used vertices per frame; K: ``[T, 3, 3]`` or one ``[3, 3]``.
         R_init: ``[T, 24, 3, 3]`` initial world (camera-frame) rotations per frame.
         w: ``[T, n]`` confidences (default ones). betas_init, beta_prior: ``[nb]`` (default zeros).
+        vertex_ids: optional ``[n]`` vertex indices of ``uv``'s vertices (default all N).
+        options: a :class:`~pliks_ref.system.TemporalOptions`, instead of the keywords below.
         lambda_pose, lambda_transl: smoothness weights :math:`\lambda_\theta, \lambda_t` (floats >= 0).
         w_beta: shape prior weight (once for the sequence); w_pose: per-frame stabilisation weight.
-        iters: passes; vertex_ids, linearize, linear_model, solve_dtype, check_front: as ``pliks.solve``.
+        iters: passes (default 3); linearize, linear_model, solve_dtype, check_front: as ``pliks.solve``.
         transl_joints: ``"all"`` (smooth every joint's free translation) or ``"root"`` (module docstring).
+        method: ``"structured"`` (default) or a dense method (:func:`solve_naive`).
 
     Returns:
         :class:`TemporalResult`: ``PliksResult`` fields with batch dimension T (``betas [T, nb]`` rows identical) and
         ``beta [nb]``; ``residuals [T, iters]``.
     """
-    return _run(model, uv, K, R_init, w, betas_init, lambda_pose, lambda_transl, w_beta, beta_prior, w_pose, iters,
-                vertex_ids, linearize, linear_model, transl_joints, solve_dtype, check_front, _fast_step)
+    opts = make_options(TemporalOptions, options, option_kw, "solve")
+    return _run(model, uv, K, R_init, w, betas_init, vertex_ids=vertex_ids, options=opts)
 
 
-def solve_naive(model, uv, K, R_init, w=None, betas_init=None, lambda_pose=0.0, lambda_transl=0.0, w_beta=0.0,
-                beta_prior=None, w_pose=0.0, iters=3, vertex_ids=None, linearize="current", linear_model="blended",
-                transl_joints="all", solve_dtype=torch.float64, check_front=True) -> TemporalResult:
-    """:func:`solve` with the dense stacked system (:func:`_dense_system`, small T) and Cholesky: the reference."""
-    return _run(model, uv, K, R_init, w, betas_init, lambda_pose, lambda_transl, w_beta, beta_prior, w_pose, iters,
-                vertex_ids, linearize, linear_model, transl_joints, solve_dtype, check_front, _naive_step)
+def solve_naive(model, uv, K, R_init, w=None, betas_init=None, *, vertex_ids=None,
+                options: TemporalOptions | None = None, **option_kw) -> TemporalResult:
+    """:func:`solve` with the dense stacked system (:func:`_dense_system`, small T): the reference. ``method``:
+    ``"cholesky"`` (the default, also for ``"structured"``), ``"lstsq"`` or ``"qr"``; the rest as :func:`solve`."""
+    opts = make_options(TemporalOptions, options, option_kw, "solve_naive")
+    if opts.method == "structured":
+        opts = replace(opts, method="cholesky")
+    return _run(model, uv, K, R_init, w, betas_init, vertex_ids=vertex_ids, options=opts)

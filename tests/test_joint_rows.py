@@ -1,11 +1,11 @@
-"""The joint-consistency rows of PLIKS (pliks_ref.solver_base.joint_rows, ``solve(..., w_joint=...)``; not in the
+"""The joint-consistency rows of PLIKS (pliks_ref.system.joint_rows, ``solve(..., w_joint=...)``; not in the
 paper): zero at any true skinned pose, consistent with exact pixels, the same in the dense and structured solvers,
 differentiable, enforced when heavily weighted, and a bad weight named."""
 import pytest
 import torch
 
 from pliks_ref.pliks import build_system, num_unknowns, solve
-from pliks_ref.solver_base import J, joint_rows, unpack
+from pliks_ref.system import J, joint_rows, unpack
 
 from test_pliks import _mm, _perturb, _subset, _toy, scene
 

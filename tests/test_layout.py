@@ -118,7 +118,8 @@ def test_fast_entered_only_through_its_front_door():
 
 
 def test_fast_imports_neither_solver_module():
-    """``fast/`` shares with the dense solver through ``solver_base`` only (no way back to ``pliks``)."""
+    """``fast/`` shares with the dense solver through the base modules ``system`` and ``checks`` only (no way back
+    to ``pliks``)."""
     bad = [(m, t) for m, edges in GRAPH.items() if m.startswith("pliks_ref.fast") for t, _ in edges
            if t in ("pliks_ref.pliks", "pliks_ref.pliks_naive", "pliks_ref")]
     assert not bad

@@ -353,7 +353,7 @@ def test_linear_model_verts_accepts_no_betas(toy):
 
 
 def test_r_init_must_be_rotations():
-    """A scaled R_init used to give a 'perfect' fit with det(R_world) = 1.331 (issue 13, item 3)."""
+    """R_init must hold rotations: a scaled one would otherwise give a 'perfect' fit with det(R_world) = 1.331."""
     from pliks_ref.synth import make_scenes
 
     model = BodyModel.load(dtype=torch.float64)
@@ -372,7 +372,7 @@ def test_r_init_must_be_rotations():
 
 @pytest.mark.parametrize("method", ["structured", "cholesky"])
 def test_solver_follows_in_place_model_edits(method):
-    """The structured solver's cached plan must not outlive an in-place edit of the model (issue 13, item 4)."""
+    """The structured solver's cached plan must not outlive an in-place edit of the model."""
     from pliks_ref.are import relative_to_world
     from pliks_ref.synth import make_scenes
 
@@ -390,7 +390,7 @@ def test_solver_follows_in_place_model_edits(method):
 
 @pytest.mark.parametrize("method", ["structured", "cholesky", "qr", "lstsq"])
 def test_empty_batch_and_dtype_errors(method):
-    """Issue 13, item 7: B = 0 gives empty results; bad dtypes and types raise up front naming the argument."""
+    """B = 0 gives empty results; bad dtypes and types raise up front naming the argument."""
     model = BodyModel.load(dtype=torch.float64)
     f64 = dict(dtype=torch.float64)
     uv, K = torch.zeros(0, 6890, 2, **f64), torch.eye(3, **f64).expand(0, 3, 3)

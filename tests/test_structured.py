@@ -197,7 +197,7 @@ def test_split_batch_same_result_and_errors(toy, workers, monkeypatch):
     s, uv, R, betas, w = _inputs(toy, B)
     kw = dict(w=w, betas_init=betas, w_beta=torch.linspace(0.1, 1, B, dtype=f64), iters=2)
     calls = []
-    monkeypatch.setattr(st, "_solve_part", lambda *a, _f=st._solve_part: calls.append(1) or _f(*a))
+    monkeypatch.setattr(st, "_solve_part", lambda *a, _f=st._solve_part, **k: calls.append(1) or _f(*a, **k))
     with torch.no_grad():
         out = solve(toy, uv, s.K_crop, R, **kw)
         assert len(calls) == workers
@@ -251,7 +251,7 @@ def test_cuda_matches_cpu(toy):
 
 def test_input_finiteness_check_fast_path(toy):
     """solve's validation sums before the element-wise isfinite: NaN / inf still raise, huge finite inputs still pass."""
-    from pliks_ref.solver_base import check_tensor as _check
+    from pliks_ref.checks import check_tensor as _check
     big = torch.full((2, 5, 2), 1e308, dtype=f64)  # finite entries whose sum overflows to inf
     _check("uv", big, (2, 5, 2), "B, n, 2")
     for bad in (float("nan"), float("inf"), -float("inf")):
@@ -266,10 +266,10 @@ def test_input_finiteness_check_fast_path(toy):
         solve(toy, uv, s.K_crop, R)
 
 
-# ---------------------------------------------------------------- the rank-deficiency message names the cause (issue 13)
+# ---------------------------------------------------------------- the rank-deficiency message names the cause
 @pytest.mark.parametrize("method", ["structured", "cholesky"])
 def test_rank_deficient_names_the_cause(toy, method):
-    from pliks_ref.solver_base import RankDeficientError
+    from pliks_ref.checks import RankDeficientError
 
     s, uv, R, betas, w = _inputs(toy, 2)
     w = w.clone()
@@ -286,7 +286,7 @@ def test_rank_deficient_names_the_cause(toy, method):
 
 
 def test_rank_cause_detects_a_rigid_shape_space():
-    from pliks_ref.solver_base import rank_cause
+    from pliks_ref.checks import rank_cause
 
     arrays = toy_model_arrays(num_betas=4)
     model = BodyModel(arrays, num_betas=4, dtype=f64)

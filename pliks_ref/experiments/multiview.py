@@ -1,4 +1,4 @@
-r"""Multi-view PLIKS on synthetic rigs: MPJPE and root error vs number of views under pixel noise (issue 15).
+r"""Multi-view PLIKS on synthetic rigs: MPJPE and root error vs number of views under pixel noise.
 
 Protocol. Bodies from :func:`pliks_ref.synth.make_scenes` (open model, ``"agora"`` preset, sampled poses and
 shapes, no pose correctives); the scene's camera frame is the world frame (y down). Rigs, per scene:

@@ -1,4 +1,4 @@
-r"""Temporal PLIKS on synthetic videos: jitter (acceleration error) and accuracy vs the smoothness weight (issue 15).
+r"""Temporal PLIKS on synthetic videos: jitter (acceleration error) and accuracy vs the smoothness weight.
 
 Protocol. ``n`` sequences of ``T`` frames at 30 fps from :func:`pliks_ref.synth.make_sequence` (open model,
 ``"agora"`` cameras, key poses every second from the sampler with spread 0.3, smoothstep in between, the body

@@ -1,7 +1,7 @@
 """The structured PLIKS solver: the normal equations from per-vertex moments, never building ``A`` (the default).
 
 One entry point, :func:`solve_structured`: what :func:`pliks_ref.pliks.solve` runs for ``method="structured"``
-(inputs validated there; same arguments). :func:`normal_equations` and :func:`solve_normal_equations` give one
+(inputs validated there; same arguments, the options as one :class:`~pliks_ref.system.SolveOptions`). :func:`normal_equations` and :func:`solve_normal_equations` give one
 pass's :math:`A^\\top A, A^\\top b` and its solution, for comparison with :func:`pliks_ref.pliks.build_system`.
 
 The room, in reading order:
@@ -13,7 +13,8 @@ The room, in reading order:
 * :mod:`.views` (+ its numba kernel :mod:`.views_kernels`) – multi-view PLIKS (:mod:`pliks_ref.multiview`): the C
   views' single-view moments rotated into one world system and summed; :func:`solve_views_structured`.
 
-Shared with the dense solver, and imported from there only: :mod:`pliks_ref.solver_base`.
+Shared with the dense solver, and imported from there only: :mod:`pliks_ref.system` (the unknowns, the result, the
+options :class:`~pliks_ref.system.SolveOptions`, the regulariser rows) and :mod:`pliks_ref.checks`.
 """
 from .solver import normal_equations, solve_normal_equations, solve_structured
 from .views import rotate_unknowns, solve_views_structured, views_normal_equations

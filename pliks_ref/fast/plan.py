@@ -12,7 +12,7 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from ..solver_base import J, model_arrays
+from ..system import J, model_arrays
 
 
 def _np(t):

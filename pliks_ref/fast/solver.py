@@ -50,8 +50,9 @@ import torch
 from ..are import world_to_relative
 from ..lbs import blend_shapes, rigid_transforms, vertices_to_joints
 from ..rotations import axis_angle_to_matrix, matrix_to_axis_angle
-from ..solver_base import (J, PliksResult, cast_inputs, few_threads, one_torch_thread, regulariser_rows,
-                           model_transl, root_rest_joint, singular_error, unpack)
+from ..checks import singular_error
+from ..system import (J, PliksResult, SolveOptions, cast_inputs, few_threads, model_transl, one_torch_thread,
+                      regulariser_rows, root_rest_joint, unpack)
 from .plan import _np, _plan
 from .torch_moments import _linear_verts, _moments_torch, _rhs_moments_torch, _spmm, _vertex_terms
 
@@ -141,7 +142,7 @@ def _moments(plan, uv, K, R, beta, w, fused: bool, xg=None):
     return [torch.cat(p) for p in zip(*parts)]
 
 
-def _refine_moments(plan, uv, K, R, beta, w, x_sol, fused: bool, xg=None):
+def _refine_moments(plan, uv, K, R, beta, w, x_sol, fused: bool, *, xg=None):
     """``(U, u_beta)`` of the linear-model vertices :math:`X_i(x)` of a solution ``x [B, P]`` (``xg``: see _moments)."""
     B, n = uv.shape[:2]
     nb = plan.sd.shape[-1]
@@ -220,9 +221,11 @@ def normal_equations(model, uv, K, R_world, betas=None, w=None, vertex_ids=None,
 
     ``fused``: None = the numba kernel when possible (module docstring), False = pure torch.
     """
-    betas, K, R, plan, fz = _prepare(model, uv, K, R_world, betas, w, vertex_ids, linear_model, fused)
-    N, rhs, _, _ = _system(model, plan, uv, K, R, betas, w, w_beta, beta_prior, w_pose, depth_prior, w_depth,
-                           depth_target, fz, w_joint=w_joint)
+    options = SolveOptions(linear_model=linear_model, w_beta=w_beta, beta_prior=beta_prior, w_pose=w_pose,
+                           depth_prior=depth_prior, w_depth=w_depth, depth_target=depth_target, w_joint=w_joint)
+    betas, K, R, plan, fz = _prepare(model, uv, K, R_world, betas, w, vertex_ids=vertex_ids,
+                                     linear_model=linear_model, fused=fused)
+    N, rhs, _, _ = _system(model, plan, uv, K, R, betas, w, options=options, fz=fz)
     return N, rhs
 
 
@@ -236,13 +239,15 @@ def solve_normal_equations(model, uv, K, R_world, betas=None, w=None, vertex_ids
     :math:`A^\top(b - A x) = -\sum_i M_i^\top Q_i X_i(x)` (the linear model's vertices at ``x``;
     no ``A`` either). Raises ``ValueError`` for rank-deficient systems (names the batch elements).
     """
-    betas, K, R, plan, fz = _prepare(model, uv, K, R_world, betas, w, vertex_ids, linear_model, fused)
+    options = SolveOptions(linear_model=linear_model, w_beta=w_beta, beta_prior=beta_prior, w_pose=w_pose,
+                           depth_prior=depth_prior, w_depth=w_depth, depth_target=depth_target, w_joint=w_joint)
+    betas, K, R, plan, fz = _prepare(model, uv, K, R_world, betas, w, vertex_ids=vertex_ids,
+                                     linear_model=linear_model, fused=fused)
     with _glue_threads(fz):
-        return _solve_ne(model, plan, uv, K, R, betas, w, w_beta, beta_prior, w_pose, depth_prior, w_depth,
-                         depth_target, fz, w_joint)
+        return _solve_ne(model, plan, uv, K, R, betas, w, options=options, fz=fz)
 
 
-def _prepare(model, uv, K, R_world, betas, w, vertex_ids, linear_model, fused):
+def _prepare(model, uv, K, R_world, betas, w, *, vertex_ids, linear_model: str, fused):
     """Cast the inputs to ``uv``'s dtype, build the vertex plan, decide fused vs pure torch."""
     dtype = uv.dtype
     B = uv.shape[0]
@@ -252,12 +257,11 @@ def _prepare(model, uv, K, R_world, betas, w, vertex_ids, linear_model, fused):
     return betas, K, R, plan, (_use_fused(uv, K, R, betas, w) if fused is None else fused)
 
 
-def _system(model, plan, uv, K, R, betas, w, w_beta, beta_prior, w_pose, depth_prior, w_depth, depth_target, fz,
-            xg=None, w_joint=0.0):
-    """``(N = A^T A, rhs = A^T b, Ar, br)``: structured image rows plus the (dense, few) regulariser rows ``Ar, br``."""
+def _system(model, plan, uv, K, R, betas, w, *, options: SolveOptions, fz: bool, xg=None):
+    """``(N = A^T A, rhs = A^T b, Ar, br)``: structured image rows plus the (dense, few) regulariser rows ``Ar, br``
+    of ``options`` (:class:`~pliks_ref.system.SolveOptions`); ``fz``: the numba kernels; ``xg``: :func:`_xg`."""
     N, rhs = _assemble(plan, _moments(plan, uv, K, R, betas, w, fz, xg), R, fz)
-    Ar, br = regulariser_rows(model, R, betas, rhs.shape[-1], w_beta, beta_prior, w_pose, depth_prior, w_depth,
-                              depth_target, w_joint)  # the rows of pliks.build_system (solver_base), or None
+    Ar, br = regulariser_rows(model, R, betas, rhs.shape[-1], options=options)  # pliks.build_system's rows, or None
     if Ar is not None:
         N = N + Ar.transpose(1, 2) @ Ar
         rhs = rhs + (Ar.transpose(1, 2) @ br[..., None])[..., 0]
@@ -316,13 +320,12 @@ def _refine_solve(x: torch.Tensor, L: torch.Tensor, d: torch.Tensor, r: torch.Te
     return x
 
 
-def _solve_ne(model, plan, uv, K, R, betas, w, w_beta, beta_prior, w_pose, depth_prior, w_depth, depth_target, fz,
-              w_joint=0.0):
+def _solve_ne(model, plan, uv, K, R, betas, w, *, options: SolveOptions, fz: bool):
+    """One pass's solution ``x [B, P]``: :func:`_system`, :func:`_factor_solve`, one step of :func:`_refine_solve`."""
     xg = _xg(plan, betas) if fz else None  # the shaped vertices, shared by the moments and the refinement
-    N, rhs, Ar, br = _system(model, plan, uv, K, R, betas, w, w_beta, beta_prior, w_pose, depth_prior, w_depth,
-                             depth_target, fz, xg, w_joint)
+    N, rhs, Ar, br = _system(model, plan, uv, K, R, betas, w, options=options, fz=fz, xg=xg)
     x, L, d = _factor_solve(N, rhs, fz)
-    U, ub = _refine_moments(plan, uv, K, R, betas, w, x, fz, xg)  # A^T (b - A x), image rows
+    U, ub = _refine_moments(plan, uv, K, R, betas, w, x, fz, xg=xg)  # A^T (b - A x), image rows
     r = _rhs_public(_tmaps(R), U, ub)
     return _refine_solve(x, L, d, r, fz, Ar, br)
 
@@ -356,34 +359,34 @@ def _pose_residual(model, R_world, betas, t0, vertex_ids, uv, w, K):
     return verts, joints, transl, rms, zmin
 
 
-def solve_structured(model, uv, K, R_init, w=None, betas_init=None, w_beta=0.0, beta_prior=None, w_pose=0.0,
-                     depth_prior=None, w_depth=0.0, iters=1, vertex_ids=None, linearize="current",
-                     linear_model="blended", depth_target="joint", solve_dtype=torch.float64,
-                     check_front=True, w_joint=0.0) -> PliksResult:
+def solve_structured(model, uv, K, R_init, w=None, betas_init=None, *, vertex_ids=None,
+                     options: SolveOptions | None = None) -> PliksResult:
     """:func:`~pliks_ref.pliks.solve` with ``method="structured"`` (inputs already validated there; same arguments).
 
-    The batch is processed in chunks of :data:`BATCH_CHUNK` bodies (bounded memory).
+    ``uv [B, n, 2]``, ``K [B, 3, 3]``, ``R_init [B, 24, 3, 3]``, ``w [B, n]``, ``betas_init [B, nb]``, ``vertex_ids
+    [n]`` as there; ``options``: its :class:`~pliks_ref.system.SolveOptions` (None: the defaults). Returns the
+    :class:`~pliks_ref.system.PliksResult`; the batch is processed in chunks of :data:`BATCH_CHUNK` bodies.
     """
+    o = SolveOptions() if options is None else options
     B = uv.shape[0]
-    args = (uv, K, R_init, w, betas_init, w_beta, beta_prior, w_pose, depth_prior, w_depth)
     if B > BATCH_CHUNK:
-        return _cat([solve_structured(model, *(_cut(a, slice(s, s + BATCH_CHUNK)) for a in args), iters, vertex_ids,
-                                      linearize, linear_model, depth_target, solve_dtype, check_front,
-                                      _cut(w_joint, slice(s, s + BATCH_CHUNK)))
-                     for s in range(0, B, BATCH_CHUNK)])
-    out_dtype, dt = uv.dtype, solve_dtype
-    nb = model.num_betas
-    uv_, K_, R, w_, beta0, bprior, dprior = cast_inputs(dt, nb, uv, K, R_init, w, betas_init, beta_prior, depth_prior)
-    fz = _use_fused(uv, K, R_init, w, betas_init, beta_prior, depth_prior,
-                    *(x for x in (w_beta, w_pose, w_depth, w_joint) if isinstance(x, torch.Tensor)))
-    loop_args = (uv_, K_, R, w_, beta0, bprior, dprior, w_beta, w_pose, w_depth, w_joint)
-    rest = (iters, vertex_ids, linearize, linear_model, depth_target, check_front, fz, out_dtype, dt)
+        parts = []
+        for s in range(0, B, BATCH_CHUNK):
+            sl = slice(s, s + BATCH_CHUNK)
+            uv_s, K_s, R_s, w_s, b_s = (_cut(a, sl) for a in (uv, K, R_init, w, betas_init))
+            parts.append(solve_structured(model, uv_s, K_s, R_s, w_s, b_s, vertex_ids=vertex_ids, options=o.rows(sl)))
+        return _cat(parts)
+    uv_, K_, R, w_, beta0, oc = cast_inputs(o.solve_dtype, model.num_betas, uv=uv, K=K, R_init=R_init, w=w,
+                                            betas_init=betas_init, options=o)
+    fz = _use_fused(uv, K, R_init, w, betas_init, *o.tensors())
+    inputs = dict(uv=uv_, K=K_, R=R, w=w_, beta0=beta0)  # per body: cut by _solve_split
+    rest = dict(vertex_ids=vertex_ids, options=oc, fz=fz, out_dtype=uv.dtype)
     with _glue_threads(fz):
         if fz and B >= SPLIT_MIN and _split_workers() > 1:
-            out = _solve_split(model, loop_args, rest)
+            out = _solve_split(model, inputs, rest)
             if out is not None:
                 return out
-        return _solve_loop(model, *loop_args, *rest)
+        return _solve_loop(model, **inputs, **rest)
 
 
 def _cut(a, sl: slice):
@@ -411,16 +414,17 @@ def _split_workers() -> int:
     return numba.get_num_threads() if layer in ("omp", "tbb") else 1
 
 
-def _solve_part(model, args, rest):
+def _solve_part(model, inputs: dict, rest: dict):
     import numba
     numba.set_num_threads(1)  # thread-local: this part's kernels run on its own thread
-    return _solve_loop(model, *args, *rest)
+    return _solve_loop(model, **inputs, **rest)
 
 
-def _solve_split(model, loop_args, rest):
+def _solve_split(model, inputs: dict, rest: dict):
     """The fused :func:`_solve_loop` on contiguous parts of the batch, one thread each, every step single-threaded.
 
-    Why: between the parallel kernels the fused path has torch glue (GEMMs of the shapes, small ops)
+    ``inputs``: :func:`_solve_loop`'s per-body tensors, cut per part (and the options', ``SolveOptions.rows``);
+    ``rest``: its other keywords. Why: between the parallel kernels the fused path has torch glue (GEMMs of the shapes, small ops)
     that runs on one thread while the other cores wait; with one part per core every step keeps all
     cores busy (measured on 2 cores, batch 64: ~15-40 % more fits/s than one batch over 2 threads).
     The numba kernels release the GIL; torch ops do too. Same numbers as the unsplit path up to rounding
@@ -429,17 +433,19 @@ def _solve_split(model, loop_args, rest):
     batch elements). The first fused call of a process is never split (numba's threading layer is chosen
     by the first parallel kernel).
     """
-    B = loop_args[0].shape[0]
+    uv_ = inputs["uv"]
+    B = uv_.shape[0]
     W = _split_workers()
     with _POOL_LOCK:  # (a new pool after a fork: the parent's threads do not exist in the child)
         if not _POOL or _POOL[1] != os.getpid() or _POOL[0]._max_workers < W:
             _POOL[:] = [ThreadPoolExecutor(W, thread_name_prefix="pliks-split"), os.getpid()]
-    uv_ = loop_args[0]
-    plan = _plan(model, rest[1], rest[3], uv_.dtype)  # build (or find) the plans and their GEMM operands once,
-    _xg(plan, loop_args[4][:1])  # here, not concurrently in the parts
+    opts = rest["options"]
+    plan = _plan(model, rest["vertex_ids"], opts.linear_model, uv_.dtype)  # build (or find) the plans and their
+    _xg(plan, inputs["beta0"][:1])  # GEMM operands once, here, not concurrently in the parts
     _plan(model, None, "blended", uv_.dtype, weights="full")
     bounds = [B * i // W for i in range(W + 1)]
-    futs = [_POOL[0].submit(_solve_part, model, tuple(_cut(a, slice(s0, s1)) for a in loop_args), rest)
+    futs = [_POOL[0].submit(_solve_part, model, {k: _cut(v, slice(s0, s1)) for k, v in inputs.items()},
+                            dict(rest, options=opts.rows(slice(s0, s1))))
             for s0, s1 in zip(bounds[:-1], bounds[1:])]
     parts, failed = [], False
     for f in futs:
@@ -450,30 +456,30 @@ def _solve_split(model, loop_args, rest):
     return None if failed else _cat(parts)
 
 
-def _solve_loop(model, uv_, K_, R, w_, beta0, bprior, dprior, w_beta, w_pose, w_depth, w_joint, iters, vertex_ids,
-                linearize, linear_model, depth_target, check_front, fz, out_dtype, dt):
-    """The Gauss-Newton passes of :func:`solve_structured` (inputs converted to ``dt``)."""
-    nb = model.num_betas
+def _solve_loop(model, uv, K, R, w, beta0, *, vertex_ids, options: SolveOptions, fz: bool, out_dtype):
+    """The Gauss-Newton passes of :func:`solve_structured`: ``uv, K, R, w, beta0`` and the ``options``' priors in the
+    solve dtype (:func:`~pliks_ref.system.cast_inputs`); ``fz``: the numba kernels; ``out_dtype``: the result's."""
+    o, nb, dt = options, model.num_betas, uv.dtype
     idx = slice(None) if vertex_ids is None else vertex_ids
-    wsum = None if w_ is None else w_.sum(-1)
+    plan = _plan(model, vertex_ids, o.linear_model, dt)
+    wsum = None if w is None else w.sum(-1)
     betas, residuals = beta0, []
-    for _ in range(iters):
-        b_lin = betas if linearize == "current" else beta0
-        x = solve_normal_equations(model, uv_, K_, R, b_lin, w_, vertex_ids, linear_model, w_beta, bprior, w_pose,
-                                   dprior, w_depth, depth_target, fused=fz, w_joint=w_joint)
+    for _ in range(o.iters):
+        b_lin = betas if o.linearize == "current" else beta0
+        x = _solve_ne(model, plan, uv, K, R, b_lin, w, options=o, fz=fz)
         omega, dbeta, t = unpack(x, nb)
         R = axis_angle_to_matrix(omega) @ R  # exact rotation update
         betas = b_lin + dbeta
         if fz:  # posing, residual and depth check in one kernel
-            verts, joints, transl, rms, zmin = _pose_residual(model, R, betas, t[:, 0], vertex_ids, uv_, w_, K_)
+            verts, joints, transl, rms, zmin = _pose_residual(model, R, betas, t[:, 0], vertex_ids, uv, w, K)
         else:
             verts, joints, transl = _pose(model, R, betas, t[:, 0], dt)
             Xv = verts[:, idx]  # [B, n, 3]
-            uv_hat = (K_[:, None, :2] * Xv[:, :, None]).sum(-1) / Xv[..., 2:].abs().clamp_min(1e-12)  # [B, n, 2]
-            err2 = ((uv_hat - uv_) ** 2).sum(-1)  # [B, n]
-            ms = err2.mean(-1) if w_ is None else (w_ * err2).sum(-1) / wsum
+            uv_hat = (K[:, None, :2] * Xv[:, :, None]).sum(-1) / Xv[..., 2:].abs().clamp_min(1e-12)  # [B, n, 2]
+            err2 = ((uv_hat - uv) ** 2).sum(-1)  # [B, n]
+            ms = err2.mean(-1) if w is None else (w * err2).sum(-1) / wsum
             rms, zmin = ms.clamp_min(1e-300).sqrt(), Xv[..., 2].amin(-1)
-        if check_front and (zmin <= 0).any():
+        if o.check_front and (zmin <= 0).any():
             bad = (zmin <= 0).nonzero().flatten().tolist()
             raise ValueError(f"the solved body has vertices behind the camera (z <= 0) for batch elements {bad}: "
                              f"uv, K and R_init are inconsistent (check K's pixel frame and R_init's convention)")

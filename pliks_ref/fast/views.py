@@ -24,7 +24,7 @@ import torch
 
 from ..are import world_to_relative
 from ..rotations import axis_angle_to_matrix, matrix_to_axis_angle
-from ..solver_base import J, PliksResult, model_arrays, num_unknowns, regulariser_rows, unpack
+from ..system import J, MultiviewOptions, PliksResult, model_arrays, num_unknowns, regulariser_rows, unpack
 from .plan import _np, _plan
 from .solver import (_assemble, _factor_solve, _glue_threads, _moments, _pose, _refine_moments, _refine_solve,
                      _rhs_public, _tmaps, _use_fused, _xg, VB_BUDGET)
@@ -51,7 +51,8 @@ def _shift(tc: torch.Tensor, nb: int) -> torch.Tensor:
     return s
 
 
-def _defect_rhs(model, plan, vertex_ids, linear_model, uv, K, Rv, beta, w, tc, fz) -> torch.Tensor | None:
+def _defect_rhs(model, plan, uv, K, Rv, beta, w, tc, *, vertex_ids, linear_model: str,
+                fz: bool) -> torch.Tensor | None:
     r"""``[BC, P]``: :math:`-\sum_i M'^\top_i Q_i \delta_i t_c`, :math:`\delta_i = 1 - \sum_j \mathcal W_{ij}`, or None.
 
     The shifted unknowns :math:`t'_j = R_c t_j + t_c` put :math:`\sum_j \mathcal W_{ij} t_c` into vertex i, not
@@ -131,7 +132,8 @@ def views_normal_equations(model, uv, K, R_cam, t_cam, R_world, betas=None, w=No
     xg = _xg(plan, bv) if fz else None
     Nv, rv = _assemble(plan, _moments(plan, uvf, Kf, Rv, bv, wf, fz, xg), Rv, fz)  # [BC, P, P], [BC, P]
     sv = _shift(tcf, nb)  # [BC, P]
-    ev = _defect_rhs(model, plan, vertex_ids, linear_model, uvf, Kf, Rv, bv, wf, tcf, fz)  # [BC, P] or None
+    ev = _defect_rhs(model, plan, uvf, Kf, Rv, bv, wf, tcf, vertex_ids=vertex_ids, linear_model=linear_model,
+                     fz=fz)  # [BC, P] or None
     rv = rv - (Nv @ sv[..., None])[..., 0] + (0 if ev is None else ev)
     Nc = rotate_unknowns(Nv, Rcf, nb, True).transpose(1, 2)  # (T^T N')^T
     Nc = rotate_unknowns(Nc, Rcf, nb, True).transpose(1, 2)  # T^T N' T
@@ -141,13 +143,18 @@ def views_normal_equations(model, uv, K, R_cam, t_cam, R_world, betas=None, w=No
     return Nc.view(B, C, P, P).sum(1), rhs.view(B, C, P).sum(1)
 
 
-def _solve_pass(model, uv, K, R_cam, t_cam, R, betas, w, vertex_ids, linear_model, w_beta, bprior, w_pose, fused):
-    """One pass's ``x [B, P]``: Jacobi-scaled Cholesky of the structured N, one step of iterative refinement."""
+def _solve_pass(model, uv, K, R_cam, t_cam, R, betas, w, *, vertex_ids, options: MultiviewOptions):
+    """One pass's ``x [B, P]``: Jacobi-scaled Cholesky of the structured N, one step of iterative refinement.
+
+    ``options``: ``linear_model``, ``fused`` and the regulariser rows' weights and priors (shape, pose; priors in the
+    solve dtype).
+    """
     ctx: dict = {}
-    N, rhs = views_normal_equations(model, uv, K, R_cam, t_cam, R, betas, w, vertex_ids, linear_model, fused, ctx)
+    N, rhs = views_normal_equations(model, uv, K, R_cam, t_cam, R, betas, w, vertex_ids=vertex_ids,
+                                    linear_model=options.linear_model, fused=options.fused, _ctx=ctx)
     B, C = uv.shape[:2]
     nb, P = model.num_betas, N.shape[-1]
-    Ar, br = regulariser_rows(model, R, betas, P, w_beta, bprior, w_pose)
+    Ar, br = regulariser_rows(model, R, betas, P, options=options)
     if Ar is not None:
         N = N + Ar.transpose(1, 2) @ Ar
         rhs = rhs + (Ar.transpose(1, 2) @ br[..., None])[..., 0]
@@ -157,39 +164,46 @@ def _solve_pass(model, uv, K, R_cam, t_cam, R, betas, w, vertex_ids, linear_mode
     # camera-frame vertices X^c formed per vertex (summing A'^T b' and the t_c term apart would cancel ~8 digits)
     uvf, Kf, Rcf, tcf, wf, Rv, bv = ctx["flat"]
     xv = rotate_unknowns(x.repeat_interleave(C, 0)[..., None], Rcf, nb, False)[..., 0] + ctx["sv"]  # [BC, P]
-    U, ub = _refine_moments(ctx["plan"], uvf, Kf, Rv, bv, wf, xv, fz, ctx["xg"])
+    U, ub = _refine_moments(ctx["plan"], uvf, Kf, Rv, bv, wf, xv, fz, xg=ctx["xg"])
     rv = _rhs_public(_tmaps(Rv), U, ub) + (0 if ctx["ev"] is None else ctx["ev"])  # [BC, P]
     r = rotate_unknowns(rv[..., None], Rcf, nb, True)[..., 0].view(B, C, P).sum(1)
     return _refine_solve(x, L, d, r, fz, Ar, br)
 
 
-def solve_views_structured(model, uv, K, R_cam, t_cam, R_init, w=None, betas_init=None, w_beta=0.0, beta_prior=None,
-                           w_pose=0.0, iters=3, vertex_ids=None, linearize="current", linear_model="blended",
-                           solve_dtype=torch.float64, check_front=True, fused=None, step=None) -> PliksResult:
+def solve_views_structured(model, uv, K, R_cam, t_cam, R_init, w=None, betas_init=None, *, vertex_ids=None,
+                           options: MultiviewOptions | None = None, step=None) -> PliksResult:
     r"""The passes of :func:`pliks_ref.multiview.solve` (inputs validated there; same arguments, rigs with a batch dim).
 
     Each pass solves the summed normal equations (:func:`_solve_pass`), or calls ``step(uv, K, R_cam, t_cam, R,
-    betas, w, beta_prior) -> x [B, P]`` when given (the dense reference, :func:`pliks_ref.multiview.solve_naive`),
-    then updates :math:`\tilde R \leftarrow \mathrm{Rodrigues}(\omega)\tilde R`, :math:`\beta` and poses the body.
+    betas, w, options=...) -> x [B, P]`` when given (the dense reference, :func:`pliks_ref.multiview.solve_naive`), then updates
+    :math:`\tilde R \leftarrow \mathrm{Rodrigues}(\omega)\tilde R`, :math:`\beta` and poses the body.
+
+    Args:
+        model: body model; uv ``[B, C, n, 2]``; K, R_cam ``[B, C, 3, 3]``; t_cam ``[B, C, 3]``; R_init
+            ``[B, 24, 3, 3]``; w ``[B, C, n]`` or None; betas_init ``[B, nb]`` or None; vertex_ids ``[n]`` or None;
+        options: the :class:`~pliks_ref.system.MultiviewOptions` (None: the defaults); step: the dense pass or None.
+
+    Returns:
+        :class:`~pliks_ref.system.PliksResult` in the world frame, in ``uv``'s dtype.
     """
+    o = MultiviewOptions() if options is None else options
     B, C, n = uv.shape[:3]
-    dt, out_dtype, nb = solve_dtype, uv.dtype, model.num_betas
+    dt, out_dtype, nb = o.solve_dtype, uv.dtype, model.num_betas
     uv_, K_, Rc, tc, R = uv.to(dt), K.to(dt), R_cam.to(dt), t_cam.to(dt), R_init.to(dt)
     w_ = None if w is None else w.to(dt)
-    bprior = None if beta_prior is None else beta_prior.to(dt)
+    o = o.cast(dt)  # the priors in the solve dtype
     beta0 = torch.zeros(B, nb, dtype=dt, device=uv.device) if betas_init is None else betas_init.to(dt)
     structured = step is None
     if structured:
-        def step(uv_, K_, Rc, tc, R, b_lin, w_, bprior):  # noqa: F811
-            return _solve_pass(model, uv_, K_, Rc, tc, R, b_lin, w_, vertex_ids, linear_model, w_beta, bprior,
-                               w_pose, fused)
-    fz = _use_fused(uv_, K_, Rc, tc, R, w_, beta0, bprior) if fused is None else fused
+        def step(uv_, K_, Rc, tc, R, b_lin, w_, options):  # noqa: F811
+            return _solve_pass(model, uv_, K_, Rc, tc, R, b_lin, w_, vertex_ids=vertex_ids, options=options)
+    fz = _use_fused(uv_, K_, Rc, tc, R, w_, beta0, o.beta_prior) if o.fused is None else o.fused
     idx = slice(None) if vertex_ids is None else vertex_ids
     betas, residuals = beta0, []
     with _glue_threads(fz and structured):
-        for _ in range(iters):
-            b_lin = betas if linearize == "current" else beta0
-            x = step(uv_, K_, Rc, tc, R, b_lin, w_, bprior)
+        for _ in range(o.iters):
+            b_lin = betas if o.linearize == "current" else beta0
+            x = step(uv_, K_, Rc, tc, R, b_lin, w_, options=o)
             omega, dbeta, t = unpack(x, nb)
             R = axis_angle_to_matrix(omega) @ R  # exact rotation update
             betas = b_lin + dbeta
@@ -197,7 +211,7 @@ def solve_views_structured(model, uv, K, R_cam, t_cam, R_init, w=None, betas_ini
             Xc = torch.einsum("bcij,bnj->bcni", Rc, verts[:, idx]) + tc[:, :, None]  # [B, C, n, 3] camera frames
             z = Xc[..., 2]
             seen = z <= 0 if w_ is None else (z <= 0) & (w_ > 0)
-            if check_front and seen.any():
+            if o.check_front and seen.any():
                 bad = seen.any(-1).nonzero().tolist()
                 raise ValueError(f"the solved body has vertices with w > 0 behind a camera (z <= 0) at (batch "
                                  f"element, view) {bad}: uv, K, R_cam, t_cam and R_init are inconsistent")

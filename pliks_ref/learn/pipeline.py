@@ -274,7 +274,7 @@ def pliks_stage(model, uvd: torch.Tensor, w: torch.Tensor, betas: torch.Tensor, 
         model, uvd, w, betas, cam, size, vertex_ids: as in :func:`are_stage`.
         R_init: ``[B, 24, 3, 3]`` ARE world rotations. K: ``[B, 3, 3]`` solver intrinsics.
         w_beta, w_pose: regulariser weights in pixel units (module docstring).
-        w_joint: joint-consistency weight (:func:`pliks_ref.solver_base.joint_rows`; not in the paper), in pixel
+        w_joint: joint-consistency weight (:func:`pliks_ref.system.joint_rows`; not in the paper), in pixel
             units too: a gap between child and parent of :math:`\delta` metres costs as much as a reprojection
             error of :math:`f\delta/\hat Z` px (its size in the image) on every used vertex. 0 = the paper's solver.
         method: :func:`pliks_ref.pliks.solve` method.

@@ -22,7 +22,7 @@ Our additions (config fields, off in ``small_v1``): the heatmap loss :math:`L_H`
 (``loss_weights["heatmap"]``, ``heatmap_sigma``; :func:`pliks_ref.losses.heatmap_loss`), horizontal flips with
 mirrored labels (``flip``; :func:`pliks_ref.data.flip_batch`), a bf16 backbone (``backbone_kw["bf16"]``), and the
 pose distribution of the rendered sets (``pose_spread``, ``max_heading``; the test sets always use the defaults), and
-PLIKS's joint-consistency rows in the loop (``w_joint``, pixel units; :func:`pliks_ref.solver_base.joint_rows`), and
+PLIKS's joint-consistency rows in the loop (``w_joint``, pixel units; :func:`pliks_ref.system.joint_rows`), and
 an extra L1 term on the vertex depths, :math:`\lambda_d\,\mathrm{mean}|d - d^{gt}|` (``loss_weights["depth"]``,
 absent = 0), and the heatmap loss once more on the hidden vertices (``loss_weights["hidden"]``, absent = 0;
 :mod:`pliks_ref.learn.visibility`), and a part-segmentation cross-entropy on an auxiliary head
