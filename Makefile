@@ -32,11 +32,11 @@ notebooks: $(STAMP)
 notebooks-check:
 	$(PYTHON) tools/execute_notebooks.py --check
 
-# The shipped checkpoint from scratch, ~3 h 2 min on 2 quiet CPU cores (docs/results/training.md): small_v6 (~2 h 25 min),
+# The shipped checkpoint from scratch, ~3 h 2 min on 2 quiet CPU cores (docs/results/training.md): small_base (~2 h 25 min),
 # then `small` from its output on other crops (~40 min), then the inference weights (~5 min). Each run resumes
 # from its last.pt when interrupted (run `make train-small` again); one whose model.pt exists is skipped.
 train-small: $(STAMP)
-	test -f runs/small_v6/model.pt || $(PY) -m pliks_ref train --config small_v6 --out runs/small_v6
+	test -f runs/small_base/model.pt || $(PY) -m pliks_ref train --config small_base --out runs/small_base
 	test -f runs/small/model.pt || $(PY) -m pliks_ref train --config small --out runs/small
 	$(PY) tools/ship_checkpoint.py runs/small/model.pt data_samples/pliks_small.pt
 

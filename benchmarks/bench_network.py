@@ -14,7 +14,7 @@ Measured on the 2-core dev machine (batch 32, float32, n = 930 vertices), median
 =====================  ====  ======  ==========  ===========  ======  =======
 config                 S     fwd ms  fwd+bwd ms  train img/s  params  ckpt MB
 =====================  ====  ======  ==========  ===========  ======  =======
-small (hrnet w16 s16)  128   62      163         196 (194)    1.13M   4.72
+hrnet w16 s16          128   62      163         196 (194)    1.13M   4.72
 hrnet w16 s32 b2       128   81      218         147          1.26M   5.27
 hrnet ... b2, k3       128   88      247         129          2.09M   8.60
 resnet 16-128          128   62      175         183          1.19M   4.96
@@ -22,12 +22,15 @@ resnet 32-256          128   101     290         110          3.31M   13.44
 tiny (hrnet w8 s16)    64    28      65          492 (476)    0.40M   1.82
 =====================  ====  ======  ==========  ===========  ======  =======
 
+The ``small (recommended)`` case, :data:`pliks_ref.learn.models.NETWORKS` ``["small"]`` (the shipped network: HRNet
+w24 s16, 2 blocks per branch, depth range and layout input; 4.43 M parameters, 17.96 MB), is not in this table: time
+it with ``--only small``.
+
 ``--precision`` picks the backbone's arithmetic: ``auto`` (default) as training runs it (bf16 autocast with
 channels_last where :func:`pliks_ref.learn.models.bf16_native` finds bf16 units, float32 elsewhere), ``fp32``,
 ``bf16`` (forced, emulated where the CPU has no bf16 units) or ``both`` (fp32 and forced bf16 rows per case, with
 their train-step ratio, in one run). On an AMD EPYC Zen 3 (AVX2 only, no bf16 units) forced bf16 made ``small``'s
-network train step 6.9x slower than float32 (``--precision both --only small``; docs/results/training.md, "Thirteenth
-to sixteenth sessions").
+network train step 6.9x slower than float32 (``--precision both --only small``; docs/results/training.md).
 
 Two threads are only faster on a *quiet* machine: while another process keeps both cores busy,
 ``--threads 2`` fell to 49 img/s (small) against 106-111 img/s with ``--threads 1`` (OpenMP
@@ -42,13 +45,12 @@ import time
 import torch
 
 from pliks_ref import BodyModel
-from pliks_ref.learn.models import CONFIGS, bf16_native, build_network, checkpoint_mb, num_parameters
+from pliks_ref.learn.models import NETWORKS, bf16_native, build_network, checkpoint_mb, num_parameters
 
-#: name -> (build_network kwargs); "small" and "tiny" are the recommended training configs.
+#: name -> (build_network kwargs); "small" and "tiny" are the training recipes' networks.
 CASES = {
-    "small (recommended)": {k: v for k, v in CONFIGS["small"].items() if k != "per_segment"},
-    "tiny (recommended)": {k: v for k, v in CONFIGS["tiny"].items() if k != "per_segment"},
-    "small + context 4": {**{k: v for k, v in CONFIGS["small"].items() if k != "per_segment"}, "context_heads": 4},
+    "small (recommended)": {k: v for k, v in NETWORKS["small"].items() if k != "per_segment"},
+    "tiny (recommended)": {k: v for k, v in NETWORKS["tiny"].items() if k != "per_segment"},
     "hrnet w16 s16 near": dict(backbone="hrnet", image_size=128, width=16, blocks=1, stem_width=16,
                                head_upsample="nearest"),
     "hrnet w16 s16": dict(backbone="hrnet", image_size=128, width=16, blocks=1, stem_width=16),

@@ -21,7 +21,6 @@ from .body_model import DEFAULT_MODEL_PATH, BodyModel, BodyOutput
 from .pliks import PliksResult, build_system, solve
 from .skeleton import JOINT_NAMES, PARENTS
 from .system import SolveOptions
-from . import _old_paths  # noqa: F401,E402  (old import paths of the modules moved into learn/)
 
 __version__ = "0.1.0"
 __all__ = ["BodyModel", "BodyOutput", "DEFAULT_MODEL_PATH", "JOINT_NAMES", "PARENTS", "estimate_rotations", "kabsch",

@@ -1,11 +1,14 @@
-"""Command line: ``python -m pliks_ref demo | train | eval``.
+"""Command line: ``python -m pliks_ref demo | data | train | eval | ablation``.
 
 * ``demo``: the body model and ARE + PLIKS figures, and (with the shipped checkpoint) image -> mesh
   on the sample images in ``data_samples/``;
-* ``train --config tiny|small|full``: end-to-end training (:mod:`pliks_ref.learn.train`; under
+* ``data --n N --size S --seed SEED [--out DIR]``: render a synthetic training set (:mod:`pliks_ref.learn.data`;
+  cached under ``$PLIKS_CACHE/data/``) and print its folder;
+* ``train --config tiny|small_base|small|full``: end-to-end training (:mod:`pliks_ref.learn.train`; under
   ``torchrun --nproc_per_node=K`` it runs DistributedDataParallel);
 * ``eval --ckpt PATH --set narrow|wide --n N --seed S``: JSON metrics of every ablation mode
-  (:mod:`pliks_ref.learn.evaluate`); ``ablation --ckpt PATH --n N --seed S --out F.json``: both sets.
+  (:mod:`pliks_ref.learn.evaluate`; ``--inputs oracle-w|gt-uv`` feeds ARE / PLIKS partly from the ground truth);
+  ``ablation --ckpt PATH --n N --seed S --out F.json``: both sets.
 """
 from __future__ import annotations
 
@@ -21,10 +24,13 @@ def _check_args(parser: argparse.ArgumentParser, args: argparse.Namespace) -> No
     import os
     from pathlib import Path
 
-    if args.cmd == "train":
-        from .learn.train import CONFIGS
-        if args.config not in CONFIGS:
-            parser.error(f"--config must be one of {sorted(CONFIGS)}, got {args.config!r}")
+    if args.cmd == "data":
+        from .learn.data import PRESET_NAMES
+        bad = set(args.presets.split(",")) - set(PRESET_NAMES)
+        if bad:
+            parser.error(f"--presets must be a comma-separated subset of {','.join(PRESET_NAMES)}; got {sorted(bad)}")
+        if args.n < 1:
+            parser.error(f"--n must be >= 1, got {args.n}")
     if args.cmd in ("eval", "ablation"):
         if not Path(args.ckpt).is_file():
             parser.error(f"--ckpt {args.ckpt}: no such file")
@@ -34,9 +40,9 @@ def _check_args(parser: argparse.ArgumentParser, args: argparse.Namespace) -> No
             v = getattr(args, name)
             if v is not None and not v >= 0:
                 parser.error(f"--{name.replace('_', '-')} must be >= 0 (pixel units, learn.pipeline), got {v}")
-        if args.shift_test is not None and not 0 <= args.shift_test < 32:
-            parser.error(f"--shift-test must be a whole number of pixels in [0, 32) (0 = off), got {args.shift_test}")
     if args.cmd == "eval":
+        if args.iters < 1:
+            parser.error(f"--iters must be >= 1, got {args.iters}")
         bad = set(args.modes.split(",")) - {"are", "weak", "fov", "known"}
         if bad:
             parser.error(f"--modes must be a comma-separated subset of are,weak,fov,known; got {sorted(bad)}")
@@ -53,6 +59,9 @@ def _check_args(parser: argparse.ArgumentParser, args: argparse.Namespace) -> No
 
 
 def main(argv: list[str] | None = None) -> int:
+    from .learn.evaluate import INPUTS
+    from .learn.recipes import CONFIGS
+
     parser = argparse.ArgumentParser(prog="python -m pliks_ref", description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = parser.add_subparsers(dest="cmd", required=True)
@@ -61,8 +70,23 @@ def main(argv: list[str] | None = None) -> int:
     d.add_argument("--out", default="outputs", help="output folder")
     d.add_argument("--figures", default=None, metavar="DIR",
                    help="also copy the figures here (make demo: docs/figures, shown by the README)")
+    g = sub.add_parser("data", help="render the synthetic training set (cached) and print its folder")
+    g.add_argument("--n", type=int, default=20000, help="number of samples")
+    g.add_argument("--size", type=int, default=128, help="crop side in pixels")
+    g.add_argument("--seed", type=int, default=0)
+    g.add_argument("--out", default=None, help="output folder (default: $PLIKS_CACHE/data/<name>)")
+    g.add_argument("--presets", default="narrow,wide,agora", help="comma-separated subset of narrow,wide,agora")
+    g.add_argument("--kid-fraction", type=float, default=0.2)
+    g.add_argument("--no-jitter", action="store_true", help="held-out crops: no scale/shift/roll jitter")
+    g.add_argument("--no-augment", action="store_true", help="no photometric augmentation")
+    g.add_argument("--workers", type=int, default=2, help="processes (default 2)")
+    g.add_argument("--chunk", type=int, default=500, help="samples per chunk")
+    g.add_argument("--save-masks", action="store_true", help="also write masks.npy (silhouettes)")
+    g.add_argument("--spread", type=float, default=0.5, help="pose sampler spread (default 0.5)")
+    g.add_argument("--quiet", action="store_true", help="no progress bar")
     t = sub.add_parser("train", help="train a config end to end (ARE + PLIKS in the loop)")
-    t.add_argument("--config", default="tiny", help="tiny | small | full")
+    t.add_argument("--config", default="tiny", choices=list(CONFIGS),
+                   help="training recipe (pliks_ref.learn.recipes.CONFIGS)")
     t.add_argument("--out", default=None, help="output folder (default runs/<config>)")
     t.add_argument("--device", default="cpu", help="cpu | cuda")
     t.add_argument("--no-resume", action="store_true", help="start afresh even if OUT/last.pt exists")
@@ -85,8 +109,10 @@ def main(argv: list[str] | None = None) -> int:
                    help="PLIKS joint-consistency weight, 0 = the paper's solver (default: the checkpoint's)")
     e.add_argument("--flip-test", default=None, choices=["on", "off"],
                    help="average the network over the crop and its mirror (default: the checkpoint's choice)")
-    e.add_argument("--shift-test", type=int, default=None, metavar="PX",
-                   help="also average over four translations by PX pixels; 0 = off (default: the checkpoint's choice)")
+    e.add_argument("--inputs", default="network", choices=INPUTS,
+                   help="what ARE / PLIKS are fed: the network's outputs; oracle-w: confidences from the true pixel "
+                        "errors; gt-uv: PLIKS from the true pixels (at the network's ARE rotations)")
+    e.add_argument("--iters", type=int, default=1, help="PLIKS passes, each linearised at the last (1 = the paper)")
     a = sub.add_parser("ablation", help="eval on the wide and narrow held-out sets, every mode (paper Table 7 pattern)")
     a.add_argument("--ckpt", required=True)
     a.add_argument("--n", type=int, default=500)
@@ -98,15 +124,22 @@ def main(argv: list[str] | None = None) -> int:
                    help="PLIKS joint-consistency weight, 0 = the paper's solver (default: the checkpoint's)")
     a.add_argument("--flip-test", default=None, choices=["on", "off"],
                    help="average the network over the crop and its mirror (default: the checkpoint's choice)")
-    a.add_argument("--shift-test", type=int, default=None, metavar="PX",
-                   help="also average over four translations by PX pixels; 0 = off (default: the checkpoint's choice)")
     args = parser.parse_args(argv)
     _check_args(parser, args)
     if args.cmd == "demo":
         demo.run(model_path=args.model, out_dir=args.out, figures_dir=args.figures)
+    elif args.cmd == "data":
+        import time
+
+        from .learn.data import generate
+        t0 = time.perf_counter()
+        path = generate(args.out, n=args.n, seed=args.seed, size=args.size, presets=tuple(args.presets.split(",")),
+                        kid_fraction=args.kid_fraction, jitter=not args.no_jitter,
+                        augment=False if args.no_augment else None, workers=args.workers, progress=not args.quiet,
+                        chunk=args.chunk, save_masks=args.save_masks, spread=args.spread)
+        print(f"{path}  ({time.perf_counter() - t0:.1f} s)")
     elif args.cmd == "train":
-        from .learn.train import train
-        from .learn.train import parse_overrides
+        from .learn.train import parse_overrides, train
         over = {k: v for k, v in (("n_train", args.n_train), ("seed", args.seed)) if v is not None}
         over.update(parse_overrides(args.set))
         res = train(args.config, out_dir=args.out, device=args.device, resume=not args.no_resume,
@@ -116,8 +149,8 @@ def main(argv: list[str] | None = None) -> int:
     elif args.cmd == "eval":
         from .learn.evaluate import format_table, run_eval
         res = run_eval(args.ckpt, args.set, args.n, args.seed, modes=tuple(args.modes.split(",")), w_beta=args.w_beta,
-                       w_pose=args.w_pose, flip=_flip(args.flip_test),
-                       shift=args.shift_test, w_joint=args.w_joint)
+                       w_pose=args.w_pose, flip=_flip(args.flip_test), w_joint=args.w_joint, inputs=args.inputs,
+                       iters=args.iters)
         print(json.dumps(res, indent=2))
         if args.table:
             print(format_table(res))
@@ -125,8 +158,7 @@ def main(argv: list[str] | None = None) -> int:
         from .learn.evaluate import format_table, run_ablation
         cmd = "python -m pliks_ref " + " ".join(sys.argv[1:] if argv is None else argv)
         res = run_ablation(args.ckpt, args.n, args.seed, out=args.out, command=cmd, w_beta=args.w_beta,
-                           w_pose=args.w_pose, flip=_flip(args.flip_test),
-                       shift=args.shift_test, w_joint=args.w_joint)
+                           w_pose=args.w_pose, flip=_flip(args.flip_test), w_joint=args.w_joint)
         for s, r in res["sets"].items():
             print(f"## {s} (n = {r['n']}, seed {r['seed']}): PLIKS known K vs ARE only: "
                   f"{100 * res['margin'][s]:.1f} % lower MPJPE")

@@ -27,7 +27,7 @@ from __future__ import annotations
 import torch
 
 __all__ = ["procrustes_align", "procrustes_align_naive", "mpjpe", "pa_mpjpe", "pve", "mrpe", "accel_error", "pck", "auc",
-           "pixel_error", "mirror_confusion", "mirror_confusion_chance", "segment_means", "DISTAL_SEGMENTS"]
+           "pixel_error", "mirror_confusion", "segment_means", "DISTAL_SEGMENTS"]
 
 #: Distal limb segments (SMPL joint index of the segment): knees, ankles, feet, elbows, wrists, hands.
 DISTAL_SEGMENTS: tuple[int, ...] = (4, 5, 7, 8, 10, 11, 18, 19, 20, 21, 22, 23)
@@ -209,7 +209,14 @@ def mirror_confusion(uv: torch.Tensor, uv_gt: torch.Tensor, segments: torch.Tens
     """
     from .skeleton import MIRROR_JOINTS
 
-    c, g = _segment_centroids(uv, uv_gt, segments, distal)
+    if uv.shape != uv_gt.shape or uv.dim() != 3 or uv.shape[-1] != 2:
+        raise ValueError(f"uv and uv_gt must both have shape [B, n, 2]; got {list(uv.shape)} and {list(uv_gt.shape)}")
+    if segments.shape != (uv.shape[1],):
+        raise ValueError(f"segments must have shape [n] = [{uv.shape[1]}], got {list(segments.shape)}")
+    c, count = segment_means(uv, segments)  # [B, 24, 2] predicted centroids
+    if bool((count[list(distal) + [MIRROR_JOINTS[k] for k in distal]] == 0).any()):
+        raise ValueError("segments must give every distal segment and its mirror at least one vertex")
+    g = segment_means(uv_gt, segments)[0]  # [B, 24, 2] ground-truth centroids
     own = (c[:, list(distal)] - g[:, list(distal)]).norm(dim=-1)  # [B, S]
     mir = (c[:, list(distal)] - g[:, [MIRROR_JOINTS[k] for k in distal]]).norm(dim=-1)  # [B, S]
     return mir < own
@@ -230,48 +237,3 @@ def segment_means(x: torch.Tensor, segments: torch.Tensor) -> tuple[torch.Tensor
     onehot = torch.stack([(segments == k) for k in range(24)], 1).to(x.dtype)  # [n, 24]
     count = onehot.sum(0)  # [24]
     return torch.einsum("bni,nk->bki", x, onehot) / count.clamp(min=1)[:, None], count  # [B, 24, D]
-
-
-def _segment_centroids(uv: torch.Tensor, uv_gt: torch.Tensor, segments: torch.Tensor, distal) -> tuple:
-    """Predicted and ground-truth centroids of the 24 segments, two ``[B, 24, 2]`` (inputs as :func:`mirror_confusion`)."""
-    from .skeleton import MIRROR_JOINTS
-
-    if uv.shape != uv_gt.shape or uv.dim() != 3 or uv.shape[-1] != 2:
-        raise ValueError(f"uv and uv_gt must both have shape [B, n, 2]; got {list(uv.shape)} and {list(uv_gt.shape)}")
-    if segments.shape != (uv.shape[1],):
-        raise ValueError(f"segments must have shape [n] = [{uv.shape[1]}], got {list(segments.shape)}")
-    c, count = segment_means(uv, segments)  # [B, 24, 2] predicted centroids
-    need = list(distal) + [MIRROR_JOINTS[k] for k in distal]
-    if bool((count[need] == 0).any()):
-        raise ValueError("segments must give every distal segment and its mirror at least one vertex")
-    return c, segment_means(uv_gt, segments)[0]  # [B, 24, 2] each
-
-
-def mirror_confusion_chance(uv: torch.Tensor, uv_gt: torch.Tensor, segments: torch.Tensor,
-                            distal: tuple[int, ...] = DISTAL_SEGMENTS) -> torch.Tensor:
-    r"""The mirror confusion that centroid errors of the same lengths would give in uniformly random directions.
-
-    The chance reference of :func:`mirror_confusion`: with :math:`r_k = \|c_k - g_k\|` the error length and
-    :math:`s_k = \|g_{m(k)} - g_k\|` the pair's ground-truth separation, a point :math:`g_k + r_k (\cos\phi,
-    \sin\phi)` lies nearer :math:`g_{m(k)}` when its projection on the pair's axis exceeds :math:`s_k / 2`, so over
-    :math:`\phi \sim U[0, 2\pi)`
-
-    .. math::
-        p_k = \frac{1}{\pi} \arccos\Big(\min\big(1, \frac{s_k}{2 r_k}\big)\Big).
-
-    A rate far above the mean of :math:`p_k` means the errors point toward the mirror limb (a left/right error), not
-    that they are merely large. Not in the paper.
-
-    Args:
-        uv, uv_gt, segments, distal: as :func:`mirror_confusion`.
-
-    Returns:
-        ``[B, len(distal)]`` probabilities; ``.mean()`` is the chance rate.
-    """
-    from .skeleton import MIRROR_JOINTS
-
-    c, g = _segment_centroids(uv, uv_gt, segments, distal)
-    r = (c[:, list(distal)] - g[:, list(distal)]).norm(dim=-1)  # [B, S]
-    s = (g[:, [MIRROR_JOINTS[k] for k in distal]] - g[:, list(distal)]).norm(dim=-1)  # [B, S]
-    ratio = torch.where(r > 0, s / (2 * r).clamp(min=torch.finfo(r.dtype).tiny), torch.ones_like(r))
-    return torch.arccos(ratio.clamp(max=1.0)) / torch.pi

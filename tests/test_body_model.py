@@ -221,7 +221,7 @@ def _smplx_compare(model, tmp_path, B=4, vertex_ids=None):
 
 
 def test_smplx_agrees_on_toy_model(toy64, tmp_path):
-    from smplx.vertex_ids import vertex_ids as VID
+    VID = pytest.importorskip("smplx.vertex_ids").vertex_ids
     _smplx_compare(toy64, tmp_path, vertex_ids={k: 0 for k in VID["smplh"]})
 
 
@@ -230,7 +230,7 @@ def test_smplx_agrees_on_open_model(open_model64, tmp_path):
 
 
 def test_kid_direction_and_negative_weights_are_checked(toy_arrays):
-    """Issue 13, item 6: a NaN or mis-shaped kid direction and negative skinning weights name the key."""
+    """A NaN or mis-shaped kid direction and negative skinning weights name the key."""
     with pytest.raises(ModelFileError, match=r"'kid_shapedir' must be \[576, 3\]"):
         BodyModel({**toy_arrays, "kid_shapedir": np.zeros((576, 2))}, num_betas=11)
     kid = np.zeros((576, 3))

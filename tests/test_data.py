@@ -320,7 +320,7 @@ def reference_48(tmp_path_factory):
 
 
 def test_two_generators_of_one_set_do_not_corrupt_it(tmp_path, reference_48):
-    """Issue 13, item 1: the second generator starts mid-render; both finish with the single-process bytes."""
+    """The second generator starts mid-render; both finish with the single-process bytes."""
     out = tmp_path / "set"
     a = _spawn(out)
     _wait_for_tmp(out)
@@ -356,7 +356,7 @@ def test_killed_generator_leaves_no_half_set(tmp_path, reference_48):
 
 
 def test_damaged_cache_is_detected_and_rebuilt(tmp_path, reference_48):
-    """Issue 13, item 2: a deleted or truncated file is not 'cached'; same-size corruption fails the sha256."""
+    """A deleted or truncated file is not 'cached'; same-size corruption fails the sha256."""
     import shutil
 
     out = tmp_path / "set"
@@ -390,3 +390,14 @@ def test_collate_is_the_dataloader_batch(small_set):
         torch.testing.assert_close(v, theirs[k])
     with pytest.raises(ValueError, match="at least one"):
         collate(ds, [])
+
+
+def test_data_command_renders_the_set_generate_names(cache, capsys):
+    """``python -m pliks_ref data``: the same set (folder and labels) as :func:`generate` with the same arguments."""
+    from pliks_ref.__main__ import main
+
+    assert main(["data", "--n", "4", "--size", "64", "--seed", "3", "--presets", "wide", "--no-jitter",
+                 "--workers", "1", "--quiet"]) == 0
+    path = capsys.readouterr().out.split()[0]
+    want = generate(n=4, size=64, seed=3, presets=("wide",), jitter=False, workers=1, progress=False)
+    assert path == str(want) and load_labels(want)["pose"].shape == (4, 24, 3)

@@ -10,10 +10,6 @@ from pliks_ref.learn.flip_test import flip_test, subset_mirror, unflip_outputs
 from pliks_ref.learn.models import build_network
 from pliks_ref.learn.models.subset import vertex_subset
 from pliks_ref.learn.pipeline import targets
-from pliks_ref.learn.visibility import part_map
-from pliks_ref.metrics import DISTAL_SEGMENTS
-from pliks_ref.poses import named_pose
-from pliks_ref.skeleton import LIMBS, MIRROR_JOINTS
 from pliks_ref.synth import make_scenes
 
 
@@ -79,48 +75,3 @@ def test_flip_test_is_symmetric_and_averages(model):
     assert (a["uvd"][:, ok] - one["uvd"][:, ok]).abs().max() > 1e-4  # and really an average elsewhere
     with pytest.raises(ValueError, match=r"image must be \[B, 3, S, S\]"):
         flip_test(net, img[:, :, :32], p)
-
-
-def test_mirror_breakdown_tool_splits_the_rate(model):
-    """tools/mirror_breakdown.py: the pair geometry is right on a symmetric body, and the tool runs on the checkpoint."""
-    import importlib.util
-    import subprocess
-    import sys
-    from pathlib import Path
-
-    root = Path(__file__).resolve().parents[1]
-    spec = importlib.util.spec_from_file_location("mirror_breakdown", root / "tools" / "mirror_breakdown.py")
-    mb = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mb)
-    ids = vertex_subset(model, per_segment=40)
-    sc = make_scenes(model, 2, seed=1, preset="narrow", poses=torch.zeros(2, 24, 3, dtype=torch.float64), crop_size=64)
-    g = targets(model, sc.pose, sc.betas, sc.transl, sc.K_crop, 64, ids)
-    sep, gap = mb.limb_pairs(model, ids, g["uvd"], 64)
-    assert sep.shape == gap.shape == (2, 12) and (sep > 1).all()      # zero pose: left and right limbs apart ...
-    assert gap.max() < 0.1                                            # ... at about the same depth
-    vis, mvis = mb.limb_visibility(model, ids, g["verts"], sc.K_crop, 64)
-    assert vis.shape == mvis.shape == (2, 12) and ((vis >= 0) & (vis <= 1)).all()
-    assert (vis - mvis).abs().max() < 0.3  # zero pose, seen from the front: both sides about equally visible
-    lab = part_map(g["verts"], sc.K_crop, 64, model.segments)  # [2, 16, 16]
-    right = mb.part_head_counts(lab, lab)  # a perfect part head
-    assert right[0] == (lab > 0).sum() and right[1] == right[0] and right[3] == right[2] > 0 and right[4] == 0
-    swapped = torch.tensor([0] + [1 + MIRROR_JOINTS[k] for k in range(24)])[lab]  # every label on its mirror
-    wrong = mb.part_head_counts(swapped, lab)
-    assert wrong[2] == right[2] and wrong[3] == 0 and wrong[4] == wrong[2]
-    sil, img = mb.swap_change(model, sc.pose, sc.betas, sc.transl, sc.K_crop, 64)
-    assert sil.shape == img.shape == (2, 12)
-    assert sil.max() == 0 and img.max() == 0  # zero pose: the swapped body is the same body
-    walk = named_pose("walk", torch.float64).expand(2, 24, 3).clone()
-    sil, img = mb.swap_change(model, walk, sc.betas, sc.transl, sc.K_crop, 64)
-    legs = [i for i, k in enumerate(DISTAL_SEGMENTS) if k in LIMBS["legs"]]
-    assert (sil[:, legs] > 0.01).all() and (img[:, legs] > 1).all()  # a stride, swapped, looks different
-    r = subprocess.run([sys.executable, str(root / "tools" / "mirror_breakdown.py"),
-                        str(root / "data_samples" / "pliks_small.pt"), "--n", "32", "--seed", "10001", "--flip-test",
-                        "--shift", "2", "--swap", "--bodies", "--average",
-                        str(root / "data_samples" / "pliks_small.pt")], capture_output=True, text=True, timeout=300)
-    assert r.returncode == 0, r.stderr[-2000:]
-    assert "by view" in r.stdout and "side view" in r.stdout and "> 40 px" in r.stdout
-    assert "pliks_small.pt + " in r.stdout  # the ensemble (here of the network with itself)
-    assert "(flip test, shift 2 px)" in r.stdout and "| confused | chance | points of the rate |" in r.stdout
-    assert "against its mirror limb's" in r.stdout and "changes the silhouette" in r.stdout
-    assert "PLIKS-known body (the checkpoint's inference): mirror confusion" in r.stdout

@@ -1,6 +1,5 @@
 import math
 
-import numpy as np
 import pytest
 import torch
 from scipy.spatial.transform import Rotation
@@ -115,34 +114,8 @@ def test_mirror_confusion_detects_swapped_limbs():
         mirror_confusion(gt, gt, seg[:5])
 
 
-def test_mirror_confusion_chance_matches_random_directions():
-    """The chance rate equals mirror_confusion's mean over errors of the same lengths in random directions, and the
-    closed form's limits: no error -> 0, an error far longer than the separation -> 1/2."""
-    import math
-
-    from pliks_ref.metrics import DISTAL_SEGMENTS, mirror_confusion, mirror_confusion_chance
-
-    g = torch.Generator().manual_seed(1)
-    seg = torch.arange(24).repeat_interleave(2)  # 2 vertices per segment, [48]
-    gt = (torch.rand(4, 24, 2, generator=g, dtype=torch.float64) * 40)[:, seg]  # [4, 48, 2], centroid = the point
-    r = torch.rand(4, 24, 1, generator=g, dtype=torch.float64) * 30  # error length per segment
-    p = mirror_confusion_chance(gt + torch.tensor([1.0, 0.0], dtype=torch.float64) * r[:, seg], gt, seg)  # [4, 12]
-    assert p.shape == (4, len(DISTAL_SEGMENTS)) and bool(((p >= 0) & (p <= 0.5)).all())
-    draws = []
-    for _ in range(4000):
-        phi = torch.rand(4, 24, 1, generator=g, dtype=torch.float64) * 2 * math.pi
-        e = torch.cat([phi.cos(), phi.sin()], -1) * r  # [4, 24, 2]
-        draws.append(mirror_confusion(gt + e[:, seg], gt, seg).double())
-    mc = torch.stack(draws).mean(0)  # [4, 12]
-    assert torch.allclose(mc, p, atol=0.03)  # 4000 draws: s.e. <= 0.008
-    assert not mirror_confusion_chance(gt, gt, seg).any()  # no error
-    assert mirror_confusion_chance(gt + 1e6, gt, seg).sub(0.5).abs().max() < 1e-3  # a shift by ~1.4e6 px
-    with pytest.raises(ValueError, match="segments must have shape"):
-        mirror_confusion_chance(gt, gt, seg[:5])
-
-
 def test_metric_input_errors_and_degenerate_predictions():
-    """Issue 13, item 9: int inputs raise, half precision works, an all-zero prediction is finite, auc step > 0."""
+    """Int inputs raise, half precision works, an all-zero prediction is finite, auc step > 0."""
     gt = _pts()
     with pytest.raises(TypeError, match="pred must be a floating-point tensor"):
         mpjpe(gt.long(), gt)

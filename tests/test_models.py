@@ -1,13 +1,12 @@
 """Tests for pliks_ref.learn.models: backbones, vertex subset graph, heads, PliksNet."""
-import io
 
-import numpy as np
 import pytest
 import torch
 
 from pliks_ref import BodyModel
-from pliks_ref.learn.models import (CONFIGS, GlobalContext, HRNetEncoder, PliksNet, ResNetEncoder, bf16_native, build_network, checkpoint_mb,
-                              cell_grid, gcn_adjacency, num_components, soft_argmax_1d, subset_adjacency, vertex_subset)
+from pliks_ref.learn.models import (NETWORKS, HRNetEncoder, PliksNet, ResNetEncoder, bf16_native, build_network,
+                                    checkpoint_mb, gcn_adjacency, num_components, num_parameters, soft_argmax_1d,
+                                    subset_adjacency, vertex_subset)
 from pliks_ref.learn.models.heads import MeshHead, ParamRegressor
 
 torch.set_num_threads(1)
@@ -32,78 +31,6 @@ def make_net(graph, backbone, S, **kw):
     ids, A = graph
     return PliksNet(backbone, image_size=S, vertex_ids=ids, adjacency=A, **TINY[backbone], **kw)
 
-
-
-# ----------------------------------------------------------------------------- global context
-def test_cell_grid_centres():
-    g = cell_grid(2, 3)
-    assert g.shape == (6, 2)
-    assert torch.allclose(g[0], torch.tensor([-2 / 3, -0.5])) and torch.allclose(g[5], torch.tensor([2 / 3, 0.5]))
-    assert torch.allclose(g.mean(0), torch.zeros(2), atol=1e-7)  # centred, row-major: x varies fastest
-    assert torch.allclose(g[1] - g[0], torch.tensor([2 / 3, 0.0]))
-
-
-@pytest.mark.parametrize("shape", [(1, 16, 4, 4), (3, 16, 2, 5)])
-def test_global_context_identity_at_init_and_fast_equals_naive(shape):
-    torch.manual_seed(0)
-    ctx = GlobalContext(16, heads=4).double()
-    x = torch.randn(*shape, dtype=torch.float64)
-    assert torch.equal(ctx(x), x)  # zero output projection: exactly the identity
-    torch.nn.init.normal_(ctx.proj.weight)
-    y, y_naive = ctx(x), ctx.forward_naive(x)
-    assert y.shape == x.shape and not torch.allclose(y, x)
-    assert torch.allclose(y, y_naive, atol=1e-12)
-
-
-def test_global_context_mixes_every_cell_and_trains():
-    torch.manual_seed(0)
-    ctx = GlobalContext(8, heads=2).double()
-    torch.nn.init.normal_(ctx.proj.weight)
-    x = torch.randn(1, 8, 3, 3, dtype=torch.float64, requires_grad=True)
-    ctx(x)[0, :, 0, 0].sum().backward()  # one output cell ...
-    assert (x.grad.abs().sum(1)[0] > 0).all()  # ... reads every input cell (a 3x3 conv would read 4 of 9)
-    ctx2 = GlobalContext(8, heads=2)  # at init only the zero projection gets a gradient, so the block can leave 0
-    z = torch.randn(2, 8, 3, 3)
-    (ctx2(z) * torch.randn(2, 8, 3, 3)).sum().backward()
-    assert ctx2.proj.weight.grad.abs().sum() > 0 and ctx2.qkv.weight.grad.abs().sum() == 0
-
-
-
-def test_global_context_runs_in_float32_under_bf16_autocast():
-    torch.manual_seed(0)
-    ctx = GlobalContext(16, heads=4)
-    torch.nn.init.normal_(ctx.proj.weight, std=0.1)
-    x = torch.randn(2, 16, 4, 4)
-    with torch.autocast("cpu", dtype=torch.bfloat16):
-        y = ctx(x)  # float32 in, float32 out: the block ignores the autocast
-        y16 = ctx(x.bfloat16())  # bf16 in, bf16 out
-    assert y.dtype == torch.float32 and y16.dtype == torch.bfloat16
-    assert torch.equal(y, ctx(x))
-    assert torch.allclose(y16.float(), ctx(x.bfloat16().float()).bfloat16().float())
-
-def test_global_context_bad_args():
-    with pytest.raises(ValueError, match="divisible by heads"):
-        GlobalContext(10, heads=4)
-    with pytest.raises(ValueError, match="must have shape"):
-        GlobalContext(8, heads=2)(torch.zeros(1, 6, 2, 2))
-    with pytest.raises(ValueError, match="context_heads"):
-        HRNetEncoder(width=8, stem_width=8, context_heads=-1)
-    with pytest.raises(ValueError, match="divisible by heads"):
-        HRNetEncoder(width=8, stem_width=8, context_heads=5)  # coarsest branch: 32 channels
-
-
-def test_hrnet_with_context_starts_as_without():
-    torch.manual_seed(0)
-    a = HRNetEncoder(width=8, stem_width=8).eval()
-    b = HRNetEncoder(width=8, stem_width=8, context_heads=4).eval()
-    missing, unexpected = b.load_state_dict(a.state_dict(), strict=False)
-    assert not unexpected and missing and all(k.startswith("context.") for k in missing)
-    x = torch.rand(2, 3, 64, 64)
-    with torch.no_grad():
-        assert torch.equal(a(x), b(x))
-    torch.nn.init.normal_(b.context.proj.weight, std=0.1)
-    with torch.no_grad():
-        assert not torch.allclose(a(x), b(x))  # the layer sits in the forward pass
 
 # ----------------------------------------------------------------------------- subset / graph
 def test_subset_size_and_determinism(body):
@@ -297,14 +224,24 @@ def test_build_network(body):
     assert out["uvd"].shape == (1, net.num_verts, 3)
 
 
-def test_recommended_configs_size(body):
+def test_the_recipes_networks(body):
+    """NETWORKS: the sizes its docstring states, a forward pass, and the architectures the training recipes build."""
+    from pliks_ref.learn.recipes import CONFIGS
+
+    sizes = {}
     for name in ("small", "tiny"):
-        net = build_network(body, **CONFIGS[name])
-        assert checkpoint_mb(net) <= 25.0, name
-        S = CONFIGS[name]["image_size"]
+        net = build_network(body, **NETWORKS[name])
+        sizes[name] = (round(num_parameters(net) / 1e6, 2), round(checkpoint_mb(net), 1))
+        S = NETWORKS[name]["image_size"]
         with torch.no_grad():
             out = net.eval()(torch.rand(1, 3, S, S))
         assert out["uvd"].shape == (1, net.num_verts, 3)
+    assert sizes == {"small": (4.43, 18.0), "tiny": (0.40, 1.8)}
+    for recipe, name in (("tiny", "tiny"), ("small_base", "small"), ("small", "small")):
+        cfg, net = CONFIGS[recipe], dict(NETWORKS[name])
+        assert {k: net.pop(k) for k in ("backbone", "image_size", "per_segment")} == \
+            {"backbone": cfg.backbone, "image_size": cfg.image_size, "per_segment": cfg.per_segment}, recipe
+        assert cfg.backbone_kw == net, recipe
 
 
 def test_full_mesh_variant(body):
@@ -335,24 +272,31 @@ def test_overfits_a_fixed_batch(graph):
     assert losses[-1] < 0.4 * losses[0], losses[::10]
 
 
-def test_load_init_into_a_network_with_context(body, tmp_path):
+def test_a_network_with_the_layout_mlp_starts_from_a_checkpoint_without_it(body, tmp_path):
+    """``load_init``: a ``layout`` network loads a checkpoint without the MLP (its zero last layer keeps the output);
+    any other missing or extra tensor is refused."""
     from dataclasses import asdict, replace
 
     from pliks_ref.learn import train as train_mod
-    from pliks_ref.learn.recipes import CONFIGS as TRAIN_CONFIGS
+    from pliks_ref.learn.recipes import CONFIGS
 
-    base = TRAIN_CONFIGS["tiny"]
+    base = CONFIGS["tiny"]
     torch.manual_seed(0)
     net = train_mod.build(asdict(base), body).eval()
     torch.save({"network": net.state_dict()}, tmp_path / "model.pt")
-    cnet = train_mod.build(asdict(replace(base, backbone_kw=dict(base.backbone_kw, context_heads=4))), body).eval()
-    assert sorted(train_mod.load_init(cnet, tmp_path / "model.pt")) == sorted(
-        f"backbone.context.{k}" for k in ("norm.weight", "norm.bias", "pos.weight", "pos.bias", "qkv.weight",
-                                          "qkv.bias", "proj.weight", "proj.bias"))
+    lnet = train_mod.build(asdict(replace(base, backbone_kw=dict(base.backbone_kw, layout=32))), body).eval()
+    assert sorted(train_mod.load_init(lnet, tmp_path / "model.pt")) == sorted(
+        f"mesh_head.layout_mlp.{i}.{k}" for i in (0, 2) for k in ("weight", "bias"))
     x = torch.rand(2, 3, 64, 64)
     with torch.no_grad():
-        a, b = net(x), cnet(x)
+        a, b = net(x), lnet(x)
     assert all(torch.equal(a[k], b[k]) for k in ("uvd", "w", "betas", "cam"))
+    wide = train_mod.build(asdict(replace(base, backbone_kw=dict(base.backbone_kw, width=16))), body)
+    with pytest.raises(RuntimeError, match="size mismatch"):
+        train_mod.load_init(wide, tmp_path / "model.pt")
+    torch.save({"network": lnet.state_dict()}, tmp_path / "layout.pt")
+    with pytest.raises(ValueError, match=r"does not fit this network: missing \[\], unexpected \['mesh_head.layout"):
+        train_mod.load_init(net, tmp_path / "layout.pt")
 
 
 def test_bf16_only_where_the_hardware_has_it(graph, monkeypatch):

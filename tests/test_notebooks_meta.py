@@ -24,8 +24,12 @@ _spec.loader.exec_module(execute_notebooks)
 PNG = ("iVBORw0KGgoAAAANSUhEUgAAAAEAAAABCAYAAAAfFcSJAAAADUlEQVR42mNk+M9QDwADhgGAWjR9awAAAABJRU5ErkJggg==")
 
 
-def test_there_are_notebooks():
-    assert NOTEBOOKS, "no notebooks found"
+def test_the_index_lists_exactly_the_notebooks_on_disk():
+    """notebooks/README.md's chapter links and the chapter files agree both ways, numbered 01, 02, ... without gaps."""
+    index = (ROOT / "notebooks" / "README.md").read_text()
+    linked = set(re.findall(r"\]\((\d\d_[a-z0-9_]+\.ipynb)\)", index))
+    assert linked == {nb.name for nb in NOTEBOOKS}, f"index vs disk: {sorted(linked ^ {nb.name for nb in NOTEBOOKS})}"
+    assert [nb.name[:2] for nb in NOTEBOOKS] == [f"{i:02d}" for i in range(1, len(NOTEBOOKS) + 1)]
 
 
 def test_every_notebook_is_indexed_and_numbered():
@@ -80,7 +84,7 @@ def test_solutions_are_executed_fresh_and_belong_to_a_chapter():
 
 
 def test_code_cells_are_short():
-    """Issue 12 section 6: a reader meets code cells of at most 25 lines (chapters and solutions)."""
+    """A reader meets code cells of at most 25 lines (chapters and solutions)."""
     long = {}
     for nb in NOTEBOOKS + SOLUTIONS:
         for k, cell in enumerate(json.loads(nb.read_text())["cells"]):
@@ -135,7 +139,7 @@ def test_freshness_check_reports_an_edited_cell(tmp_path):
 
 def test_check_reports_missing_and_disordered_outputs(tmp_path):
     nb = json.loads(NOTEBOOKS[0].read_text(encoding="utf-8"))
-    stripped = copy.deepcopy(nb)  # as committed before issue 12: no outputs, no source hash
+    stripped = copy.deepcopy(nb)  # a notebook committed unexecuted: no outputs, no source hash
     stripped["metadata"].pop("pliks_ref", None)
     for c in stripped["cells"]:
         if c["cell_type"] == "code":

@@ -18,9 +18,6 @@ paper_refs = importlib.util.module_from_spec(_spec)
 _spec.loader.exec_module(paper_refs)
 REFS = paper_refs.load_map()
 
-#: Files owned by a concurrent change (not edited here) that still carry old citations; the fixes are listed in
-#: that change's report. strict: once a file is fixed its xfail turns into a failure, so remove it from this list.
-PENDING: set[str] = set()
 FILES = paper_refs.scanned_files()
 
 
@@ -146,16 +143,10 @@ def test_every_notebook_and_module_is_scanned():
     assert "tests/test_paper_refs.py" not in names
 
 
-@pytest.mark.parametrize("path", [
-    pytest.param(f, marks=pytest.mark.xfail(strict=True, reason="owned by a concurrent change; fix pending"))
-    if _ids(f) in PENDING else f for f in FILES], ids=_ids)
+@pytest.mark.parametrize("path", FILES, ids=_ids)
 def test_citations_match_the_paper(path):
     problems = paper_refs.lint_file(path, REFS)
     assert not problems, "\n".join(problems)
-
-
-def test_pending_files_exist():
-    assert all((ROOT / p).exists() for p in PENDING)
 
 
 def test_map_file_formatting():

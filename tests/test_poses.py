@@ -4,7 +4,7 @@ import torch
 from pliks_ref import BodyModel
 from pliks_ref.poses import JOINT_LIMITS, POSE_NAMES, named_pose, named_poses, pose_within_limits, sample_poses
 from pliks_ref.rotations import axis_angle_to_matrix
-from pliks_ref.skeleton import JOINT_NAMES, LIMBS, MIRROR_JOINTS, mirror_pose, subtree, swap_limbs
+from pliks_ref.skeleton import JOINT_NAMES, MIRROR_JOINTS, mirror_pose
 
 J = {n: i for i, n in enumerate(JOINT_NAMES)}
 
@@ -97,45 +97,3 @@ def test_sample_poses_max_heading():
     assert torch.atan2(R_all[:, 0, 2], R_all[:, 2, 2]).abs().max() > 2.5
     with pytest.raises(ValueError, match="max_heading"):
         sample_poses(2, max_heading=4.0)
-
-
-def test_limbs_are_the_subtrees_below_the_collars_and_hips():
-    assert subtree(0) == tuple(range(24))
-    assert subtree(JOINT_NAMES.index("left_wrist")) == (20, 22)
-    assert set(LIMBS["legs"]) == {1, 2, 4, 5, 7, 8, 10, 11}
-    assert set(LIMBS["arms"]) == {13, 14, 16, 17, 18, 19, 20, 21, 22, 23}
-    for js in LIMBS.values():
-        assert {MIRROR_JOINTS[j] for j in js} == set(js)
-    with pytest.raises(ValueError, match="k must be"):
-        subtree(24)
-
-
-def test_swap_limbs_is_an_involution_and_all_joints_give_mirror_pose():
-    g = torch.Generator().manual_seed(1)
-    pose = 0.5 * torch.randn(3, 24, 3, generator=g, dtype=torch.float64)
-    for js in LIMBS.values():
-        sw = swap_limbs(pose, js)
-        torch.testing.assert_close(swap_limbs(sw, js), pose, atol=0, rtol=0)
-        rest = [k for k in range(24) if k not in js]
-        torch.testing.assert_close(sw[:, rest], pose[:, rest], atol=0, rtol=0)
-        assert not torch.allclose(sw[:, list(js)], pose[:, list(js)])
-    torch.testing.assert_close(swap_limbs(pose, tuple(range(24))), mirror_pose(pose), atol=0, rtol=0)
-    with pytest.raises(ValueError, match="closed under MIRROR_JOINTS"):
-        swap_limbs(pose, (1, 4))  # the left leg without the right one
-    with pytest.raises(ValueError, match=r"\[\.\.\., 24, 3\]"):
-        swap_limbs(pose[:, :23], LIMBS["legs"])
-
-
-def test_swap_limbs_reflects_the_limbs_of_a_symmetric_body():
-    """With the midline at rest, the swapped body's limbs are the old ones reflected (x -> -x) and traded."""
-    m = BodyModel.load(num_betas=11, kid=True).double()
-    g = torch.Generator().manual_seed(2)
-    pose = 0.4 * torch.randn(2, 24, 3, generator=g, dtype=torch.float64)
-    pose[:, [0, 3, 6, 9, 12, 15]] = 0.0
-    betas = torch.zeros(2, 11, dtype=torch.float64)
-    S = torch.tensor([-1.0, 1.0, 1.0], dtype=torch.float64)
-    a = m(betas=betas, pose=pose, pose_blendshapes=False).verts
-    for js in LIMBS.values():
-        b = m(betas=betas, pose=swap_limbs(pose, js), pose_blendshapes=False).verts
-        limb = torch.tensor([int(s) in js for s in m.segments])
-        torch.testing.assert_close(b[:, limb], (a[:, m.mirror_index] * S)[:, limb], atol=1e-9, rtol=0)

@@ -19,13 +19,36 @@ def test_eval_reproduces_recorded_wide_fov_metrics(tmp_path, monkeypatch):
     rec = json.loads(RECORD.read_text())
     want = rec["sets"]["wide"]
     got = run_eval(str(CHECKPOINT_PATH), "wide", n=want["n"], seed=want["seed"], progress=False)
-    assert (got["w_beta"], got["w_pose"], got["flip"], got["shift"]) == \
-        (want["w_beta"], want["w_pose"], want["flip"], want["shift"])  # the same test-time augmentation
+    assert (got["w_beta"], got["w_pose"], got["w_joint"], got["flip"]) == \
+        (want["w_beta"], want["w_pose"], want["w_joint"], want["flip"])  # the same inference choices
     for mode in ("are", "weak", "fov", "known"):
         for k in ("mpjpe", "pa_mpjpe", "pve", "mrpe"):
             # same code, same seeds: equal up to float round-off across CPUs, far inside the sampling noise
             assert abs(got["modes"][mode][k] - want["modes"][mode][k]) < 0.05 * want["modes"][mode][k + "_se"], \
                 (mode, k, got["modes"][mode][k], want["modes"][mode][k])
+
+
+@pytest.mark.skipif(not CHECKPOINT_PATH.exists(), reason="no shipped checkpoint")
+def test_eval_inputs_replace_what_pliks_is_fed(tmp_path, monkeypatch, capsys):
+    """``eval --inputs``: from the true pixels (``gt-uv``, 3 passes) PLIKS-known lands far below the network's own
+    error, with ARE (its initialisation) unchanged; confidences from the true pixel errors (``oracle-w``) change both
+    ARE and PLIKS; the network's pixel error is reported unchanged in every case."""
+    from pliks_ref.__main__ import main
+
+    monkeypatch.setenv("PLIKS_CACHE", str(tmp_path))
+    res = {}
+    for inputs in ("network", "oracle-w", "gt-uv"):
+        main(["eval", "--ckpt", str(CHECKPOINT_PATH), "--set", "wide", "--n", "16", "--seed", "10001",
+              "--modes", "are,known", "--iters", "3", "--inputs", inputs])
+        res[inputs] = json.loads(capsys.readouterr().out)
+        assert (res[inputs]["inputs"], res[inputs]["iters"]) == (inputs, 3)
+    mpjpe = {i: {m: r["modes"][m]["mpjpe"] for m in ("are", "known")} for i, r in res.items()}
+    assert mpjpe["gt-uv"]["are"] == mpjpe["network"]["are"]
+    assert mpjpe["gt-uv"]["known"] < 0.75 * mpjpe["network"]["known"], mpjpe  # measured: 71 against 114 mm
+    assert mpjpe["oracle-w"]["are"] != mpjpe["network"]["are"]
+    assert mpjpe["oracle-w"]["known"] != mpjpe["network"]["known"]
+    px = [r["modes"]["pixels"]["median"] for r in res.values()]
+    assert max(px) - min(px) < 1e-3 * min(px)  # the network's outputs, whatever ARE / PLIKS are fed
 
 
 def ship_tool():
@@ -40,20 +63,24 @@ def ship_tool():
 
 @pytest.mark.skipif(not CHECKPOINT_PATH.exists(), reason="no shipped checkpoint")
 def test_shipped_checkpoint_is_trained_by_the_small_config():
-    """`make train-small` (``train --config small``) is the recipe of the shipped file: every config field but the
-    run's name agrees, and its network is the one :data:`pliks_ref.learn.models.CONFIGS` ``["small"]`` describes."""
+    """`make train-small` (``train --config small``, started from ``small_base``) is the recipe of the shipped file:
+    every config field agrees, and its network is the one :data:`pliks_ref.learn.models.NETWORKS` ``["small"]``
+    describes, loaded strictly."""
     from dataclasses import asdict
 
-    from pliks_ref.learn.models import CONFIGS as NET_CONFIGS
+    from pliks_ref.learn.evaluate import load_checkpoint
+    from pliks_ref.learn.models import NETWORKS
     from pliks_ref.learn.train import CONFIGS
 
     ck = torch.load(CHECKPOINT_PATH, map_location="cpu", weights_only=True)
+    assert ck["config"]["name"] == "small" and ck["config"]["init_from"] == "runs/small_base/model.pt"
     got = json.loads(json.dumps(ship_tool().renamed_config(ck["config"], "small")))  # raises on any other field
     assert got == json.loads(json.dumps(asdict(CONFIGS["small"])))
-    net = json.loads(json.dumps(NET_CONFIGS["small"]))
+    net = json.loads(json.dumps(NETWORKS["small"]))
     assert {k: got[k] for k in ("backbone", "image_size", "per_segment")} == \
         {k: net.pop(k) for k in ("backbone", "image_size", "per_segment")}
     assert got["backbone_kw"] == net
+    load_checkpoint(CHECKPOINT_PATH)  # load_state_dict(strict=True) inside
 
 
 def test_ship_checkpoint_renames_only_an_equal_config():
@@ -64,7 +91,7 @@ def test_ship_checkpoint_renames_only_an_equal_config():
     from pliks_ref.learn.train import CONFIGS
 
     ship = ship_tool()
-    run = asdict(replace(CONFIGS["small"], name="small_v3"))  # what `train --config small_v3 --set ...` records
+    run = asdict(replace(CONFIGS["small"], name="my_run"))  # what `train --config small_base --set ...` could record
     assert ship.renamed_config(run, "small") == dict(run, name="small")
     with pytest.raises(ValueError, match=r"differs from CONFIGS\['small'\] in \['epochs_pre'\]"):
         ship.renamed_config(dict(run, epochs_pre=3), "small")
@@ -79,7 +106,7 @@ def test_renamed_config_fills_fields_added_after_the_run():
     from pliks_ref.learn.train import CONFIGS
 
     ship = ship_tool()
-    run = asdict(replace(CONFIGS["small"], name="small_v3"))
+    run = asdict(replace(CONFIGS["small"], name="my_run"))
     old = {k: v for k, v in run.items() if k != "w_joint"}
     assert ship.renamed_config(old, "small") == dict(run, name="small")
     with pytest.raises(ValueError, match="w_joint"):

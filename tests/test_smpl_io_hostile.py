@@ -1,4 +1,4 @@
-"""Hostile and unusual model files (issue 13, item 6): every failure is one clear ModelFileError naming the
+"""Hostile and unusual model files: every failure is one clear ModelFileError naming the
 file and the key, declared sizes are bounded before anything is allocated, protocol 5 and empty arrays load,
 and an ``.npz`` member the loader does not need is never read."""
 from __future__ import annotations

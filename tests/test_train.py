@@ -24,7 +24,7 @@ def tiny_run(cache, tmp_path_factory):
 
 
 def test_schedule():
-    cfg = CONFIGS["small_v6"]
+    cfg = CONFIGS["small_base"]
     assert regularisers(cfg, 0.0) == ("pre", 0.0, 0.0)
     ph, wb, wp = regularisers(cfg, cfg.epochs_pre)
     assert ph == "stab" and wb == pytest.approx(cfg.w_beta_stab[0]) and wp == pytest.approx(cfg.w_pose_stab)
@@ -34,19 +34,18 @@ def test_schedule():
     assert regularisers(cfg, cfg.epochs_pre + cfg.epochs_stab) == ("pliks", cfg.w_beta, 0.0)
 
 
-def test_small_continues_small_v6():
-    """`small` is step 2 of 2: small_v6's network and data recipe, started from small_v6's output, on other crops
+def test_small_continues_small_base():
+    """`small` is step 2 of 2: small_base's network and data recipe, started from small_base's output, on other crops
     (data_seed) and its own short schedule; nothing else differs."""
     from dataclasses import asdict
 
-    v6, step2 = asdict(CONFIGS["small_v6"]), asdict(CONFIGS["small"])
-    # epochs_pliks: 1 both; lr_pre: 2e-3 both (v6 ends its cosine at 2e-4, step 2 restarts it at 2e-3)
+    assert list(CONFIGS) == ["tiny", "small_base", "small", "full"]
+    base, step2 = asdict(CONFIGS["small_base"]), asdict(CONFIGS["small"])
+    # epochs_pliks: 1 both; lr_pre: 2e-3 both (small_base ends its cosine at 2e-4, step 2 restarts it at 2e-3)
     schedule = {"name", "init_from", "data_seed", "epochs_pre", "epochs_stab", "lr_pliks"}
-    assert {k for k in v6 if v6[k] != step2[k]} == schedule
-    assert step2["init_from"] == "runs/small_v6/model.pt" and step2["data_seed"] != v6["data_seed"]
-    v7, v9 = asdict(CONFIGS["small_v7"]), asdict(CONFIGS["small_v9"])  # v10's step 2 is v7's at 4x, v9's at 2x the lr
-    assert {k for k in v7 if v7[k] != step2[k]} == {"name", "lr_pre"} and step2["lr_pre"] == 4 * v7["lr_pre"]
-    assert {k for k in v9 if v9[k] != step2[k]} == {"name", "lr_pre"} and step2["lr_pre"] == 2 * v9["lr_pre"]
+    assert {k for k in base if base[k] != step2[k]} == schedule
+    assert step2["init_from"] == "runs/small_base/model.pt" and base["init_from"] == ""
+    assert step2["data_seed"] != base["data_seed"]
     assert regularisers(CONFIGS["small"], 0.0)[0] == "pre" and regularisers(CONFIGS["small"], 2.0)[0] == "pliks"
 
 
@@ -105,13 +104,7 @@ def test_eval_json(tiny_run, capsys):
           "--flip-test", "on"])
     fl = json.loads(capsys.readouterr().out)
     assert fl["flip"] is True and fl["modes"]["pixels"]["median"] != px["median"]  # really the averaged outputs
-    main(["eval", "--ckpt", str(out / "model.pt"), "--set", "wide", "--n", "8", "--seed", "5", "--modes", "are",
-          "--flip-test", "on", "--shift-test", "3"])
-    sh = json.loads(capsys.readouterr().out)
-    assert sh["shift"] == 3 and sh["modes"]["pixels"]["median"] != fl["modes"]["pixels"]["median"]
-    with pytest.raises(SystemExit):
-        main(["eval", "--ckpt", str(out / "model.pt"), "--shift-test", "-1"])
-    assert "--shift-test must be a whole number of pixels" in capsys.readouterr().err
+    assert (res["inputs"], res["iters"]) == ("network", 1)
 
 
 def test_zero_pose_oracle():
@@ -133,19 +126,23 @@ def test_zero_pose_oracle():
     assert (o.joints[:, 0] - gt.joints[:, 0]).abs().max() < 1e-12  # the root joint does not depend on the pose
 
 
-def test_learning_study_cpu(cache, tmp_path):
-    """tools/gpu_check.sh (the prepared GPU script) runs end to end on the CPU with the tiny config."""
+def test_gpu_check_script_on_cpu(cache, tmp_path):
+    """tools/gpu_check.sh (the prepared GPU script: train, images/s, eval) runs end to end on the CPU with tiny."""
     root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-    env = dict(os.environ, DEVICE="cpu", OUT=str(tmp_path), PYTHON=sys.executable, THREADS="1", OMP_NUM_THREADS="1")
-    r = subprocess.run(["bash", os.path.join(root, "tools", "gpu_check.sh"), "tiny", "0.2", "--max-steps", "3",
-                        "--n-val", "8", "--set", "n_train=32", "--set", "batch_size=8"],
+    env = dict(os.environ, DEVICE="cpu", OUT=str(tmp_path), PYTHON=sys.executable, EVAL_N="8", OMP_NUM_THREADS="1")
+    sets = [f"--set={k}={v}" for k, v in dict(FAST, epochs_stab=0).items()]
+    r = subprocess.run(["bash", os.path.join(root, "tools", "gpu_check.sh"), "tiny", "1", *sets],
                        env=env, capture_output=True, text=True, timeout=600)
     assert r.returncode == 0, r.stdout[-2000:] + r.stderr[-2000:]
-    rows = [json.loads(x) for x in (tmp_path / "gpu_study.jsonl").read_text().splitlines()]
-    assert len(rows) == 1 and rows[0]["steps"] == 3 and rows[0]["img_per_s"] > 0 and rows[0]["device"] == "cpu"
-    v = rows[0]["val_wpose1"]
-    assert set(v) == {"are", "known", "oracle"} and all(v[m]["pa_mpjpe"] > 0 for m in v)
-    assert 0 <= rows[0]["val_pixels"]["mirror"] <= 1 and (tmp_path / "gpu-tiny.pt").exists()
+    with open(tmp_path / "run" / "log.csv") as f:
+        rows = list(csv.DictReader(f))
+    assert [r_["phase"] for r_ in rows] == ["pre"] and int(rows[0]["steps"]) == FAST["n_train"] // FAST["batch_size"]
+    ck = torch.load(tmp_path / "run" / "model.pt", weights_only=True)
+    assert ck["epoch"] == 1 and ck["config"]["n_train"] == FAST["n_train"]
+    ev = json.loads((tmp_path / "eval.json").read_text())
+    assert ev["n"] == 8 and ev["seed"] == 10000 and set(ev["modes"]) == {"are", "known", "oracle", "pixels"}
+    log = (tmp_path / "gpu_check.log").read_text()
+    assert "images/s" in log and "| known |" in log and "cuda False" in log
 
 
 def test_ddp_two_processes(cache, tmp_path):
@@ -166,7 +163,7 @@ def test_ddp_two_processes(cache, tmp_path):
 
 
 def test_step_from_a_collapsed_prediction_has_finite_gradients():
-    """Early in training every vertex can land on one point: ARE's Kabsch gets coincident sets (issue 13, item 5)."""
+    """Early in training every vertex can land on one point: ARE's Kabsch gets coincident sets."""
     from dataclasses import asdict
 
     from pliks_ref import BodyModel
@@ -194,7 +191,11 @@ def test_step_from_a_collapsed_prediction_has_finite_gradients():
 
 
 @pytest.mark.parametrize("argv, match", [
-    (["train", "--config", "bogus"], "--config must be one of"),
+    (["train", "--config", "bogus"], "invalid choice: 'bogus' (choose from 'tiny', 'small_base', 'small', 'full')"),
+    (["data", "--presets", "wide,bogus"], "--presets must be a comma-separated subset of narrow,wide,agora"),
+    (["data", "--n", "0"], "--n must be >= 1"),
+    (["eval", "--ckpt", __file__, "--inputs", "bogus"], "invalid choice"),
+    (["eval", "--ckpt", __file__, "--iters", "0"], "--iters must be >= 1"),
     (["eval", "--ckpt", "/nonexistent.pt"], "no such file"),
     (["ablation", "--ckpt", __file__, "--out", "/proc/x.json"], "cannot be written"),
     (["eval", "--ckpt", __file__, "--w-beta", "-1"], "--w-beta must be >= 0"),
@@ -202,7 +203,7 @@ def test_step_from_a_collapsed_prediction_has_finite_gradients():
     (["eval", "--ckpt", __file__, "--modes", "are,bogus"], "--modes must be"),
 ])
 def test_cli_rejects_bad_arguments_up_front(argv, match, capsys):
-    """Issue 13, item 8: clear errors before any rendering or training."""
+    """Clear errors before any rendering or training."""
     from pliks_ref.__main__ import main
 
     with pytest.raises(SystemExit) as e:
@@ -219,7 +220,7 @@ def test_experiments_cli_rejects_n_zero(capsys):
 
 
 def test_eval_counts_non_finite_network_outputs(tiny_run, cache):
-    """Issue 13, item 8: a NaN from the network is counted per mode, not fatal."""
+    """A NaN from the network is counted per mode, not fatal."""
     from pliks_ref.learn.data import ImageDataset, generate
     from pliks_ref.learn.evaluate import evaluate, load_checkpoint
 
@@ -257,7 +258,7 @@ def test_ship_checkpoint_chooses_the_inference_on_validation(tiny_run, tmp_path,
     set, the lowest PLIKS-known MPJPE is recorded as the "inference" entry, and eval uses it by default."""
     import importlib.util
 
-    from pliks_ref.learn.evaluate import inference_flip, inference_joint, inference_params, inference_shift, run_eval
+    from pliks_ref.learn.evaluate import inference_flip, inference_joint, inference_params, run_eval
 
     root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
     spec = importlib.util.spec_from_file_location("ship_checkpoint", os.path.join(root, "tools", "ship_checkpoint.py"))
@@ -271,13 +272,13 @@ def test_ship_checkpoint_chooses_the_inference_on_validation(tiny_run, tmp_path,
     assert "chose w_beta" in capsys.readouterr().out
     ck = torch.load(dst, weights_only=True)
     grid = [r for r in ck["inference"]["grid"] if "w_beta" in r]
-    assert {(r["flip"], r["shift"]) for r in ck["inference"]["grid"]} == set(ship.TTA)
-    assert {r["w_joint"] for r in grid} == {0.0, 0.3} and len(grid) == 3 * 2 * 2 * 2
+    assert {r["flip"] for r in ck["inference"]["grid"]} == set(ship.FLIPS) == {False, True}
+    assert {r["w_joint"] for r in grid} == {0.0, 0.3} and len(grid) == 2 * 2 * 2 * 2
     best = min(grid, key=lambda r: r["mpjpe"])
-    assert (inference_params(ck), inference_flip(ck), inference_shift(ck), inference_joint(ck)) == \
-        ((best["w_beta"], best["w_pose"]), best["flip"], best["shift"], best["w_joint"])
+    assert (inference_params(ck), inference_flip(ck), inference_joint(ck)) == \
+        ((best["w_beta"], best["w_pose"]), best["flip"], best["w_joint"])
     res = run_eval(str(dst), "wide", 8, 5, modes=("are", "known"), progress=False)
-    assert (res["flip"], res["shift"], res["w_joint"]) == (best["flip"], best["shift"], best["w_joint"])
+    assert (res["flip"], res["w_joint"]) == (best["flip"], best["w_joint"])
     one = run_eval(str(dst), "wide", 8, 5, modes=("known",), progress=False, w_joint=0.0 if best["w_joint"] else 0.3)
     assert one["modes"]["known"]["mpjpe"] != res["modes"]["known"]["mpjpe"]  # the weight reaches the solver
 
@@ -314,26 +315,19 @@ def test_w_joint_reaches_the_solver_in_the_loop(monkeypatch):
     assert losses[0.0] != losses[1.0]
 
 
-def test_depth_weight_adds_the_depth_l1_term(tiny_step):
-    """``loss_weights["depth"]`` adds exactly ``λ_d · mean|d - d_gt|`` to the loss; absent or 0, the loss is unchanged."""
+def test_unknown_loss_weights_are_refused(tiny_step):
+    """``loss_weights`` names terms of ``LOSS_WEIGHTS`` only: a misspelt or unknown term is an error, not ignored."""
     from dataclasses import replace
 
     from pliks_ref.learn import train as train_mod
-    from pliks_ref.learn.pipeline import targets
 
     model, net, batch = tiny_step
-    K, base = batch["K"], CONFIGS["tiny"]
+    base = CONFIGS["tiny"]
     with torch.no_grad():
-        t0 = train_mod.step_losses(net, model, batch, base, "pre", 10.0, 0.0)
-        t_zero = train_mod.step_losses(net, model, batch, replace(base, loss_weights=dict(base.loss_weights, depth=0.0)),
-                                       "pre", 10.0, 0.0)
-        t2 = train_mod.step_losses(net, model, batch, replace(base, loss_weights=dict(base.loss_weights, depth=2.0)),
-                                   "pre", 10.0, 0.0)
-        d = net(batch["image"])["uvd"][..., 2]  # [B, n]
-        d_gt = targets(model, batch["pose"], batch["betas"], batch["transl"], K, 64, net.vertex_ids)["uvd"][..., 2]
-    assert "depth" not in t0 and "depth" not in t_zero and float(t_zero["loss"]) == float(t0["loss"])
-    assert float(t2["depth"]) == pytest.approx(float((d - d_gt).abs().mean()), rel=1e-5)
-    assert float(t2["loss"]) == pytest.approx(float(t0["loss"]) + 2.0 * float(t2["depth"]), rel=1e-5)
+        assert torch.isfinite(train_mod.step_losses(net, model, batch, base, "pre", 10.0, 0.0)["loss"])
+        with pytest.raises(ValueError, match=r"loss_weights: unknown terms \['depth'\]"):
+            train_mod.step_losses(net, model, batch, replace(base, loss_weights=dict(base.loss_weights, depth=2.0)),
+                                  "pre", 10.0, 0.0)
 
 
 def test_resume_tolerates_fields_added_with_their_defaults():

@@ -37,10 +37,9 @@ def test_data_round_rejects_bad_arguments():
         data_round(replace(cfg, data_rounds=3), 3)
 
 
-def test_small_v8_sees_five_sets_three_epochs_each():
-    cfg = CONFIGS["small_v8"]
+def test_five_rounds_of_fifteen_epochs_see_each_set_three_times():
+    cfg = replace(CONFIGS["small_base"], data_rounds=5, epochs_pre=14, epochs_stab=0, epochs_pliks=1)
     assert [data_round(cfg, e) for e in range(cfg.epochs)] == [r for r in range(5) for _ in range(3)]
-    assert cfg.init_from == "" and cfg.epochs_stab == 0
 
 
 def test_rounds_train_on_different_crops_and_are_logged(cache, tmp_path):

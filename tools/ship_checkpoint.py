@@ -5,9 +5,8 @@
 Reads the training ``model.pt`` (network + config + final validation metrics; ``weights_only=True``),
 evaluates PLIKS-known on the config's validation set (wide FOV, ``val_seed``, never a test seed)
 over a grid of ``(w_beta, w_pose, w_joint)`` (:func:`pliks_ref.learn.evaluate.sweep_regularisers`; ``w_joint`` = 0 is
-the paper's solver, > 0 adds the joint-consistency rows) for each test-time
-augmentation of :data:`TTA` (none; the flip test, :mod:`pliks_ref.learn.flip_test`; the flip test averaged over
-four 4 px translations, :mod:`pliks_ref.learn.shift_test`), stores the best
+the paper's solver, > 0 adds the joint-consistency rows) without and with the flip test
+(:data:`FLIPS`, :mod:`pliks_ref.learn.flip_test`), stores the best
 as the checkpoint's ``"inference"`` entry together with the grid and how it was chosen, and saves
 the result (network weights and buffers, config, metrics: a few MB, no optimiser state).
 """
@@ -21,8 +20,8 @@ import torch
 from pliks_ref.learn.data import ImageDataset, generate
 from pliks_ref.learn.evaluate import load_checkpoint, sweep_regularisers
 
-#: The test-time augmentations compared on validation: ``(flip, shift in px)``.
-TTA = ((False, 0), (True, 0), (True, 4))
+#: The test-time augmentations compared on validation: without and with the flip test.
+FLIPS = (False, True)
 #: The PLIKS regulariser grid (pixel units, :func:`pliks_ref.learn.pipeline.pliks_stage`).
 GRID = dict(w_betas=(1.0, 3.0, 10.0, 30.0, 100.0), w_poses=(0.0, 0.1, 1.0, 3.0, 10.0), w_joints=(0.0, 0.1, 0.3, 1.0))
 
@@ -98,22 +97,19 @@ def main() -> None:
                     jitter=False, progress=False, spread=cfg.get("pose_spread", 0.5),
                     max_heading=cfg.get("max_heading", math.pi))  # the validation set the run itself used
     loader = torch.utils.data.DataLoader(ImageDataset(path), batch_size=32, shuffle=False)
-    rows = [r for flip, shift in TTA
-            for r in sweep_regularisers(net, model, loader, cfg["image_size"], flip=flip, shift=shift, **GRID)]
+    rows = [r for flip in FLIPS for r in sweep_regularisers(net, model, loader, cfg["image_size"], flip=flip, **GRID)]
     grid = [r for r in rows if "w_beta" in r]
     best = min(grid, key=lambda r: r["mpjpe"])
     ck["inference"] = {"w_beta": best["w_beta"], "w_pose": best["w_pose"], "w_joint": best["w_joint"],
-                       "flip": best["flip"],
-                       "shift": best["shift"], "selected_on": f"validation set: {cfg['val_set']} preset, n = {cfg['n_val']}, seed "
-                                      f"{cfg['val_seed']} (lowest PLIKS-known MPJPE)", "grid": rows}
+                       "flip": best["flip"], "selected_on": f"validation set: {cfg['val_set']} preset, n = {cfg['n_val']}, "
+                                                            f"seed {cfg['val_seed']} (lowest PLIKS-known MPJPE)",
+                       "grid": rows}
     torch.save({k: ck[k] for k in ("network", "config", "epoch", "metrics", "seconds", "world_size", "inference")
                 if k in ck}, args.dst)
     print(json.dumps(rows, indent=1))
-    are = next(r for r in rows if r.get("mode") == "are" and (r["flip"], r["shift"]) == (best["flip"], best["shift"]))
+    are = next(r for r in rows if r.get("mode") == "are" and r["flip"] == best["flip"])
     print(f"chose w_beta = {best['w_beta']}, w_pose = {best['w_pose']}, w_joint = {best['w_joint']}, "
-          f"flip = {best['flip']}, shift = "
-          f"{best['shift']} px: val MPJPE "
-          f"{best['mpjpe']:.1f} mm (ARE {are['mpjpe']:.1f}); wrote {args.dst}")
+          f"flip = {best['flip']}: val MPJPE {best['mpjpe']:.1f} mm (ARE {are['mpjpe']:.1f}); wrote {args.dst}")
 
 
 if __name__ == "__main__":

@@ -37,11 +37,10 @@ def load_samples(path: str | Path = SAMPLES_PATH) -> dict[str, torch.Tensor]:
 
 
 def image_to_mesh(net, model, batch: dict, size: int, w_beta: float, w_pose: float = 0.0, flip: bool = False,
-                  shift: int = 0, w_joint: float = 0.0) -> dict:
+                  w_joint: float = 0.0) -> dict:
     """Network -> ARE -> PLIKS (known K) on a batch; returns the stages and per-image errors (mm).
 
     ``flip``: the network's outputs averaged over the image and its mirror (:mod:`pliks_ref.learn.flip_test`);
-    ``shift`` > 0: and over four translations by that many pixels (:mod:`pliks_ref.learn.shift_test`);
     ``w_joint``: PLIKS's joint-consistency weight (:func:`pliks_ref.learn.pipeline.pliks_stage`).
 
     Returns:
@@ -52,7 +51,7 @@ def image_to_mesh(net, model, batch: dict, size: int, w_beta: float, w_pose: flo
     from ..learn.pipeline import targets
 
     res = predict(net, model, batch, size, modes=("are", "known"), w_beta=w_beta, w_pose=w_pose, flip=flip,
-                  shift=shift, w_joint=w_joint)
+                  w_joint=w_joint)
     gt = targets(model, batch["pose"], batch["betas"], batch["transl"], batch["K"], size, net.vertex_ids)
     errors = {}
     for mode in ("are", "known"):
@@ -104,7 +103,7 @@ def _figure(model, batch, out, size, path: Path) -> Path:
 def run(out_dir: str | Path = "outputs", ckpt: str | Path = CHECKPOINT_PATH,
         samples: str | Path = SAMPLES_PATH) -> tuple[Path | None, dict]:
     """Image -> mesh on the sample images; prints errors, writes the figure. Skips (returns None) without a checkpoint."""
-    from ..learn.evaluate import inference_flip, inference_joint, inference_params, inference_shift, load_checkpoint
+    from ..learn.evaluate import inference_flip, inference_joint, inference_params, load_checkpoint
 
     ckpt, samples = Path(ckpt), Path(samples)
     if not ckpt.exists() or not samples.exists():
@@ -114,7 +113,7 @@ def run(out_dir: str | Path = "outputs", ckpt: str | Path = CHECKPOINT_PATH,
     size = info["config"]["image_size"]
     batch = load_samples(samples)
     out = image_to_mesh(net, model, batch, size, *inference_params(info), flip=inference_flip(info),
-                        shift=inference_shift(info), w_joint=inference_joint(info))
+                        w_joint=inference_joint(info))
     print(f"image -> mesh on {batch['image'].shape[0]} sample images ({samples.name}), checkpoint {ckpt.name} "
           f"(config {info['config']['name']}, {info['epoch']} epochs):")
     print(f"  {'image':>5s} {'ARE MPJPE':>10s} {'PLIKS MPJPE':>12s} {'PA-MPJPE':>9s} {'PVE':>7s} {'root err':>9s}  (mm)")

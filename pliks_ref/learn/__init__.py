@@ -3,19 +3,18 @@
 The room, in the order of a run:
 
 * :mod:`.data` – the synthetic image training set: renderer, generator and cache, torch ``Dataset``, flips
-  (``python -m pliks_ref.data`` renders one);
+  (``python -m pliks_ref data`` renders one);
 * :mod:`.models` – the network: backbone (HRNet / ResNet), the mesh head with pixel-aligned ``(u, v, d, w)``,
-  the parameter regressor;
+  the parameter regressor, the architectures of the recipes (:data:`~pliks_ref.learn.models.NETWORKS`);
 * :mod:`.pipeline` – network outputs -> ARE -> PLIKS, the stages shared by training and evaluation;
 * :mod:`.losses` – the training losses (appendix Eq. 1, plus the heatmap loss);
 * :mod:`.config` – a config dict -> its network (:func:`~pliks_ref.learn.config.build`);
 * :mod:`.recipes` – :class:`~pliks_ref.learn.recipes.TrainConfig` and the named configs (``--config NAME``);
 * :mod:`.train` – the schedule (pre-train, stabilise, PLIKS) and the loop (``python -m pliks_ref train``);
 * :mod:`.train_data` – which rendered set each epoch trains on (data rounds), and the run's loaders;
-* :mod:`.visibility` – which vertices the camera sees (a point z-buffer), for the hidden-vertex loss;
-* :mod:`.evaluate` – the ablation modes on held-out sets, checkpoints (``python -m pliks_ref eval``);
+* :mod:`.evaluate` – the ablation modes on held-out sets, checkpoints (``python -m pliks_ref eval``), and the
+  same with ground-truth confidences or pixels fed to ARE / PLIKS (``eval --inputs oracle-w|gt-uv``);
 * :mod:`.flip_test` – the flip test-time augmentation (``eval --flip-test on``).
-* :mod:`.shift_test` – the shift test-time augmentation, four translated crops (``eval --shift-test 4``).
 
 The metrics are shared with the experiments: :mod:`pliks_ref.metrics`.
 """

@@ -1,8 +1,8 @@
 r"""Evaluate a trained network end to end on a rendered held-out set, in each ablation mode (paper Table 7).
 
 ``python -m pliks_ref eval --ckpt PATH --set narrow|wide --n N --seed S`` renders (or reuses from
-the cache) ``N`` images of the preset with :func:`pliks_ref.data.generate` (no crop jitter), runs
-the network, then for each mode of :data:`pliks_ref.pipeline.MODES`
+the cache) ``N`` images of the preset with :func:`pliks_ref.learn.data.generate` (no crop jitter), runs
+the network, then for each mode of :data:`pliks_ref.learn.pipeline.MODES`
 
 * ``are``   — ARE only, weak perspective (the body from :math:`\tilde R, \tilde\beta`);
 * ``weak``  — PLIKS with a near-orthographic K;
@@ -19,6 +19,17 @@ its standard error (std / sqrt(N): the sampling noise of the set). Two rows put 
   set (crop pixels), and the distal-limb mirror-confusion rate (:func:`pliks_ref.metrics.mirror_confusion`);
   and its root-relative vertex depth error :math:`|d - d^{gt}|` (median, mm) beside two baselines on the same
   vertices, :math:`d = 0` and the zero-pose oracle's depths (``depth_mm``, ``depth_zero_mm``, ``depth_oracle_mm``).
+
+``--inputs`` (:data:`INPUTS`, :func:`solver_inputs`) replaces part of what ARE and PLIKS receive by the ground
+truth, to show where the error comes from (the ``pixels`` entry always describes the network's own outputs):
+
+* ``network`` (default): the network's outputs;
+* ``oracle-w``: the confidences replaced by :math:`w_i = \exp(-(e_i / 3\,\mathrm{px})^2)` (at least
+  :math:`10^{-3}`) of each vertex's *true* pixel error :math:`e_i`, in ARE and PLIKS (what perfectly calibrated
+  confidences could give);
+* ``gt-uv``: ARE as with ``network`` (its rotations and the network's betas are PLIKS's linearisation point), and
+  PLIKS solving from the *ground-truth* pixels :math:`u, v` of the network's vertices, with the network's depths and
+  confidences (what PLIKS could give if only the pixels were exact).
 """
 from __future__ import annotations
 
@@ -28,70 +39,101 @@ import torch
 
 from ..metrics import mirror_confusion, mpjpe, mrpe, pa_mpjpe, pve
 from .flip_test import flip_test, subset_mirror
-from .shift_test import shift_test
 from .pipeline import MODES, are_stage, pliks_stage, solver_intrinsics, targets, to_pixels
 
-__all__ = ["predict", "evaluate", "zero_pose_oracle", "summarise", "load_checkpoint", "run_eval", "run_ablation", "inference_params", "inference_flip", "inference_shift", "inference_joint", "heldout_loader", "sweep_regularisers", "format_table", "forward_tta"]
+__all__ = ["INPUTS", "predict", "evaluate", "zero_pose_oracle", "summarise", "load_checkpoint", "run_eval",
+           "run_ablation", "inference_params", "inference_flip", "inference_joint", "heldout_loader",
+           "sweep_regularisers", "format_table", "forward_tta", "solver_inputs"]
+
+#: What ARE and PLIKS are fed (module docstring): the network's outputs, or parts of them replaced by the ground truth.
+INPUTS = ("network", "oracle-w", "gt-uv")
 
 
 def predict(net, model, batch: dict, size: int, modes=MODES, w_beta: float = 10.0, w_pose: float = 0.0,
-            flip: bool = False, shift: int = 0, w_joint: float = 0.0) -> dict:
+            flip: bool = False, w_joint: float = 0.0, inputs: str = "network", iters: int = 1) -> dict:
     """Run the network and the requested pipeline stages on one batch (no grad).
 
     Args:
         net: the network (``forward(image) -> dict(uvd, w, betas, cam)``), with ``vertex_ids``.
-        model: body model. batch: a collated :class:`pliks_ref.data.ImageDataset` batch.
-        size: crop side S. modes: subset of :data:`~pliks_ref.pipeline.MODES`.
-        w_beta, w_pose: PLIKS shape and pose regularisers (pixel units, :mod:`pliks_ref.pipeline`).
+        model: body model. batch: a collated :class:`pliks_ref.learn.data.ImageDataset` batch.
+        size: crop side S. modes: subset of :data:`~pliks_ref.learn.pipeline.MODES`.
+        w_beta, w_pose: PLIKS shape and pose regularisers (pixel units, :mod:`pliks_ref.learn.pipeline`).
         flip: average the network's outputs over the crop and its mirror image (:mod:`.flip_test`; needs the
             body model's ``mirror_index``).
-        shift: > 0: average those outputs over the crop and four translations by ``shift`` px (:mod:`.shift_test`).
         w_joint: PLIKS's joint-consistency weight (pixel units, :func:`~pliks_ref.learn.pipeline.pliks_stage`;
             0 = the paper's solver).
+        inputs: what ARE and PLIKS are fed, one of :data:`INPUTS` (:func:`solver_inputs`; the module docstring).
+        iters: PLIKS passes, each linearised at the last one's rotations (1 = the paper).
 
     Returns:
-        dict mode -> :class:`~pliks_ref.pipeline.StageOutput`, plus ``"net"`` -> the network outputs.
+        dict mode -> :class:`~pliks_ref.learn.pipeline.StageOutput`, plus ``"net"`` -> the network outputs.
     """
+    if inputs not in INPUTS:
+        raise ValueError(f"inputs must be one of {INPUTS}, got {inputs!r}")
+    args = (size, modes, w_beta, w_pose, w_joint, inputs, iters)
     with torch.no_grad():
-        out = forward_tta(net, model, batch["image"], flip, shift)
+        out = forward_tta(net, model, batch["image"], flip)
         ok = torch.stack([torch.isfinite(out[k]).flatten(1).all(1) for k in ("uvd", "w", "betas", "cam")]).all(0)  # [B]
         if bool(ok.all()):
-            return {"net": out, **_stages(net.vertex_ids, model, out, batch, size, modes, w_beta, w_pose, w_joint)}
+            return {"net": out, **_stages(net.vertex_ids, model, out, batch, *args)}
         # a non-finite network output: score the other samples, NaN rows for these (counted by evaluate, not fatal)
         take = lambda d: {k: (v[ok] if isinstance(v, torch.Tensor) and v.dim() > 0 and v.shape[0] == ok.shape[0]  # noqa: E731
                               else v) for k, v in d.items()}
-        st = _stages(net.vertex_ids, model, take(out), take(batch), size, modes, w_beta, w_pose, w_joint) \
-            if bool(ok.any()) \
-            else None
+        st = _stages(net.vertex_ids, model, take(out), take(batch), *args) if bool(ok.any()) else None
         return {"net": out, **{m: _nan_rows(None if st is None else st[m], ok, model) for m in modes}}
 
 
-def forward_tta(net, model, image: torch.Tensor, flip: bool, shift: int = 0) -> dict:
-    """The network's outputs with the test-time augmentations: ``net(image)``; with ``flip`` its flip-test average
-    (:func:`.flip_test.flip_test`); with ``shift`` > 0 that, averaged over the crop and four translations by ``shift``
-    px (:func:`.shift_test.shift_test`).
+def forward_tta(net, model, image: torch.Tensor, flip: bool) -> dict:
+    """The network's outputs: ``net(image)``, or with ``flip`` its flip-test average (:func:`.flip_test.flip_test`).
 
     Args:
         net: the network (``vertex_ids``; ``forward(image) -> dict``). model: body model (``mirror_index`` for ``flip``).
-        image: ``[B, 3, S, S]``. flip: the flip test. shift: δ in whole pixels, 0 = no shift test.
+        image: ``[B, 3, S, S]``. flip: the flip test.
 
     Returns:
-        dict ``uvd [B, n, 3]``, ``w [B, n]``, ``betas [B, b]``, ``cam [B, 3]`` (and, without a test-time augmentation,
-        the network's other outputs).
+        dict ``uvd [B, n, 3]``, ``w [B, n]``, ``betas [B, b]``, ``cam [B, 3]`` (and, without the flip test, the
+        network's other outputs).
     """
-    if flip and getattr(model, "mirror_index", None) is None:
+    if not flip:
+        return net(image)
+    if getattr(model, "mirror_index", None) is None:
         raise ValueError("flip=True needs a body model with a mirror_index (the embedded open model has one)")
-    if shift < 0:
-        raise ValueError(f"shift must be >= 0 pixels (0 = no shift test), got {shift}")
-    mpos = subset_mirror(net.vertex_ids.cpu(), model.mirror_index.cpu()) if flip else None
-    fwd = (lambda im: flip_test(net, im, mpos)) if flip else net  # noqa: E731
-    return shift_test(fwd, image, shift) if shift else fwd(image)
+    return flip_test(net, image, subset_mirror(net.vertex_ids.cpu(), model.mirror_index.cpu()))
+
+
+def solver_inputs(out: dict, gt_uvd: torch.Tensor | None, size: int, inputs: str = "network") -> tuple[dict, dict]:
+    r"""What ARE and PLIKS are fed under ``inputs`` (:data:`INPUTS`, the module docstring).
+
+    Args:
+        out: network outputs ``uvd [B, n, 3]``, ``w [B, n]``.
+        gt_uvd: ``[B, n, 3]`` the ground-truth uvd of the network's vertices (:func:`~pliks_ref.learn.pipeline.targets`;
+            unused, may be None, for ``"network"``).
+        size: crop side ``S`` (the oracle confidences are computed from errors in crop pixels).
+        inputs: ``"network"``, ``"oracle-w"`` or ``"gt-uv"``.
+
+    Returns:
+        ``(are_in, pliks_in)``: two dicts ``uvd [B, n, 3]``, ``w [B, n]``.
+    """
+    if inputs not in INPUTS:
+        raise ValueError(f"inputs must be one of {INPUTS}, got {inputs!r}")
+    net_in = {"uvd": out["uvd"], "w": out["w"]}
+    if inputs == "network":
+        return net_in, net_in
+    if inputs == "oracle-w":
+        e = (to_pixels(out["uvd"][..., :2], size) - to_pixels(gt_uvd[..., :2], size)).norm(dim=-1)  # [B, n] px
+        oracle = {"uvd": out["uvd"], "w": torch.exp(-(e / 3.0) ** 2).clamp_min(1e-3).to(out["w"].dtype)}
+        return oracle, oracle
+    gt_uv = torch.cat([gt_uvd[..., :2].to(out["uvd"].dtype), out["uvd"][..., 2:]], -1)  # true pixels, the net's d
+    return net_in, {"uvd": gt_uv, "w": out["w"]}
 
 
 def _stages(ids, model, out: dict, batch: dict, size: int, modes, w_beta: float, w_pose: float,
-            w_joint: float = 0.0) -> dict:
+            w_joint: float = 0.0, inputs: str = "network", iters: int = 1) -> dict:
     """ARE and the PLIKS modes of :func:`predict` from finite network outputs ``out``."""
-    are = are_stage(model, out["uvd"], out["w"], out["betas"], out["cam"], size, ids)
+    gt_uvd = None if inputs == "network" else \
+        targets(model, batch["pose"], batch["betas"], batch["transl"], batch["K"], size, ids)["uvd"]
+    a, p = solver_inputs(out, gt_uvd, size, inputs)
+    are = are_stage(model, a["uvd"], a["w"], out["betas"], out["cam"], size, ids)
     res = {}
     for mode in modes:
         if mode == "are":
@@ -99,8 +141,8 @@ def _stages(ids, model, out: dict, batch: dict, size: int, modes, w_beta: float,
             continue
         K = solver_intrinsics(mode, batch["K"], size, batch.get("K_full"), batch.get("bbox_center"),
                               batch.get("bbox_size"), batch.get("rotation"))
-        res[mode] = pliks_stage(model, out["uvd"], out["w"], out["betas"], out["cam"], size, ids, are.R_world,
-                                K, w_beta=w_beta, w_pose=w_pose, w_joint=w_joint)
+        res[mode] = pliks_stage(model, p["uvd"], p["w"], out["betas"], out["cam"], size, ids, are.R_world,
+                                K, w_beta=w_beta, w_pose=w_pose, w_joint=w_joint, iters=iters)
     return res
 
 
@@ -123,7 +165,7 @@ def zero_pose_oracle(model, pose: torch.Tensor, betas: torch.Tensor, transl: tor
 
 
 def _nan_rows(stage, ok: torch.Tensor, model):
-    """A :class:`~pliks_ref.pipeline.StageOutput` of the full batch: ``stage``'s rows where ``ok``, NaN elsewhere."""
+    """A :class:`~pliks_ref.learn.pipeline.StageOutput` of the full batch: ``stage``'s rows where ``ok``, NaN elsewhere."""
     from .pipeline import StageOutput
 
     B = ok.shape[0]
@@ -139,12 +181,12 @@ def _nan_rows(stage, ok: torch.Tensor, model):
 
 
 def evaluate(net, model, loader, size: int, modes=MODES, w_beta: float = 10.0, max_batches: int | None = None,
-             device="cpu", w_pose: float = 0.0, oracle: bool = True, flip: bool = False, shift: int = 0,
-             w_joint: float = 0.0) -> dict:
+             device="cpu", w_pose: float = 0.0, oracle: bool = True, flip: bool = False, w_joint: float = 0.0,
+             inputs: str = "network", iters: int = 1) -> dict:
     """Per-sample errors over a data loader, summarised per mode (:func:`summarise`).
 
     Args:
-        net, model, size, modes, w_beta, w_pose, flip, shift, w_joint: as in :func:`predict`.
+        net, model, size, modes, w_beta, w_pose, flip, w_joint, inputs, iters: as in :func:`predict`.
         loader: iterable of collated batches (images and ground truth).
         max_batches: stop after this many batches.
         oracle: add the ``oracle`` row (:func:`zero_pose_oracle`) and the ``pixels`` entry
@@ -166,7 +208,7 @@ def evaluate(net, model, loader, size: int, modes=MODES, w_beta: float = 10.0, m
             break
         batch = {k: (v.to(device) if isinstance(v, torch.Tensor) else v) for k, v in batch.items()}
         gt = targets(model, batch["pose"], batch["betas"], batch["transl"], batch["K"], size, net.vertex_ids)
-        res = predict(net, model, batch, size, modes, w_beta, w_pose, flip, shift, w_joint)
+        res = predict(net, model, batch, size, modes, w_beta, w_pose, flip, w_joint, inputs, iters)
         if oracle:
             res["oracle"] = zero_pose_oracle(model, batch["pose"], batch["betas"], batch["transl"])
             uv = to_pixels(res["net"]["uvd"][..., :2], size)  # [B, n, 2] pixels
@@ -227,7 +269,8 @@ def load_checkpoint(path, map_location="cpu"):
     need = ("name", "backbone", "backbone_kw", "image_size", "per_segment", "num_betas", "w_beta")
     missing = [k for k in need if not isinstance(ckpt["config"], dict) or k not in ckpt["config"]]
     if missing:
-        raise ValueError(f"{path}: the checkpoint's config lacks {missing} (a pliks_ref.train config dict is needed)")
+        raise ValueError(f"{path}: the checkpoint's config lacks {missing} (a pliks_ref.learn.train config dict is "
+                         f"needed)")
     model = BodyModel.load(num_betas=ckpt["config"]["num_betas"], kid=True)
     net = build(ckpt["config"], model)
     net.load_state_dict(ckpt["network"])
@@ -246,11 +289,6 @@ def inference_flip(ckpt: dict) -> bool:
     return bool((ckpt.get("inference") or {}).get("flip", False))
 
 
-def inference_shift(ckpt: dict) -> int:
-    """The shift test's offset in px that the checkpoint's ``"inference"`` entry chose (:mod:`.shift_test`); 0 = none."""
-    return int((ckpt.get("inference") or {}).get("shift", 0))
-
-
 def inference_joint(ckpt: dict) -> float:
     """PLIKS's joint-consistency weight that the checkpoint's ``"inference"`` entry chose; 0 (the paper's) without."""
     return float((ckpt.get("inference") or {}).get("w_joint", 0.0))
@@ -267,14 +305,15 @@ def heldout_loader(set_name: str, n: int, seed: int, size: int, batch_size: int 
 
 def run_eval(ckpt: str, set_name: str = "wide", n: int = 256, seed: int = 1000, modes=MODES, batch_size: int = 32,
              progress: bool = True, w_beta: float | None = None, w_pose: float | None = None,
-             flip: bool | None = None, shift: int | None = None, w_joint: float | None = None) -> dict:
+             flip: bool | None = None, w_joint: float | None = None, inputs: str = "network", iters: int = 1) -> dict:
     """The ``eval`` command: render/reuse the held-out set, evaluate every mode, return the JSON-able dict.
 
     ``w_beta`` / ``w_pose``: PLIKS regularisers at inference. Default: the checkpoint's
     ``"inference"`` entry when it has one (values chosen on the validation set, recorded with how),
     else the training config's ``w_beta`` and no pose regulariser. ``flip``: the flip test (:mod:`.flip_test`);
-    ``shift``: the shift test's offset in px (:mod:`.shift_test`, 0 = off); ``w_joint``: PLIKS's joint-consistency
-    weight (0 = the paper's solver); default for all three: the checkpoint's ``"inference"`` choice (off without one).
+    ``w_joint``: PLIKS's joint-consistency weight (0 = the paper's solver); default for both: the checkpoint's
+    ``"inference"`` choice (off without one). ``inputs``: :data:`INPUTS` (the module docstring); ``iters``: PLIKS
+    passes (1 = the paper).
     """
     net, model, info = load_checkpoint(ckpt)
     cfg = info["config"]
@@ -284,11 +323,11 @@ def run_eval(ckpt: str, set_name: str = "wide", n: int = 256, seed: int = 1000, 
     wb = wb0 if w_beta is None else w_beta
     wp = wp0 if w_pose is None else w_pose
     fl = inference_flip(info) if flip is None else bool(flip)
-    sh = inference_shift(info) if shift is None else int(shift)
     wj = inference_joint(info) if w_joint is None else float(w_joint)
-    res = evaluate(net, model, loader, size, modes, w_beta=wb, w_pose=wp, flip=fl, shift=sh, w_joint=wj)
+    res = evaluate(net, model, loader, size, modes, w_beta=wb, w_pose=wp, flip=fl, w_joint=wj, inputs=inputs,
+                   iters=iters)
     return {"ckpt": str(ckpt), "config": cfg["name"], "set": set_name, "n": n, "seed": seed, "w_beta": wb,
-            "w_pose": wp, "w_joint": wj, "flip": fl, "shift": sh, "modes": res}
+            "w_pose": wp, "w_joint": wj, "flip": fl, "inputs": inputs, "iters": iters, "modes": res}
 
 
 def format_table(result: dict) -> str:
@@ -309,11 +348,9 @@ def format_table(result: dict) -> str:
     return "\n".join(lines)
 
 
-
 def run_ablation(ckpt: str, n: int = 500, seed: int = 1000, sets=("wide", "narrow"), out: str | None = None,
                  command: str = "", progress: bool = True, w_beta: float | None = None,
-                 w_pose: float | None = None, flip: bool | None = None, shift: int | None = None,
-                 w_joint: float | None = None) -> dict:
+                 w_pose: float | None = None, flip: bool | None = None, w_joint: float | None = None) -> dict:
     """The Table 7 pattern: :func:`run_eval` on each held-out set, every mode; optionally written as JSON to ``out``.
 
     Returns:
@@ -324,7 +361,7 @@ def run_ablation(ckpt: str, n: int = 500, seed: int = 1000, sets=("wide", "narro
 
     res = {"command": command, "ckpt": str(ckpt), "n": n, "seed": seed,
            "sets": {s: run_eval(ckpt, s, n, seed, progress=progress, w_beta=w_beta, w_pose=w_pose, flip=flip,
-                                    shift=shift, w_joint=w_joint) for s in sets}}
+                                w_joint=w_joint) for s in sets}}
     res["margin"] = {s: 1.0 - r["modes"]["known"]["mpjpe"] / r["modes"]["are"]["mpjpe"] for s, r in res["sets"].items()}
     if out is not None:
         Path(out).parent.mkdir(parents=True, exist_ok=True)
@@ -333,13 +370,11 @@ def run_ablation(ckpt: str, n: int = 500, seed: int = 1000, sets=("wide", "narro
 
 
 def sweep_regularisers(net, model, loader, size: int, w_betas=(1.0, 3.0, 10.0, 30.0, 100.0),
-                       w_poses=(0.0, 0.1, 1.0, 10.0), flip: bool = False, shift: int = 0,
-                       w_joints=(0.0,)) -> list[dict]:
+                       w_poses=(0.0, 0.1, 1.0, 10.0), flip: bool = False, w_joints=(0.0,)) -> list[dict]:
     """PLIKS-known MPJPE / PA-MPJPE over a grid of inference regularisers (network and ARE run once per batch).
 
-    ``flip``, ``shift``: the network's outputs are the flip test's (:mod:`.flip_test`) and/or the shift test's
-    (:mod:`.shift_test`); every row records both. ``w_joints``: PLIKS's joint-consistency weights to try (0 = the
-    paper's solver; :func:`~pliks_ref.learn.pipeline.pliks_stage`).
+    ``flip``: the network's outputs are the flip test's (:mod:`.flip_test`); every row records it. ``w_joints``:
+    PLIKS's joint-consistency weights to try (0 = the paper's solver; :func:`~pliks_ref.learn.pipeline.pliks_stage`).
 
     For choosing ``(w_beta, w_pose)`` on a *validation* set (never on the test sets).
 
@@ -354,7 +389,7 @@ def sweep_regularisers(net, model, loader, size: int, w_betas=(1.0, 3.0, 10.0, 3
     with torch.no_grad():
         for batch in loader:
             gt = targets(model, batch["pose"], batch["betas"], batch["transl"], batch["K"], size, ids)
-            out = forward_tta(net, model, batch["image"], flip, shift)
+            out = forward_tta(net, model, batch["image"], flip)
             are = are_stage(model, out["uvd"], out["w"], out["betas"], out["cam"], size, ids)
             are_e[0].append(mpjpe(are.joints, gt["joints"]))
             are_e[1].append(pa_mpjpe(are.joints, gt["joints"]))
@@ -363,9 +398,9 @@ def sweep_regularisers(net, model, loader, size: int, w_betas=(1.0, 3.0, 10.0, 3
                                  batch["K"], w_beta=wb, w_pose=wp, w_joint=wj)
                 e1.append(mpjpe(pk.joints, gt["joints"]))
                 e2.append(pa_mpjpe(pk.joints, gt["joints"]))
-    rows = [{"mode": "are", "flip": flip, "shift": shift, "mpjpe": float(torch.cat(are_e[0]).mean()),
+    rows = [{"mode": "are", "flip": flip, "mpjpe": float(torch.cat(are_e[0]).mean()),
              "pa_mpjpe": float(torch.cat(are_e[1]).mean())}]
     for (wb, wp, wj), (e1, e2) in errs.items():
-        rows.append({"w_beta": wb, "w_pose": wp, "w_joint": wj, "flip": flip, "shift": shift, "mpjpe": float(torch.cat(e1).nanmean()),
+        rows.append({"w_beta": wb, "w_pose": wp, "w_joint": wj, "flip": flip, "mpjpe": float(torch.cat(e1).nanmean()),
                      "pa_mpjpe": float(torch.cat(e2).nanmean())})
     return rows

@@ -15,10 +15,7 @@ Default weights (1, 0.05, 4, 8, 4) as in the paper. Every term is a batch mean (
 Our addition, off by default (weight ``heatmap`` = 0): :math:`L_H`, a cross-entropy on Eq. 1's
 marginal heatmaps (:func:`heatmap_loss`, the 1D-classification loss of SimCC): it gives every bin of
 :math:`P^u, P^v` a gradient, where :math:`L_M` through the soft-argmax gives the logits only the
-first moment's. Measured in ``docs/results/training.md`` (the learning study). With weight ``hidden`` > 0, the
-same cross-entropy once more over the vertices the camera does not see (:mod:`pliks_ref.learn.visibility`), the
-limbs that the network most often places on their visible mirror (tenth session; measured in the eleventh: no lever,
-off in every recipe).
+first moment's. The ``tiny``, ``small_base`` and ``small`` recipes set it to 1 (``docs/results/training.md``).
 """
 from __future__ import annotations
 
@@ -58,8 +55,7 @@ def mesh_loss(uvd: torch.Tensor, gt_uvd: torch.Tensor) -> torch.Tensor:
     return (uvd - gt_uvd).abs().mean()
 
 
-def heatmap_loss(logits: torch.Tensor, coord: torch.Tensor, sigma: float = 1.0,
-                 weight: torch.Tensor | None = None) -> torch.Tensor:
+def heatmap_loss(logits: torch.Tensor, coord: torch.Tensor, sigma: float = 1.0) -> torch.Tensor:
     r""":math:`L_H`: cross-entropy of marginal heatmap logits against a Gaussian label (SimCC-style).
 
     With bin centres :math:`c_j = (2j + 1)/h - 1` (:func:`pliks_ref.learn.models.heads.bin_centres`) and the
@@ -69,22 +65,18 @@ def heatmap_loss(logits: torch.Tensor, coord: torch.Tensor, sigma: float = 1.0,
     .. math::
         L_H = -\frac{1}{|V|} \sum_{i \in V} \sum_j q_{ij} \log \mathrm{softmax}_j(P_i),
 
-    over the vertices :math:`V` whose target lies inside the crop (:math:`|u| \le 1`); with per-vertex weights
-    :math:`a_i \ge 0`, the weighted mean :math:`\sum_{i \in V} a_i\, CE_i / \sum_{i \in V} a_i`.
+    over the vertices :math:`V` whose target lies inside the crop (:math:`|u| \le 1`).
 
     Args:
         logits: ``[B, n, h]`` heatmap logits (:math:`P^u` or :math:`P^v`).
         coord: ``[B, n]`` target coordinates, normalised.
         sigma: label width in bins (> 0).
-        weight: optional ``[B, n]`` non-negative vertex weights (e.g. 1 on the hidden vertices, 0 elsewhere).
 
     Returns:
-        scalar (0 when no target, or no weight, lies inside the crop).
+        scalar (0 when no target lies inside the crop).
     """
     if logits.dim() != 3 or coord.shape != logits.shape[:2]:
         raise ValueError(f"logits must be [B, n, h] and coord [B, n]; got {list(logits.shape)} and {list(coord.shape)}")
-    if weight is not None and (weight.shape != coord.shape or bool((weight < 0).any())):
-        raise ValueError(f"weight must be [B, n] = {list(coord.shape)} and non-negative, got {list(weight.shape)}")
     if not sigma > 0:
         raise ValueError(f"sigma must be > 0, got {sigma}")
     h = logits.shape[-1]
@@ -93,9 +85,6 @@ def heatmap_loss(logits: torch.Tensor, coord: torch.Tensor, sigma: float = 1.0,
     q = torch.softmax(-0.5 * ((j - jstar[..., None]) / sigma) ** 2, dim=-1)  # [B, n, h] normalised Gaussian
     ce = -(q * torch.log_softmax(logits, dim=-1)).sum(-1)  # [B, n]
     inside = (coord.abs() <= 1).to(logits.dtype)  # [B, n]
-    if weight is not None:
-        inside = inside * weight.to(logits.dtype)
-        return (ce * inside).sum() / inside.sum().clamp(min=torch.finfo(logits.dtype).tiny)
     return (ce * inside).sum() / inside.sum().clamp(min=1)
 
 

@@ -1,6 +1,6 @@
 r"""End-to-end training with ARE and PLIKS in the loop (paper Sec. 3.2 and appendix "Network Training").
 
-``python -m pliks_ref train --config tiny|small|full [--out DIR] [--device cuda] [--resume]``;
+``python -m pliks_ref train --config tiny|small_base|small|full [--out DIR] [--device cuda] [--no-resume]``;
 ``torchrun --nproc_per_node=2 -m pliks_ref train ...`` runs DistributedDataParallel (gloo on CPU,
 nccl on GPU).
 
@@ -12,24 +12,19 @@ Schedule (per config, in epochs), as in the appendix:
    the pose regulariser :math:`\omega_\theta` linearly ``w_pose_stab -> 0``;
 3. **train** with PLIKS (``w_beta``, no pose regulariser).
 
-Loss (appendix Eq. 1, :mod:`pliks_ref.losses`): :math:`L_M` on the network's :math:`X^I_{uvd}`, and
+Loss (appendix Eq. 1, :mod:`pliks_ref.learn.losses`): :math:`L_M` on the network's :math:`X^I_{uvd}`, and
 :math:`L_\theta, L_\beta, L_{2d}, L_{3d}` on the ARE body (weak-perspective 2D) in every phase, plus
 the same four on the PLIKS body (perspective 2D with the crop's :math:`\hat K`) once PLIKS is in
 the loop. Keeping the ARE terms keeps the ARE-only baseline of the same network trained (the
 Table 7 ablation evaluates both on one network).
 
-Our additions (config fields, off in ``small_v1``): the heatmap loss :math:`L_H` on the marginal heatmaps
-(``loss_weights["heatmap"]``, ``heatmap_sigma``; :func:`pliks_ref.losses.heatmap_loss`), horizontal flips with
-mirrored labels (``flip``; :func:`pliks_ref.data.flip_batch`), a bf16 backbone (``backbone_kw["bf16"]``), and the
+Our additions (config fields, off by default): the heatmap loss :math:`L_H` on the marginal heatmaps
+(``loss_weights["heatmap"]``, ``heatmap_sigma``; :func:`pliks_ref.learn.losses.heatmap_loss`), horizontal flips with
+mirrored labels (``flip``; :func:`pliks_ref.learn.data.flip_batch`), a bf16 backbone (``backbone_kw["bf16"]``), the
 pose distribution of the rendered sets (``pose_spread``, ``max_heading``; the test sets always use the defaults), and
-PLIKS's joint-consistency rows in the loop (``w_joint``, pixel units; :func:`pliks_ref.system.joint_rows`), and
-an extra L1 term on the vertex depths, :math:`\lambda_d\,\mathrm{mean}|d - d^{gt}|` (``loss_weights["depth"]``,
-absent = 0), and the heatmap loss once more on the hidden vertices (``loss_weights["hidden"]``, absent = 0;
-:mod:`pliks_ref.learn.visibility`), and a part-segmentation cross-entropy on an auxiliary head
-(``loss_weights["parts"]``, absent = 0, with ``backbone_kw["parts"]`` = 24): which segment the camera sees in each
-stride-4 cell, :func:`pliks_ref.learn.visibility.part_map`.
+PLIKS's joint-consistency rows in the loop (``w_joint``, pixel units; :func:`pliks_ref.system.joint_rows`).
 
-Regulariser weights are in pixel units (:mod:`pliks_ref.pipeline`): the paper's 1 -> 0.1 for
+Regulariser weights are in pixel units (:mod:`pliks_ref.learn.pipeline`): the paper's 1 -> 0.1 for
 :math:`\omega_\beta` is in units it does not state; ours decays over the same decade, 100 -> 10
 (measured: with 1.3 px of i.i.d. uv noise and w_beta = 0.1 / 1 / 10 / 100, PLIKS's MPJPE on exact
 rotations' ARE init was 226 / 76 / 58 / 58 mm, ARE alone 80 mm).
@@ -42,7 +37,7 @@ terms, skipped steps, validation MPJPE / PA-MPJPE for ARE and PLIKS, seconds of 
 ``data_seed``, seconds spent rendering its set (``data_s``, 0 when cached or not a new round) and validating
 (``val_s``)), ``last.pt``
 (resumable: network, optimiser, epoch, config) and ``model.pt`` (network + config + final
-metrics, loadable by :func:`pliks_ref.evaluate.load_checkpoint` with ``weights_only=True``).
+metrics, loadable by :func:`pliks_ref.learn.evaluate.load_checkpoint` with ``weights_only=True``).
 """
 from __future__ import annotations
 
@@ -57,21 +52,18 @@ import torch
 import torch.distributed as dist
 
 from .config import build
-from .losses import body_losses, heatmap_loss, mesh_loss, weighted_sum
+from .losses import LOSS_WEIGHTS, body_losses, heatmap_loss, mesh_loss, weighted_sum
 from .pipeline import are_stage, pliks_stage, targets
 from .recipes import CONFIGS, TrainConfig, _plain, fill_defaults, parse_overrides, same_config
 from .train_data import data_round, dataset_paths, train_loader, val_loader
-from .visibility import part_map, vertex_visibility
 
 __all__ = ["TrainConfig", "CONFIGS", "build", "dataset_paths", "fill_defaults", "load_init", "network_state",
            "parse_overrides", "learning_rate", "regularisers", "same_config", "step_losses", "train"]
 
 
-#: parameters a network may lack in an ``init_from`` checkpoint: the mesh head's optional levers, zero-initialised
-#: (:class:`pliks_ref.models.heads.MeshHead`), the part head (read by the training loss only) and the backbone's
-#: global-context layer (identity at its init, :class:`pliks_ref.models.context.GlobalContext`), so the loaded
-#: network starts from the checkpoint's output.
-_NEW_HEAD_KEYS = ("mesh_head.pa_", "mesh_head.layout_mlp.", "part_head.", "backbone.context.")
+#: parameters a network may lack in an ``init_from`` checkpoint: the mesh head's layout MLP, whose last layer starts
+#: at zero (:class:`pliks_ref.learn.models.heads.MeshHead`), so the loaded network starts from the checkpoint's output.
+_NEW_HEAD_KEYS = ("mesh_head.layout_mlp.",)
 
 
 def network_state(path, arg: str = "init_from") -> dict:
@@ -88,8 +80,9 @@ def network_state(path, arg: str = "init_from") -> dict:
 def load_init(net, path) -> list[str]:
     """Initialise ``net`` from the ``network`` weights of a training checkpoint (:func:`network_state`).
 
-    Every checkpoint tensor must match; the network may have the zero-initialised optional head parameters
-    (``pixel_aligned``, ``layout``) that the checkpoint lacks. Returns the names of those left at their init.
+    Every checkpoint tensor must match; the network may have the zero-initialised ``layout`` MLP that the
+    checkpoint lacks (a network with ``backbone_kw["layout"]`` started from one without). Returns the names of the
+    parameters left at their init.
     """
     missing, unexpected = net.load_state_dict(network_state(path), strict=False)
     bad = [k for k in missing if not k.startswith(_NEW_HEAD_KEYS)]
@@ -160,31 +153,19 @@ def step_losses(net, model, batch: dict, cfg: TrainConfig, phase: str, w_beta: f
         gt = targets(model, batch["pose"], batch["betas"], batch["transl"], batch["K"], S, ids)
     out = net(batch["image"])
     lw = cfg.loss_weights
+    if set(lw) - set(LOSS_WEIGHTS):
+        raise ValueError(f"loss_weights: unknown terms {sorted(set(lw) - set(LOSS_WEIGHTS))}; the terms are "
+                         f"{sorted(LOSS_WEIGHTS)}")
     terms = {"mesh": mesh_loss(out["uvd"], gt["uvd"])}
     loss = lw["mesh"] * terms["mesh"]
-    if lw.get("depth", 0.0) > 0:  # optional extra weight on the vertex depths (L_M weighs u, v and d alike)
-        terms["depth"] = (out["uvd"][..., 2] - gt["uvd"][..., 2]).abs().mean()  # mean |d - d_gt| over [B, n]
-        loss = loss + lw["depth"] * terms["depth"]
     if lw.get("heatmap", 0.0) > 0:
         hm = [heatmap_loss(out["logits_u"], gt["uvd"][..., 0], cfg.heatmap_sigma),
               heatmap_loss(out["logits_v"], gt["uvd"][..., 1], cfg.heatmap_sigma)]
         D = core.mesh_head.depth_range
-        if D:  # the depth heatmap P^d over [-D, D] (models.heads: depth_range)
+        if D:  # the depth heatmap P^d over [-D, D] (learn.models.heads: depth_range)
             hm.append(heatmap_loss(out["logits_d"], gt["uvd"][..., 2] / D, cfg.heatmap_sigma))
-        terms["heatmap"] = 0.5 * sum(hm)  # u and v as before; d (when on) weighs as one more axis
+        terms["heatmap"] = 0.5 * sum(hm)  # the mean of u and v; d (when on) weighs as one more axis
         loss = loss + lw["heatmap"] * terms["heatmap"]
-    if lw.get("hidden", 0.0) > 0:  # L_H once more on the vertices the camera does not see (losses, visibility)
-        hidden = (~vertex_visibility(gt["verts"], batch["K"], S)[:, ids]).to(out["logits_u"].dtype)  # [B, n]
-        terms["hidden"] = 0.5 * (heatmap_loss(out["logits_u"], gt["uvd"][..., 0], cfg.heatmap_sigma, hidden)
-                                 + heatmap_loss(out["logits_v"], gt["uvd"][..., 1], cfg.heatmap_sigma, hidden))
-        loss = loss + lw["hidden"] * terms["hidden"]
-    if lw.get("parts", 0.0) > 0:  # part segmentation: which limb the camera sees in each stride-4 cell (visibility)
-        if "logits_parts" not in out:
-            raise ValueError('loss_weights["parts"] > 0 needs a network with a part head (backbone_kw parts=24)')
-        logits = out["logits_parts"]  # [B, P + 1, h, h]
-        lab = part_map(gt["verts"], batch["K"], S, model.segments, cell=S // logits.shape[-1])  # [B, h, h]
-        terms["parts"] = torch.nn.functional.cross_entropy(logits.float(), lab)
-        loss = loss + lw["parts"] * terms["parts"]
     are = are_stage(model, out["uvd"], out["w"], out["betas"], out["cam"], S, ids)
     are_t = body_losses(are, gt)
     loss = loss + weighted_sum(are_t, lw)

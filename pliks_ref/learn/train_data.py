@@ -6,10 +6,9 @@ into :math:`R` consecutive blocks of (nearly) equal length; epoch :math:`e \in [
 .. math::  r(e) = \lfloor e R / E \rfloor,
 
 the ``n_train`` crops rendered at seed ``data_seed + r``. With :math:`R = 1` (the default) every epoch sees the same
-set, as before. With more rounds a run spends the same steps on :math:`R` times as many distinct crops, each seen
-:math:`E / R` times, for the price of rendering each set once (issue 11's study: a second and a third set of unseen
-crops moved validation PLIKS-known by −1.9 and −1.5 mm where more epochs on the same crops no longer did). The
-schedule (learning rate, regularisers) and the optimiser run on across rounds unchanged.
+set. With more rounds a run spends the same steps on :math:`R` times as many distinct crops, each seen
+:math:`E / R` times, for the price of rendering each set once (``docs/results/training.md`` measures what unseen crops
+give). The schedule (learning rate, regularisers) and the optimiser run on across rounds unchanged.
 """
 from __future__ import annotations
 

@@ -7,7 +7,7 @@ generator / cache / torch ``Dataset`` (:mod:`.dataset`).
     path = generate(n=20000, size=128, seed=0, workers=2)   # cached under $PLIKS_CACHE/data/
     ds = ImageDataset(path)                                  # dict(image [3,128,128], pose, betas, ...)
 
-Command line: ``python -m pliks_ref.data --n 20000 --size 128 --seed 0 [--out DIR]``.
+Command line: ``python -m pliks_ref data --n 20000 --size 128 --seed 0 [--out DIR]``.
 """
 from .dataset import (LABEL_KEYS, PRESET_NAMES, VERSION, ImageDataset, collate, crop_jitter, dataset_name,
                       default_root, generate, load_labels)

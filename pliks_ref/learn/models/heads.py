@@ -22,23 +22,17 @@ Soft-argmax skip (our choice, default on, after I2L-MeshNet): with bin centres
     u_{sa} = \sum_j \mathrm{softmax}_j(P^u)\, c_j, \quad v_{sa} \text{ likewise}, \qquad
     X_{uvd} = (u_{sa} + G_u,\; v_{sa} + G_v,\; G_d).
 
-Two optional levers (issue 11's learning study; off by default, zero-initialised so that a network
-trained without them loads and starts from the same output):
+Two optional parts of the head (off by default; ``small`` uses both):
 
-* ``pixel_aligned`` (our addition, after PyMAF-style feature sampling): Eq. 1's depth sees only the
-  globally pooled :math:`\mathrm{avg}_{u,v} F` (measured on the v2 network: 141 mm median vertex depth
-  error). The features at each vertex's predicted pixel, :math:`f_k = F(u_k, v_k)` (bilinear; the
-  position detached), pass a shared layer and a per-vertex linear read-out that corrects all three
-  coordinates: :math:`X_k \leftarrow X_k + W_k\, \mathrm{relu}(V \mathrm{LN}(f_k))`, ``W [n, c_pa, 3]``
-  zero at the start.
 * ``depth_range`` :math:`D` (metres; 0 = off): the same soft-argmax skip for the depth,
   :math:`d_{sa} = D \sum_j \mathrm{softmax}_j(P^d)\, c_j` (bins spanning :math:`[-D, D]`), so
   :math:`X_d = d_{sa} + G_d` and a heatmap loss can supervise :math:`P^d` directly, as :math:`P^u, P^v`
-  (measured: without it, the networks trained here predicted vertex depths no better than
-  :math:`d = 0`, 140 vs 142 mm median error on the validation set, after 10-60 minutes of training).
+  (without it, Eq. 1's depth sees only the globally pooled features and the trained networks' vertex depths were
+  no better than :math:`d = 0`; ``docs/results/training.md``).
 * ``layout``: :math:`\psi_d` also sees the spatial layout, the features average-pooled to a
   ``4 x 4`` grid and flattened, through a two-layer MLP whose output is added to
-  :math:`\psi_d(\mathrm{avg}_{u,v} F)` (last layer zero at the start).
+  :math:`\psi_d(\mathrm{avg}_{u,v} F)`. Its last layer starts at zero, so a network trained without it loads
+  (:func:`pliks_ref.learn.train.load_init`) and starts from the same output.
 
 Output convention: ``u, v`` normalised crop coordinates in ``[-1, 1]`` (pixel ``= (u + 1) / 2 * S``,
 the pixel convention of :func:`pliks_ref.camera.project`), ``d`` = vertex depth minus root-joint
@@ -101,7 +95,7 @@ class MeshHead(nn.Module):
 
     def __init__(self, in_channels: int, num_verts: int, h: int, kernel: int = 3,
                  gcn_channels: tuple[int, int] = (64, 32), soft_argmax: bool = True,
-                 pixel_aligned: int = 0, layout: int = 0, depth_range: float = 0.0):
+                 layout: int = 0, depth_range: float = 0.0):
         """Args:
             in_channels: ``C`` of the feature map.
             num_verts: ``n`` output vertices.
@@ -109,7 +103,6 @@ class MeshHead(nn.Module):
             kernel: Conv1d kernel size of ``f_u, f_v, f_d, f_w`` (1 or 3).
             gcn_channels: hidden channels of the first two GCN layers (paper: 64, 32).
             soft_argmax: add the soft-argmax skip to ``u, v`` (see the module doc).
-            pixel_aligned: channels ``c_pa`` of the pixel-aligned correction (0: off; module doc).
             layout: hidden width of the layout MLP added to ``psi_d`` (0: off; module doc).
             depth_range: ``D`` in metres of the depth soft-argmax skip (0: off; module doc).
         """
@@ -118,9 +111,8 @@ class MeshHead(nn.Module):
             raise ValueError(f"kernel must be 1 or 3, got {kernel}")
         if not isinstance(h, int) or h < 2:
             raise ValueError(f"h (feature map side) must be an int >= 2, got {h}")
-        for name, val in (("pixel_aligned", pixel_aligned), ("layout", layout)):
-            if not isinstance(val, int) or val < 0:
-                raise ValueError(f"{name} must be an int >= 0 (0 = off), got {val!r}")
+        if not isinstance(layout, int) or layout < 0:
+            raise ValueError(f"layout must be an int >= 0 (0 = off), got {layout!r}")
         if not (isinstance(depth_range, (int, float)) and depth_range >= 0):
             raise ValueError(f"depth_range must be a number >= 0 (metres; 0 = off), got {depth_range!r}")
         self.depth_range = float(depth_range)
@@ -138,12 +130,7 @@ class MeshHead(nn.Module):
         nn.init.zeros_(self.f_w.bias)
         with torch.no_grad():  # start near the soft-argmax / zero depth: small last layer
             self.gcn[2].lin.weight.mul_(0.1)
-        self.pixel_aligned, self.layout = pixel_aligned, layout
-        if pixel_aligned:
-            self.pa_norm = nn.LayerNorm(C)
-            self.pa_shared = nn.Linear(C, pixel_aligned)
-            self.pa_weight = nn.Parameter(torch.zeros(n, pixel_aligned, 3))  # per-vertex read-out W_k
-            self.pa_bias = nn.Parameter(torch.zeros(n, 3))
+        self.layout = layout
         if layout:
             self.layout_mlp = nn.Sequential(nn.Linear(16 * C, layout), nn.ReLU(inplace=True), nn.Linear(layout, h * C))
             nn.init.zeros_(self.layout_mlp[2].weight)
@@ -156,7 +143,7 @@ class MeshHead(nn.Module):
             F: ``[B, C, h, h]`` features (dim 2 = v rows, dim 3 = u columns).
             A: ``[n, n]`` normalised (sparse) adjacency.
             return_logits: also return the marginal heatmap logits ``P^u, P^v, P^d`` (for a heatmap loss,
-                :func:`pliks_ref.losses.heatmap_loss`).
+                :func:`pliks_ref.learn.losses.heatmap_loss`).
 
         Returns:
             ``uvd [B, n, 3]`` (u, v in normalised crop coords, d root-relative metres), ``w [B, n]``;
@@ -186,11 +173,6 @@ class MeshHead(nn.Module):
             x = torch.cat([uv + x[..., :2], x[..., 2:]], dim=2)  # [B, n, 3]
         if self.depth_range:
             x = torch.cat([x[..., :2], x[..., 2:] + self.depth_range * soft_argmax_1d(Pd)[..., None]], dim=2)
-        if self.pixel_aligned:
-            grid = x[..., :2].detach().clamp(-1, 1)[:, :, None, :]  # [B, n, 1, 2] = (u, v), bin centres as c_j
-            f = Fn.grid_sample(F, grid, mode="bilinear", padding_mode="border", align_corners=False)[..., 0]  # [B, C, n]
-            f = torch.relu(self.pa_shared(self.pa_norm(f.transpose(1, 2))))  # [B, n, c_pa]
-            x = x + torch.einsum("bnc,nck->bnk", f, self.pa_weight) + self.pa_bias  # [B, n, 3]
         if return_logits:
             return x, w, Pu, Pv, Pd
         return x, w

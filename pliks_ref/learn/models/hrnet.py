@@ -14,9 +14,6 @@ Layout (``width = w``, ``num_branches = 3``):
       \mathrm{up}_{2^{j-i}} \circ \mathrm{BN} \circ W^{1\times1} & j > i \text{ (nearest, as HRNet)} \\
       (\text{3x3 stride-2 conv + BN})^{i-j} & j < i \end{cases}
 
-* optional global context (``context_heads > 0``; not in HRNet or the paper): one zero-initialised self-attention
-  layer (:class:`~pliks_ref.models.context.GlobalContext`) on the coarsest branch, between its transition and the
-  last stage's modules, whose fusion then carries it to every branch.
 * head (HRNet "V2"): every branch bilinearly upsampled to stride 4 and concatenated:
   ``C = w (1 + 2 + 4) = 7 w`` for 3 branches (HRNet-W32 with 4 branches: 480).
 
@@ -30,7 +27,6 @@ import torch
 import torch.nn.functional as Fn
 from torch import nn
 
-from .context import GlobalContext
 from .resnet import BasicBlock, conv_bn, init_weights
 
 __all__ = ["HRModule", "HRNetEncoder"]
@@ -87,8 +83,7 @@ class HRNetEncoder(nn.Module):
     """
 
     def __init__(self, width: int = 16, num_branches: int = 3, modules: Sequence[int] = (1, 1),
-                 blocks: int = 2, stage1_blocks: int = 1, stem_width: int = 32, head_upsample: str = "bilinear",
-                 context_heads: int = 0):
+                 blocks: int = 2, stage1_blocks: int = 1, stem_width: int = 32, head_upsample: str = "bilinear"):
         """Args:
             width: channels of the stride-4 branch (HRNet-W32: 32); branch i has ``width * 2**i``.
             num_branches: 2 or 3 (stages = num_branches).
@@ -97,8 +92,6 @@ class HRNetEncoder(nn.Module):
             stage1_blocks: BasicBlocks of stage 1.
             stem_width: channels of the stride-4 stem.
             head_upsample: ``"bilinear"`` (HRNet V2) or ``"nearest"`` (cheaper backward) for the final concat.
-            context_heads: attention heads of the global-context layer on the coarsest branch (0 = none; its
-                width ``width * 2**(num_branches - 1)`` must be divisible by it).
         """
         super().__init__()
         if num_branches not in (2, 3, 4):
@@ -113,8 +106,6 @@ class HRNetEncoder(nn.Module):
                 raise ValueError(f"{name} must be a positive int, got {v}")
         if head_upsample not in ("bilinear", "nearest"):
             raise ValueError(f"head_upsample must be 'bilinear' or 'nearest', got {head_upsample!r}")
-        if not isinstance(context_heads, int) or context_heads < 0:
-            raise ValueError(f"context_heads must be an int >= 0 (0 = no global context), got {context_heads!r}")
         self.head_upsample = head_upsample
         self.widths = tuple(width * 2 ** i for i in range(num_branches))
         self.stem = nn.Sequential(conv_bn(3, stem_width, 3, 2), conv_bn(stem_width, stem_width, 3, 2))
@@ -129,8 +120,6 @@ class HRNetEncoder(nn.Module):
         self.stride = 4
         self.min_divisor = 4 * 2 ** (num_branches - 1)
         init_weights(self)
-        # after init_weights, which leaves Linear/LayerNorm alone: the layer keeps its zero output projection
-        self.context = GlobalContext(self.widths[-1], context_heads) if context_heads else None
 
     def forward(self, image: torch.Tensor) -> torch.Tensor:
         """Encode an image.
@@ -142,11 +131,8 @@ class HRNetEncoder(nn.Module):
             ``[B, out_channels, S/4, S/4]``: all branches upsampled to stride 4, concatenated.
         """
         xs = [self.stage1(self.stem(image))]  # [[B, w, S/4, S/4]]
-        last = len(self.stages) - 1
-        for k, (trans, stage) in enumerate(zip(self.transitions, self.stages)):
+        for trans, stage in zip(self.transitions, self.stages):
             xs = xs + [trans(xs[-1])]
-            if k == last and self.context is not None:
-                xs[-1] = self.context(xs[-1])  # [B, widths[-1], S/2^(k+3), S/2^(k+3)], every cell read by every cell
             for m in stage:
                 xs = m(xs)
         h = xs[0].shape[-2:]

@@ -3,7 +3,7 @@ r"""``PliksNet``: encoder + mesh regressor + parameter regressor (paper Sec. 3.2
 .. code-block:: python
 
     from pliks_ref import BodyModel
-    from pliks_ref.models import build_network
+    from pliks_ref.learn.models import build_network
     model = BodyModel.load(num_betas=11, kid=True)
     net = build_network(model, backbone="hrnet", image_size=128, per_segment=40)
     out = net(torch.rand(2, 3, 128, 128))   # uvd [2, n, 3], w [2, n], betas [2, 11], cam [2, 3]
@@ -23,7 +23,7 @@ from .hrnet import HRNetEncoder
 from .resnet import ResNetEncoder
 from .subset import subset_adjacency, vertex_subset
 
-__all__ = ["PliksNet", "build_network", "CONFIGS", "num_parameters", "checkpoint_mb", "bf16_native"]
+__all__ = ["PliksNet", "build_network", "NETWORKS", "num_parameters", "checkpoint_mb", "bf16_native"]
 
 
 @functools.lru_cache(maxsize=None)
@@ -60,17 +60,16 @@ def bf16_native(device_type: str) -> bool:
 IMAGE_MEAN = (0.485, 0.456, 0.406)
 IMAGE_STD = (0.229, 0.224, 0.225)
 
-#: Recommended configurations (``build_network(model, **CONFIGS["small"])``; ``small`` is the shipped checkpoint's
-#: network, :data:`pliks_ref.learn.recipes.CONFIGS` ``["small"]`` trains it). Sizes
-#: from :func:`num_parameters` / :func:`checkpoint_mb`, speeds of the bare network from benchmarks/bench_network.py
-#: (batch 32, 2 CPU threads, forward + L1 backward + Adam). small: 4.43 M
-#: parameters (0.70 M in the backbone), 18.0 MB; one ARE-phase epoch of 20,000 crops ~250 s in training on 2 cores
-#: (whole steps: data, network, ARE, losses). tiny: 0.40 M parameters, 1.8 MB.
-CONFIGS: dict[str, dict] = {
+#: The network architectures of the training recipes (``build_network(model, **NETWORKS["small"])``): ``small`` is
+#: the shipped checkpoint's network (:data:`pliks_ref.learn.recipes.CONFIGS` ``["small_base"]`` and ``["small"]``
+#: train it), ``tiny`` notebook 06's. Sizes (:func:`num_parameters`, :func:`checkpoint_mb`): small 4.43 M parameters
+#: (0.70 M in the backbone), 18.0 MB; tiny 0.40 M, 1.8 MB. One ARE-phase epoch of ``small`` on 20,000 crops takes
+#: ~250 s of training on 2 CPU cores (whole steps: data, network, ARE, losses).
+NETWORKS: dict[str, dict] = {
     "small": dict(backbone="hrnet", image_size=128, per_segment=40, width=24, stem_width=16, modules=(1, 1),
                   blocks=2, kernel=1, bf16=True, depth_range=1.0, layout=256),
     "tiny": dict(backbone="hrnet", image_size=64, per_segment=40, width=8, stem_width=16, modules=(1, 1),
-                 blocks=1, kernel=1),
+                 blocks=1, kernel=1, bf16=True),
 }
 
 
@@ -85,8 +84,7 @@ class PliksNet(nn.Module):
     def __init__(self, backbone: str = "hrnet", image_size: int = 128, num_betas: int = 11,
                  vertex_ids: torch.Tensor | None = None, adjacency: torch.Tensor | None = None,
                  width: int | None = None, kid: bool = True, kernel: int = 1, soft_argmax: bool = True,
-                 bf16: bool = False, pixel_aligned: int = 0, layout: int = 0, depth_range: float = 0.0,
-                 parts: int = 0, **backbone_kwargs):
+                 bf16: bool = False, layout: int = 0, depth_range: float = 0.0, **backbone_kwargs):
         """Args:
             backbone: ``"hrnet"`` or ``"resnet"``.
             image_size: ``S`` (square crops); divisible by the backbone's ``min_divisor``
@@ -97,17 +95,13 @@ class PliksNet(nn.Module):
             width: HRNet ``width`` / ResNet first stage width (widths doubled per stage); None: default.
             kid: the last beta is the kid coefficient (sigmoid).
             kernel: Conv1d kernel of the mesh head (1 or 3; 1 is ~25 % faster per training step).
-            soft_argmax: soft-argmax skip for ``u, v`` (see :mod:`pliks_ref.models.heads`).
+            soft_argmax: soft-argmax skip for ``u, v`` (see :mod:`pliks_ref.learn.models.heads`).
             bf16: run the backbone under bfloat16 autocast with channels_last inputs (the heads and
                 the sparse GCN stay float32; autocast through them fails in backward) where the device has
                 native bf16 units (:func:`bf16_native`; float32 elsewhere). A run-time switch: the weights
                 stay float32, so a checkpoint loads either way.
-            pixel_aligned, layout, depth_range: the mesh head's optional levers (:class:`~pliks_ref.models.heads.MeshHead`;
+            layout, depth_range: the mesh head's optional parts (:class:`~pliks_ref.learn.models.heads.MeshHead`;
                 0 = off).
-            parts: number of body segments of an auxiliary part-segmentation head (0 = none): a 1x1 convolution
-                ``C -> parts + 1`` on the backbone's features, trained by ``loss_weights["parts"]`` against
-                :func:`pliks_ref.learn.visibility.part_map` (class 0 = background). Training only: inference
-                does not read it.
             **backbone_kwargs: passed to :class:`HRNetEncoder` / :class:`ResNetEncoder`.
         """
         super().__init__()
@@ -136,12 +130,9 @@ class PliksNet(nn.Module):
         self.bf16 = bool(bf16)
         h = image_size // 4
         C = self.backbone.out_channels
-        self.mesh_head = MeshHead(C, n, h, kernel=kernel, soft_argmax=soft_argmax,
-                                  pixel_aligned=pixel_aligned, layout=layout, depth_range=depth_range)
+        self.mesh_head = MeshHead(C, n, h, kernel=kernel, soft_argmax=soft_argmax, layout=layout,
+                                  depth_range=depth_range)
         self.param_head = ParamRegressor(C, num_betas=num_betas, kid=kid)
-        if not (isinstance(parts, int) and parts >= 0):
-            raise ValueError(f"parts must be an int >= 0 (0 = no part head), got {parts!r}")
-        self.part_head = nn.Conv2d(C, parts + 1, 1) if parts else None
         A = (adjacency if adjacency.is_sparse else adjacency.to_sparse()).coalesce()
         self.register_buffer("vertex_ids", vertex_ids.clone())
         self.register_buffer("adj_indices", A.indices().clone())
@@ -188,9 +179,8 @@ class PliksNet(nn.Module):
         Returns:
             dict with ``uvd [B, n, 3]`` (u, v normalised crop coords in [-1, 1], d root-relative
             depth in metres), ``w [B, n]`` in (0, 1), ``betas [B, num_betas]``, ``cam [B, 3]``
-            (s, tx, ty; see :class:`~pliks_ref.models.heads.ParamRegressor`), and the marginal
-            heatmap logits ``logits_u``, ``logits_v``, ``logits_d [B, n, S/4]`` (Eq. 1's :math:`P^u, P^v, P^d`);
-            with a part head, ``logits_parts [B, parts + 1, S/4, S/4]``.
+            (s, tx, ty; see :class:`~pliks_ref.learn.models.heads.ParamRegressor`), and the marginal
+            heatmap logits ``logits_u``, ``logits_v``, ``logits_d [B, n, S/4]`` (Eq. 1's :math:`P^u, P^v, P^d`).
         """
         S = self.image_size
         if not isinstance(image, torch.Tensor) or image.dim() != 4 or tuple(image.shape[1:]) != (3, S, S):
@@ -207,10 +197,7 @@ class PliksNet(nn.Module):
             F = self.backbone(x)  # [B, C, S/4, S/4]
         uvd, w, Pu, Pv, Pd = self.mesh_head(F, self.adjacency(), return_logits=True)
         betas, cam = self.param_head(F)
-        out = {"uvd": uvd, "w": w, "betas": betas, "cam": cam, "logits_u": Pu, "logits_v": Pv, "logits_d": Pd}
-        if self.part_head is not None:
-            out["logits_parts"] = self.part_head(F)  # [B, parts + 1, S/4, S/4]
-        return out
+        return {"uvd": uvd, "w": w, "betas": betas, "cam": cam, "logits_u": Pu, "logits_v": Pv, "logits_d": Pd}
 
 
 def build_network(model, backbone: str = "hrnet", image_size: int = 128, per_segment: int = 40,
@@ -221,7 +208,7 @@ def build_network(model, backbone: str = "hrnet", image_size: int = 128, per_seg
         model: :class:`~pliks_ref.body_model.BodyModel` (``num_betas`` and ``kid`` are taken from it).
         backbone: ``"hrnet"`` or ``"resnet"``.
         image_size: crop side ``S``.
-        per_segment: vertices per segment (:func:`~pliks_ref.models.subset.vertex_subset`);
+        per_segment: vertices per segment (:func:`~pliks_ref.learn.models.subset.vertex_subset`);
             ``None`` or ``0`` predicts the full mesh with the mesh-edge adjacency (slow).
         **kw: forwarded to :class:`PliksNet` (``width``, backbone kwargs, ...).
 
