@@ -231,8 +231,8 @@ def synthetic_pose_correctives(model, mean_mm: float = 4.0, seed: int = 0, n_cal
     Returns:
         ``[N, 3, 207]`` in the model's dtype and device.
     """
-    from .learn.data.render import vertex_normals
     from .lbs import pose_features
+    from .mesh import vertex_normals
 
     if not mean_mm > 0:
         raise ValueError(f"mean_mm must be > 0 (millimetres), got {mean_mm}")

@@ -1,7 +1,7 @@
-"""The package's layout (issue 14): no import cycles, ``fast/`` entered by its front door, the README's map true.
+"""The package's layout: no import cycles, ``fast/`` entered by its front door, the README's map true.
 
 Static: every module of ``pliks_ref`` is parsed with ``ast`` (nothing is imported), and every import of a
-``pliks_ref`` module is collected, absolute (``pliks_ref.x``) or relative, at module level or inside a
+``pliks_ref`` module is collected, absolute (``pliks_ref.camera``) or relative, at module level or inside a
 function (a lazy import still makes a circle: it only hides it until the call).
 """
 from __future__ import annotations
@@ -184,3 +184,35 @@ def test_readme_layout_block_matches_the_folders():
 @pytest.mark.parametrize("room", ["fast/", "learn/", "experiments/"])
 def test_notebooks_readme_names_the_rooms(room):
     assert f"pliks_ref/{room}" in (ROOT / "notebooks" / "README.md").read_text()
+
+
+#: The rooms above the base: they may import the base modules, never the other way round.
+UPPER = ("pliks_ref.learn", "pliks_ref.experiments", "pliks_ref.demo", "pliks_ref.__main__")
+
+
+def _upper(name: str) -> bool:
+    return any(name == u or name.startswith(u + ".") for u in UPPER)
+
+
+def base_imports_of_upper(graph: dict) -> list[str]:
+    """``module:line: target`` for every import of an upper room from a base module (lazy imports included)."""
+    return [f"{m}:{line}: {t}" for m, edges in graph.items() if m.startswith("pliks_ref") and not _upper(m)
+            for t, line in edges if _upper(t)]
+
+
+def test_base_modules_never_import_the_rooms_above():
+    """The body, camera, solvers and ``fast/`` stand alone: nothing in them imports ``learn/``, ``experiments/``,
+    ``demo/`` or the CLI (a function-level import counts: it drags cv2 and the renderer into ``import synth``)."""
+    bad = base_imports_of_upper(GRAPH)
+    assert not bad, "base modules importing from the rooms above:\n" + "\n".join(bad)
+
+
+def test_upward_import_check_sees_a_lazy_import():
+    """The check above flags a function-level import from ``learn/`` in a base module, and not the reverse."""
+    src = "def f():\n    from .learn.data.render import vertex_normals\n"
+    edges = []
+    for node in ast.walk(ast.parse(src)):
+        if isinstance(node, ast.ImportFrom):
+            edges.append(("pliks_ref." + node.module, node.lineno))
+    assert base_imports_of_upper({"pliks_ref.synth": edges}) == ["pliks_ref.synth:2: pliks_ref.learn.data.render"]
+    assert base_imports_of_upper({"pliks_ref.learn.data.dataset": [("pliks_ref.synth", 1)]}) == []

@@ -27,33 +27,13 @@ import numba
 import numpy as np
 import torch
 
+from ...mesh import as_numpy, check_mesh, vertex_normals
+
 __all__ = ["vertex_normals", "shade_vertices", "render_mesh", "clothing_colors", "random_background",
            "augment_image", "random_light"]
 
 
 # ---------------------------------------------------------------------------- numba kernels
-@numba.njit(cache=True)
-def _vertex_normals_kernel(verts, faces):
-    """Area-weighted vertex normals: sum of unnormalised face normals, then normalised. [N, 3]."""
-    n = np.zeros_like(verts)
-    for f in range(faces.shape[0]):
-        a, b, c = faces[f, 0], faces[f, 1], faces[f, 2]
-        e1 = verts[b] - verts[a]
-        e2 = verts[c] - verts[a]
-        nx = e1[1] * e2[2] - e1[2] * e2[1]
-        ny = e1[2] * e2[0] - e1[0] * e2[2]
-        nz = e1[0] * e2[1] - e1[1] * e2[0]
-        for k in (a, b, c):
-            n[k, 0] += nx
-            n[k, 1] += ny
-            n[k, 2] += nz
-    for i in range(n.shape[0]):
-        s = math.sqrt(n[i, 0] ** 2 + n[i, 1] ** 2 + n[i, 2] ** 2)
-        if s > 0:
-            n[i] /= s
-    return n
-
-
 @numba.njit(cache=True)
 def _raster_kernel(verts, faces, K, colors, W, H, image, depth, mask):
     """Z-buffer rasterisation of ``faces`` into ``image [H, W, 3]`` (float), ``depth``, ``mask``.
@@ -111,54 +91,15 @@ def _raster_kernel(verts, faces, K, colors, W, H, image, depth, mask):
 
 
 # ---------------------------------------------------------------------------- validation helpers
-def _as_np(x, name: str, dtype=np.float64) -> np.ndarray:
-    """A torch tensor / array-like -> numpy array of ``dtype`` (contiguous)."""
-    if isinstance(x, torch.Tensor):
-        x = x.detach().cpu().numpy()
-    return np.ascontiguousarray(np.asarray(x, dtype=dtype))
-
-
-def _check_mesh(verts, faces) -> tuple[np.ndarray, np.ndarray]:
-    """Validate ``verts [N, 3]`` (finite) and ``faces [F, 3]`` (int indices in [0, N))."""
-    v = _as_np(verts, "verts")
-    if v.ndim != 2 or v.shape[1] != 3:
-        raise ValueError(f"verts must have shape [N, 3], got {list(v.shape)}")
-    if not np.isfinite(v).all():
-        raise ValueError("verts contains NaN or inf")
-    f_raw = faces.detach().cpu().numpy() if isinstance(faces, torch.Tensor) else np.asarray(faces)
-    if f_raw.ndim != 2 or f_raw.shape[1] != 3 or not np.issubdtype(f_raw.dtype, np.integer):
-        raise ValueError(f"faces must be an integer array of shape [F, 3], got {list(f_raw.shape)} {f_raw.dtype}")
-    if f_raw.size and (f_raw.min() < 0 or f_raw.max() >= v.shape[0]):
-        raise ValueError(f"faces must index vertices in [0, {v.shape[0]}), got range "
-                         f"[{f_raw.min()}, {f_raw.max()}]")
-    return v, np.ascontiguousarray(f_raw, dtype=np.int64)
-
-
 def _unit(light_dir) -> np.ndarray:
     """Validate and normalise a ``[3]`` direction."""
-    d = _as_np(light_dir, "light_dir")
+    d = as_numpy(light_dir)
     if d.shape != (3,) or not np.isfinite(d).all() or np.linalg.norm(d) <= 0:
         raise ValueError(f"light_dir must be a finite non-zero vector of shape [3], got {d.tolist()}")
     return d / np.linalg.norm(d)
 
 
 # ---------------------------------------------------------------------------- public API
-def vertex_normals(verts, faces) -> np.ndarray:
-    r"""Area-weighted per-vertex unit normals of a triangle mesh.
-
-    .. math:: n_i \propto \sum_{f \ni i} (x_{f,1} - x_{f,0}) \times (x_{f,2} - x_{f,0})
-
-    Args:
-        verts: ``[N, 3]`` vertices (numpy or torch).
-        faces: ``[F, 3]`` integer vertex indices.
-
-    Returns:
-        ``[N, 3]`` float64 unit normals (zero for isolated vertices).
-    """
-    v, f = _check_mesh(verts, faces)
-    return _vertex_normals_kernel(v, f)
-
-
 def shade_vertices(verts, faces, albedo, light_dir=(0.0, 0.0, -1.0), ambient: float = 0.35) -> np.ndarray:
     r"""Lambert + ambient vertex colours :math:`c_i = a_i(\alpha + (1-\alpha)\max(0, n_i\cdot\ell))`.
 
@@ -172,13 +113,13 @@ def shade_vertices(verts, faces, albedo, light_dir=(0.0, 0.0, -1.0), ambient: fl
     Returns:
         ``[N, 3]`` float64 shaded colours in [0, 1].
     """
-    v, f = _check_mesh(verts, faces)
-    a = _as_np(albedo, "albedo")
+    v, f = check_mesh(verts, faces)
+    a = as_numpy(albedo)
     if a.shape != v.shape:
         raise ValueError(f"albedo must have shape [N, 3] = {list(v.shape)}, got {list(a.shape)}")
     if not (0.0 <= ambient <= 1.0):
         raise ValueError(f"ambient must be in [0, 1], got {ambient}")
-    n = _vertex_normals_kernel(v, f)
+    n = vertex_normals(v, f)
     lam = np.clip(n @ _unit(light_dir), 0.0, None)  # [N]
     return np.clip(a * (ambient + (1.0 - ambient) * lam)[:, None], 0.0, 1.0)
 
@@ -206,14 +147,14 @@ def render_mesh(verts, faces, K, size, vertex_colors, background=None, light_dir
         ``(image [H, W, 3] uint8, mask [H, W] bool, depth [H, W] float32)``; depth is the camera
         z of the visible surface, ``inf`` where the mask is False.
     """
-    v, f = _check_mesh(verts, faces)
-    Kn = _as_np(K, "K")
+    v, f = check_mesh(verts, faces)
+    Kn = as_numpy(K)
     if Kn.shape != (3, 3) or not np.isfinite(Kn).all() or not np.allclose(Kn[2], [0, 0, 1], atol=1e-6):
         raise ValueError(f"K must be a finite [3, 3] intrinsics with last row [0, 0, 1], got {Kn.tolist()}")
     if (len(size) != 2 or any(int(s) != s or int(s) <= 0 for s in size)):
         raise ValueError(f"size must be (W, H) positive integers, got {size}")
     W, H = int(size[0]), int(size[1])
-    col = _as_np(vertex_colors, "vertex_colors")
+    col = as_numpy(vertex_colors)
     if col.shape != v.shape:
         raise ValueError(f"vertex_colors must have shape [N, 3] = {list(v.shape)}, got {list(col.shape)}")
     if not np.isfinite(col).all() or col.min() < 0 or col.max() > 1:
@@ -265,11 +206,11 @@ def clothing_colors(segments, rng: np.random.Generator, template=None) -> np.nda
     Returns:
         ``[N, 3]`` float64 albedo in [0, 1].
     """
-    seg = _as_np(segments, "segments", np.int64)
+    seg = as_numpy(segments, np.int64)
     if seg.ndim != 1 or seg.min() < 0 or seg.max() > 23:
         raise ValueError(f"segments must be a [N] array of joint indices in [0, 23], got shape {list(seg.shape)}")
     if template is not None:
-        template = _as_np(template, "template")
+        template = as_numpy(template)
         if template.shape != (seg.shape[0], 3):
             raise ValueError(f"template must have shape [N, 3] = [{seg.shape[0]}, 3], got {list(template.shape)}")
     shirt, trousers = rng.uniform(0.05, 0.95, 3), rng.uniform(0.05, 0.9, 3)
