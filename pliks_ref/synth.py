@@ -281,7 +281,7 @@ class Sequence:
 def make_sequence(model, T: int = 60, seed: int = 0, preset: str = "agora", key_every: int = 30,
                   spread: float = 0.3, turn: float = 0.5, walk=(0.4, 0.0, 0.3), moving_camera: bool = False,
                   fps: float = 30.0) -> Sequence:
-    r"""A seeded smooth motion between sampled key poses, as a video at ``fps`` (issue 15's test sequences).
+    r"""A seeded smooth motion between sampled key poses, as a video at ``fps`` (the temporal solver's test sequences).
 
     Key poses every ``key_every`` frames (:func:`make_scenes`'s sampler with ``spread``; the first key's
     camera and placement), joint axis-angles interpolated between consecutive keys with the smoothstep
