@@ -103,12 +103,6 @@ def main(argv: list[str] | None = None) -> int:
     e.add_argument("--seed", type=int, default=1000, help="held-out set seed")
     e.add_argument("--modes", default="are,weak,fov,known", help="comma-separated subset of are,weak,fov,known")
     e.add_argument("--table", action="store_true", help="also print a Markdown table")
-    e.add_argument("--w-beta", type=float, default=None, help="PLIKS shape regulariser (default: the checkpoint's)")
-    e.add_argument("--w-pose", type=float, default=None, help="PLIKS pose regulariser (default: the checkpoint's)")
-    e.add_argument("--w-joint", type=float, default=None,
-                   help="PLIKS joint-consistency weight, 0 = the paper's solver (default: the checkpoint's)")
-    e.add_argument("--flip-test", default=None, choices=["on", "off"],
-                   help="average the network over the crop and its mirror (default: the checkpoint's choice)")
     e.add_argument("--inputs", default="network", choices=INPUTS,
                    help="what ARE / PLIKS are fed: the network's outputs; oracle-w: confidences from the true pixel "
                         "errors; gt-uv: PLIKS from the true pixels (at the network's ARE rotations)")
@@ -118,12 +112,13 @@ def main(argv: list[str] | None = None) -> int:
     a.add_argument("--n", type=int, default=500)
     a.add_argument("--seed", type=int, default=1000)
     a.add_argument("--out", default=None, help="write the JSON here (e.g. docs/results/training/ablation.json)")
-    a.add_argument("--w-beta", type=float, default=None, help="PLIKS shape regulariser (default: the checkpoint's)")
-    a.add_argument("--w-pose", type=float, default=None, help="PLIKS pose regulariser (default: the checkpoint's)")
-    a.add_argument("--w-joint", type=float, default=None,
-                   help="PLIKS joint-consistency weight, 0 = the paper's solver (default: the checkpoint's)")
-    a.add_argument("--flip-test", default=None, choices=["on", "off"],
-                   help="average the network over the crop and its mirror (default: the checkpoint's choice)")
+    for p in (e, a):  # the inference choices
+        p.add_argument("--w-beta", type=float, default=None, help="PLIKS shape regulariser (default: the checkpoint's)")
+        p.add_argument("--w-pose", type=float, default=None, help="PLIKS pose regulariser (default: the checkpoint's)")
+        p.add_argument("--w-joint", type=float, default=None,
+                       help="PLIKS joint-consistency weight, 0 = the paper's solver (default: the checkpoint's)")
+        p.add_argument("--flip-test", default=None, choices=["on", "off"],
+                       help="average the network over the crop and its mirror (default: the checkpoint's choice)")
     args = parser.parse_args(argv)
     _check_args(parser, args)
     if args.cmd == "demo":

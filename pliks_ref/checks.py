@@ -37,19 +37,20 @@ def check_tensor(name: str, x, shape: tuple, what: str) -> None:
 ROTATION_TOL = 1e-3
 
 
-def check_rotations(name: str, R: torch.Tensor) -> None:
-    """Raise unless every finite ``R [..., 3, 3]`` is a rotation to :data:`ROTATION_TOL` (NaN sets pass: the caller's loss sees them)."""
+def check_rotations(name: str, R: torch.Tensor, item: str = "joint",
+                    hint: str = "Project with pliks_ref.rotations or fix the initialisation") -> None:
+    """Raise unless every finite ``R [B, K, 3, 3]`` is a rotation to :data:`ROTATION_TOL` (NaN sets pass: the caller's
+    loss sees them); the message names the first bad batch element and ``item`` (joint, view) and ends with ``hint``."""
     Rd = R.detach().double()
     eye = torch.eye(3, dtype=Rd.dtype, device=Rd.device)
-    orth = (Rd.transpose(-1, -2) @ Rd - eye).abs().amax((-1, -2))  # [B, 24]
-    det = torch.linalg.det(Rd)  # [B, 24]
+    orth = (Rd.transpose(-1, -2) @ Rd - eye).abs().amax((-1, -2))  # [B, K]
+    det = torch.linalg.det(Rd)  # [B, K]
     bad = (orth > ROTATION_TOL) | ((det - 1).abs() > ROTATION_TOL)  # NaN compares False
     if bool(bad.any()):
         b, k = (int(i) for i in bad.nonzero()[0])
         raise ValueError(f"{name} must hold rotations (R^T R = I, det R = 1 within {ROTATION_TOL:g}); "
-                         f"batch element {b}, joint {k} has max|R^T R - I| = {float(orth[b, k]):.3g}, "
-                         f"det = {float(det[b, k]):.4g} ({int(bad.sum())} matrices off). Project with "
-                         f"pliks_ref.rotations or fix the initialisation")
+                         f"batch element {b}, {item} {k} has max|R^T R - I| = {float(orth[b, k]):.3g}, "
+                         f"det = {float(det[b, k]):.4g} ({int(bad.sum())} matrices off). {hint}")
 
 
 def check_weight(name: str, weight, B: int) -> None:

@@ -53,8 +53,8 @@ import torch
 
 from . import pliks
 from .camera import check_intrinsics
-from .checks import (ROTATION_TOL, RankDeficientError, check_confidences, check_pass_options, check_rotations,
-                     check_tensor, check_vertex_ids, check_weight, rank_cause)
+from .checks import (RankDeficientError, check_confidences, check_pass_options, check_rotations, check_tensor,
+                     check_vertex_ids, check_weight, rank_cause)
 from .fast import rotate_unknowns, solve_views_structured, views_normal_equations
 from .system import (J, MultiviewOptions, PliksResult, SolveOptions, make_options, num_unknowns, positive,
                      regulariser_rows)
@@ -192,14 +192,7 @@ def validate_inputs(model, uv, K, R_cam, t_cam, R_init, w=None, betas_init=None,
     check_tensor("K", K, (B, C, 3, 3), "B, C, 3, 3 intrinsics per view (or one rig [C, 3, 3])")
     check_intrinsics(K)
     check_tensor("R_cam", R_cam, (B, C, 3, 3), "B, C, 3, 3 world-to-camera rotations (or one rig [C, 3, 3])")
-    Rd = R_cam.detach().double()
-    orth = (Rd.transpose(-1, -2) @ Rd - torch.eye(3, dtype=Rd.dtype, device=Rd.device)).abs().amax((-1, -2))
-    det = torch.linalg.det(Rd)  # [B, C]
-    bad = (orth > ROTATION_TOL) | ((det - 1).abs() > ROTATION_TOL)
-    if bool(bad.any()):
-        b, c = (int(i) for i in bad.nonzero()[0])
-        raise ValueError(f"R_cam must hold rotations (R^T R = I, det R = 1 within {ROTATION_TOL:g}); batch element "
-                         f"{b}, view {c} has max|R^T R - I| = {float(orth[b, c]):.3g}, det = {float(det[b, c]):.4g}")
+    check_rotations("R_cam", R_cam, "view", "Check the rig's world-to-camera rotations")
     check_tensor("t_cam", t_cam, (B, C, 3), "B, C, 3 world-to-camera translations (or one rig [C, 3])")
     check_tensor("R_init", R_init, (B, J, 3, 3), "B, 24, 3, 3 world rotations")
     check_rotations("R_init", R_init)
@@ -223,21 +216,9 @@ def validate_inputs(model, uv, K, R_cam, t_cam, R_init, w=None, betas_init=None,
 # ---------------------------------------------------------------- the systems
 def normal_equations(model, uv, K, R_cam, t_cam, R_world, betas=None, w=None, vertex_ids=None,
                      linear_model="blended", fused: bool | None = None) -> tuple[torch.Tensor, torch.Tensor]:
-    r"""``(N [B, P, P], rhs [B, P])`` of all views' image rows, structured (``fast.views_normal_equations``).
-
-    .. math::
-        N = \sum_c T_c^\top N'_c T_c, \qquad rhs = \sum_c T_c^\top \big(A'^\top_c b'_c - \textstyle\sum_i M'^\top_i
-        Q_{ci} t_c\big)
-
-    Args:
-        model: body model; uv ``[B, C, n, 2]``; K, R_cam ``[B, C, 3, 3]``; t_cam ``[B, C, 3]``;
-        R_world: ``[B, 24, 3, 3]`` linearisation rotations; betas: ``[B, nb]`` linearisation shape (None: zeros);
-        w: ``[B, C, n]`` or None; vertex_ids, linear_model: as in :func:`pliks_ref.pliks.build_system`;
-        fused: None = numba when possible, False = pure torch.
-
-    Returns:
-        ``A^T A`` and ``A^T b`` of :func:`build_system`'s image rows (no regulariser rows), never building ``A``.
-    """
+    """``(N [B, P, P], rhs [B, P])``: ``A^T A`` and ``A^T b`` of :func:`build_system`'s image rows (no regulariser
+    rows), never building ``A``: :func:`pliks_ref.fast.views.views_normal_equations` (its docstring has the maths and
+    the arguments)."""
     return views_normal_equations(model, uv, K, R_cam, t_cam, R_world, betas, w, vertex_ids=vertex_ids,
                                   linear_model=linear_model, fused=fused)
 

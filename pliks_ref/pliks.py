@@ -55,9 +55,8 @@ body: shape and depth absorb the misfit).
 
 Derived in ``notebooks/03_linearised_rotation.ipynb`` (the linear model, blended vs segment, convergence) and
 ``notebooks/04_dlt_system.ipynb`` (the system A x = b, its structure and regularisers); the structured
-assembly that never builds A is :mod:`pliks_ref.fast`; what both share is :mod:`pliks_ref.system` (the unknowns,
-the result, the options :class:`~pliks_ref.system.SolveOptions`, the regulariser rows) and :mod:`pliks_ref.checks`
-(the input checks).
+assembly that never builds A is :mod:`pliks_ref.fast`; what every solver shares: :mod:`pliks_ref.system`,
+:mod:`pliks_ref.checks`.
 """
 from __future__ import annotations
 
@@ -104,12 +103,8 @@ def build_system(model, uv: torch.Tensor, K: torch.Tensor, R_world: torch.Tensor
         betas: ``[B, nb]`` shape to linearise around, :math:`\beta_{lin}` (default zeros).
         w: ``[B, n]`` confidences (default ones).
         vertex_ids: optional ``[n]`` vertex indices (default all ``N``).
-        linear_model: ``"blended"`` or ``"segment"``.
-        w_beta, beta_prior: shape regulariser weight and ``[B, nb]`` prior (default zeros).
-        w_pose: pose regulariser weight.
-        depth_prior, w_depth: ``[B]`` root depth target (metres) and its weight.
-        depth_target: ``"joint"`` (posed root joint z) or ``"t"`` (:math:`t_{0,z}`).
-        w_joint: joint-consistency weight (module docstring; 69 rows).
+        linear_model, w_beta, beta_prior, w_pose, depth_prior, w_depth, depth_target, w_joint: the fields of
+            :class:`~pliks_ref.system.SolveOptions` of the same names.
 
     Returns:
         ``(A [B, 2n + R, P], b [B, 2n + R])``, ``P = 144 + nb``.
@@ -305,10 +300,6 @@ def solve(model, uv: torch.Tensor, K: torch.Tensor, R_init: torch.Tensor, w: tor
     unknowns, a rank-deficient system, and (``check_front``) a solution with a used vertex at
     :math:`z \le 0` (behind the camera: inconsistent ``uv``/``K``/``R_init``).
 
-    The options (everything after ``vertex_ids``) are keywords, the fields of
-    :class:`~pliks_ref.system.SolveOptions` (defaults and shapes documented there), or one ``options=SolveOptions(...)``;
-    giving both raises ``TypeError``.
-
     Args:
         model: :class:`~pliks_ref.body_model.BodyModel` (``num_betas`` = nb; kid models work as is).
         uv: ``[B, n, 2]`` pixels of the used vertices in the image of ``K``.
@@ -318,22 +309,11 @@ def solve(model, uv: torch.Tensor, K: torch.Tensor, R_init: torch.Tensor, w: tor
         w: ``[B, n]`` per-vertex confidences >= 0 (default ones); rows are multiplied by ``w``.
         betas_init: ``[B, nb]`` initial shape :math:`\tilde\beta` (default zeros).
         vertex_ids: optional ``[n]`` indices of the vertices in ``uv`` (default all ``N``).
-        options: a :class:`~pliks_ref.system.SolveOptions`, instead of the keywords below.
-        w_beta, beta_prior: shape regulariser (float or ``[B]``) and ``[B, nb]`` prior (default zeros; Eq. 7).
-        w_pose: pose (stabilisation) regulariser on each pass's :math:`\omega` (float or ``[B]``; appendix Sec. 1.2).
-        depth_prior, w_depth: ``[B]`` root depth target (metres) and its weight (appendix Sec. 3.2); see
-            ``depth_target``.
-        iters: number of passes (1 = the paper).
-        method: ``"structured"`` (default: :math:`A^\top A` from per-vertex blocks, :mod:`pliks_ref.fast`),
-            or a dense :math:`A` and ``"cholesky"``, ``"lstsq"``, ``"qr"`` (:func:`solve_least_squares`).
-        linearize: ``"current"`` or ``"template"`` (above).
-        linear_model: ``"blended"`` (default) or ``"segment"`` (module docstring).
-        depth_target: ``"joint"`` (posed root joint depth, default) or ``"t"`` (:math:`t_{0,z}`).
-        solve_dtype: dtype of the system and its solution (default float64, even for float32
-            inputs: float32 least squares silently loses accuracy); outputs are cast back.
-        check_front: raise if the solved body has a used vertex at ``z <= 0``.
-        w_joint: joint-consistency weight :math:`\omega_J` (float or ``[B]``; default 0, the paper's free
-            per-joint translations; module docstring).
+        options: a :class:`~pliks_ref.system.SolveOptions` instead of the keywords (giving both: ``TypeError``).
+        **option_kw: its fields (defaults and shapes documented there): ``w_beta``, ``beta_prior``, ``w_pose``,
+            ``depth_prior``, ``w_depth``, ``depth_target``, ``w_joint``, ``iters`` (1 = the paper), ``linearize``
+            (above), ``linear_model``, ``method``, ``solve_dtype`` (default float64, even for float32 inputs: float32
+            least squares silently loses accuracy), ``check_front``.
 
     Returns:
         :class:`PliksResult` in the dtype of ``uv``.

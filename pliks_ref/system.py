@@ -369,8 +369,9 @@ def one_torch_thread(active: bool = True):
 
     Used around the small batched P x P factorisations on CPU (measured here, torch 2.13 + MKL, 2 cores:
     ``cholesky_ex`` of ``[64, 154, 154]`` takes 0.48 s with 2 threads and 0.009 s with 1: thread
-    oversubscription in the batched LAPACK path), and by :mod:`pliks_ref.fast` around the torch
-    glue between its numba kernels.
+    oversubscription in the batched LAPACK path), and by :mod:`pliks_ref.fast` around the torch glue between its numba
+    kernels, which bring their own threads (a 2-thread op on a ``[64, 6890, 2]`` tensor there measured ~100x slower
+    than on one: barrier waits with the numba pool).
     """
     n = torch.get_num_threads()
     if not active or n == 1:

@@ -100,17 +100,21 @@ def test_ship_checkpoint_renames_only_an_equal_config():
 
 
 def test_renamed_config_fills_fields_added_after_the_run():
-    """A run written before a config field existed is still ``small`` while ``small`` keeps that field's default."""
+    """A run written before a config field existed is still ``small`` while ``small`` keeps that field's default; a
+    retired field counts only at the value it is retired at."""
     from dataclasses import asdict, replace
 
     from pliks_ref.learn.train import CONFIGS
 
     ship = ship_tool()
     run = asdict(replace(CONFIGS["small"], name="my_run"))
-    old = {k: v for k, v in run.items() if k != "w_joint"}
+    old = {k: v for k, v in run.items() if k != "max_heading"}
     assert ship.renamed_config(old, "small") == dict(run, name="small")
-    with pytest.raises(ValueError, match="w_joint"):
-        ship.renamed_config(dict(old, w_joint=0.3), "small")
+    with pytest.raises(ValueError, match="max_heading"):
+        ship.renamed_config(dict(old, max_heading=1.0), "small")
+    assert ship.renamed_config(dict(run, data_rounds=1, w_joint=0.0), "small") == dict(run, name="small")  # retired
+    with pytest.raises(ValueError, match="no longer has.*w_joint"):
+        ship.renamed_config(dict(run, w_joint=0.3), "small")
 
 
 def test_reinit_config_records_a_copy_of_the_init_only_with_equal_weights(tmp_path):

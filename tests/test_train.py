@@ -67,6 +67,8 @@ def test_tiny_run_log_and_checkpoint(tiny_run):
         assert all(r[col] not in ("", "nan") for r in rows), col
     assert rows[0]["pliks_j3d"] == "" and rows[2]["pliks_j3d"] != ""  # PLIKS terms only once it is in the loop
     assert float(rows[1]["w_beta"]) < CONFIGS["tiny"].w_beta_stab[0]  # logged at the end of the decaying epoch
+    assert [r["data_seed"] for r in rows] == ["0"] * 3 and float(rows[0]["data_s"]) >= 0
+    assert [r["data_s"] for r in rows[1:]] == ["0", "0"] and all(float(r["val_s"]) > 0 for r in rows)
     net, model, ck = load_checkpoint(out / "model.pt")  # weights_only=True inside
     assert ck["epoch"] == 3 and ck["config"]["n_train"] == FAST["n_train"]
     assert res["val"]["known"]["n"] == FAST["n_val"]
@@ -283,38 +285,6 @@ def test_ship_checkpoint_chooses_the_inference_on_validation(tiny_run, tmp_path,
     assert one["modes"]["known"]["mpjpe"] != res["modes"]["known"]["mpjpe"]  # the weight reaches the solver
 
 
-def test_w_joint_reaches_the_solver_in_the_loop(monkeypatch):
-    """``TrainConfig.w_joint`` is passed to PLIKS in the stab/pliks phases (and changes the loss), never in pre-training."""
-    from dataclasses import asdict, replace
-
-    from pliks_ref import BodyModel
-    from pliks_ref.poses import sample_poses
-    from pliks_ref.learn import train as train_mod
-
-    torch.manual_seed(0)
-    model = BodyModel.load(num_betas=11, kid=True)
-    net = train_mod.build(asdict(CONFIGS["tiny"]), model)
-    B = 2
-    K = torch.tensor([[100.0, 0, 32], [0, 100, 32], [0, 0, 1]]).expand(B, 3, 3).clone()
-    batch = dict(image=torch.rand(B, 3, 64, 64), pose=sample_poses(B, seed=1), betas=torch.zeros(B, 11),
-                 transl=torch.tensor([[0.0, 0.0, 5.0]] * B), K=K)
-    seen, real = [], train_mod.pliks_stage
-
-    def spy(*a, **kw):
-        seen.append(kw["w_joint"])
-        return real(*a, **kw)
-
-    monkeypatch.setattr(train_mod, "pliks_stage", spy)
-    losses = {}
-    for wj in (0.0, 1.0):
-        cfg = replace(CONFIGS["tiny"], w_joint=wj)
-        with torch.no_grad():
-            losses[wj] = float(train_mod.step_losses(net, model, batch, cfg, "pliks", 10.0, 0.0)["loss"])
-            train_mod.step_losses(net, model, batch, cfg, "pre", 10.0, 0.0)
-    assert seen == [0.0, 1.0]  # once per PLIKS-phase call, none in "pre"
-    assert losses[0.0] != losses[1.0]
-
-
 def test_unknown_loss_weights_are_refused(tiny_step):
     """``loss_weights`` names terms of ``LOSS_WEIGHTS`` only: a misspelt or unknown term is an error, not ignored."""
     from dataclasses import replace
@@ -330,16 +300,22 @@ def test_unknown_loss_weights_are_refused(tiny_step):
                                   "pre", 10.0, 0.0)
 
 
-def test_resume_tolerates_fields_added_with_their_defaults():
-    """A checkpoint written before a config field existed resumes while the field keeps its default, not otherwise."""
+def test_resume_tolerates_fields_added_or_retired_at_their_defaults():
+    """A checkpoint written before a config field existed resumes while the field keeps its default, not otherwise;
+    one that holds a retired field (``RETIRED``) resumes while that field holds the value it is retired at."""
     from dataclasses import asdict, replace
 
+    from pliks_ref.learn.recipes import RETIRED
     from pliks_ref.learn.train import _plain, same_config
 
     cfg = CONFIGS["small"]
     saved = _plain(asdict(cfg))
     assert same_config(saved, cfg)
-    old = {k: v for k, v in saved.items() if k != "w_joint"}  # as written by an earlier version
+    old = {k: v for k, v in saved.items() if k != "max_heading"}  # as written before the field existed
     assert same_config(old, cfg)
-    assert not same_config(old, replace(cfg, w_joint=0.3))
+    assert not same_config(old, replace(cfg, max_heading=1.0))
     assert not same_config(saved, replace(cfg, lr_pre=2 * cfg.lr_pre))
+    assert same_config(dict(saved, **RETIRED), cfg)
+    for key, value in (("data_rounds", 5), ("w_joint", 0.3)):
+        with pytest.raises(ValueError, match=rf"no longer has: \{{'{key}'"):
+            same_config({**saved, **RETIRED, key: value}, cfg)

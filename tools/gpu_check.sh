@@ -19,12 +19,12 @@ export PLIKS_CACHE=${PLIKS_CACHE:-/tmp/pliks_cache}
 {
 if [ "$DEVICE" = cuda ]; then nvidia-smi --query-gpu=name,memory.total --format=csv,noheader || true; fi
 "$PY" -c "import torch; print('torch', torch.__version__, 'cuda', torch.cuda.is_available())"
-# render round 0's training set and the validation set with every core (train itself renders with at most 2)
+# render the training and validation sets with every core (train itself renders with at most 2)
 "$PY" -c "
 import os, sys
 from dataclasses import replace
 from pliks_ref.learn.train import CONFIGS, parse_overrides
-from pliks_ref.learn.train_data import dataset_paths
+from pliks_ref.learn.train import dataset_paths
 args = sys.argv[2:]
 sets = [a[6:] if a.startswith('--set=') else args[i + 1] for i, a in enumerate(args) if a.startswith('--set')]
 cfg = replace(CONFIGS[sys.argv[1]], **parse_overrides(sets))

@@ -10,10 +10,9 @@ from pathlib import Path
 
 import numpy as np
 
-from pliks_ref.learn.data import generate, load_labels
+from pliks_ref.learn.data import LABEL_KEYS, generate, load_labels
 
 OUT = Path(__file__).resolve().parent.parent / "data_samples" / "sample_images.npz"
-KEYS = ("pose", "betas", "transl", "K", "joints", "K_full", "bbox_center", "bbox_size", "rotation", "preset")
 
 
 def main() -> None:
@@ -25,7 +24,7 @@ def main() -> None:
             lab = load_labels(path)
             lab["images"] = np.load(path / "images.npy")
             parts.append(lab)
-    out = {k: np.concatenate([p[k] for p in parts]) for k in ("images",) + KEYS}
+    out = {k: np.concatenate([p[k] for p in parts]) for k in ("images",) + LABEL_KEYS}
     np.savez_compressed(OUT, **out)
     print(f"wrote {OUT} ({OUT.stat().st_size / 1e3:.0f} kB): " + ", ".join(f"{k} {list(v.shape)}" for k, v in out.items()))
 

@@ -18,7 +18,7 @@ from .common import write_outputs
 
 
 def _positive_int(text: str) -> int:
-    """argparse type: an int >= 1 (``--n 0`` used to fail deep inside torch)."""
+    """argparse type: an int >= 1 (``--n 0`` would fail deep inside torch)."""
     v = int(text)
     if v < 1:
         raise argparse.ArgumentTypeError(f"must be >= 1, got {v}")

@@ -25,8 +25,8 @@ Deviations from the paper that remain (each also stated beside the numbers in do
 
 Named variants of the ARE input (diagnostics):
 
-* ``K̂, 7 m``: the previous default of this package, the lift with the true crop :math:`\hat K` at 7 m and
-  ARE with GT betas for the PLIKS initialisation too;
+* ``K̂, 7 m``: the lift with the true crop :math:`\hat K` at 7 m, and ARE with GT betas for the PLIKS
+  initialisation too;
 * ``K̂, true depth``: the true crop :math:`\hat K` at the true root depth: no weak-perspective
   distortion, only the rigid-segment assumption is left;
 * ``K̂, 7 m, blend_power 8``: ARE weighting that discounts the blended vertices near joints;

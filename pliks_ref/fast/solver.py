@@ -80,15 +80,6 @@ def _kernels():
     return _KERNELS or None
 
 
-def _glue_threads(fused: bool):
-    """One torch intra-op thread around the fused path: the numba kernels bring their own threads, and the
-    torch glue between them (small ops on ``[B, ...]`` tensors) is faster on one thread than on two
-    (barrier waits with the numba pool; on a loaded 2-core machine a 2-thread op on a ``[64, 6890, 2]``
-    tensor measured ~100x slower than on one).
-    """
-    return one_torch_thread(fused)
-
-
 def _use_fused(*tensors) -> bool:
     if not FUSED or any(t.device.type != "cpu" for t in tensors if t is not None):
         return False
@@ -243,7 +234,7 @@ def solve_normal_equations(model, uv, K, R_world, betas=None, w=None, vertex_ids
                            depth_prior=depth_prior, w_depth=w_depth, depth_target=depth_target, w_joint=w_joint)
     betas, K, R, plan, fz = _prepare(model, uv, K, R_world, betas, w, vertex_ids=vertex_ids,
                                      linear_model=linear_model, fused=fused)
-    with _glue_threads(fz):
+    with one_torch_thread(fz):
         return _solve_ne(model, plan, uv, K, R, betas, w, options=options, fz=fz)
 
 
@@ -381,7 +372,7 @@ def solve_structured(model, uv, K, R_init, w=None, betas_init=None, *, vertex_id
     fz = _use_fused(uv, K, R_init, w, betas_init, *o.tensors())
     inputs = dict(uv=uv_, K=K_, R=R, w=w_, beta0=beta0)  # per body: cut by _solve_split
     rest = dict(vertex_ids=vertex_ids, options=oc, fz=fz, out_dtype=uv.dtype)
-    with _glue_threads(fz):
+    with one_torch_thread(fz):
         if fz and B >= SPLIT_MIN and _split_workers() > 1:
             out = _solve_split(model, inputs, rest)
             if out is not None:

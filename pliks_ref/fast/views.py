@@ -24,10 +24,11 @@ import torch
 
 from ..are import world_to_relative
 from ..rotations import axis_angle_to_matrix, matrix_to_axis_angle
-from ..system import J, MultiviewOptions, PliksResult, model_arrays, num_unknowns, regulariser_rows, unpack
+from ..system import (J, MultiviewOptions, PliksResult, model_arrays, num_unknowns, one_torch_thread,
+                      regulariser_rows, unpack)
 from .plan import _np, _plan
-from .solver import (_assemble, _factor_solve, _glue_threads, _moments, _pose, _refine_moments, _refine_solve,
-                     _rhs_public, _tmaps, _use_fused, _xg, VB_BUDGET)
+from .solver import (_assemble, _factor_solve, _moments, _pose, _refine_moments, _refine_solve, _rhs_public, _tmaps,
+                     _use_fused, _xg, VB_BUDGET)
 
 __all__ = ["views_normal_equations", "solve_views_structured", "rotate_unknowns"]
 
@@ -200,7 +201,7 @@ def solve_views_structured(model, uv, K, R_cam, t_cam, R_init, w=None, betas_ini
     fz = _use_fused(uv_, K_, Rc, tc, R, w_, beta0, o.beta_prior) if o.fused is None else o.fused
     idx = slice(None) if vertex_ids is None else vertex_ids
     betas, residuals = beta0, []
-    with _glue_threads(fz and structured):
+    with one_torch_thread(fz and structured):
         for _ in range(o.iters):
             b_lin = betas if o.linearize == "current" else beta0
             x = step(uv_, K_, Rc, tc, R, b_lin, w_, options=o)

@@ -8,10 +8,10 @@ The room, in the order of a run:
   the parameter regressor, the architectures of the recipes (:data:`~pliks_ref.learn.models.NETWORKS`);
 * :mod:`.pipeline` – network outputs -> ARE -> PLIKS, the stages shared by training and evaluation;
 * :mod:`.losses` – the training losses (appendix Eq. 1, plus the heatmap loss);
-* :mod:`.config` – a config dict -> its network (:func:`~pliks_ref.learn.config.build`);
-* :mod:`.recipes` – :class:`~pliks_ref.learn.recipes.TrainConfig` and the named configs (``--config NAME``);
-* :mod:`.train` – the schedule (pre-train, stabilise, PLIKS) and the loop (``python -m pliks_ref train``);
-* :mod:`.train_data` – which rendered set each epoch trains on (data rounds), and the run's loaders;
+* :mod:`.recipes` – :class:`~pliks_ref.learn.recipes.TrainConfig`, the named configs (``--config NAME``) and a
+  config dict -> its network (:func:`~pliks_ref.learn.recipes.build`);
+* :mod:`.train` – the schedule (pre-train, stabilise, PLIKS), the run's data loaders and the loop
+  (``python -m pliks_ref train``);
 * :mod:`.evaluate` – the ablation modes on held-out sets, checkpoints (``python -m pliks_ref eval``), and the
   same with ground-truth confidences or pixels fed to ARE / PLIKS (``eval --inputs oracle-w|gt-uv``);
 * :mod:`.flip_test` – the flip test-time augmentation (``eval --flip-test on``).

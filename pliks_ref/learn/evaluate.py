@@ -261,7 +261,7 @@ def load_checkpoint(path, map_location="cpu"):
         (``config``, ``epoch``, ``metrics`` ...).
     """
     from ..body_model import BodyModel
-    from .config import build
+    from .recipes import build
 
     ckpt = torch.load(path, map_location=map_location, weights_only=True)
     if not isinstance(ckpt, dict) or "network" not in ckpt or "config" not in ckpt:

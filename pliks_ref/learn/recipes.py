@@ -6,9 +6,10 @@ r"""The training recipes: :class:`TrainConfig` (everything a run depends on) and
   not seen;
 * ``full``: the paper-scale schedule, for a GPU.
 
-A checkpoint records its config as a plain dict. Used by :mod:`.train` (which re-exports these names),
-``tools/ship_checkpoint.py`` (``--config-name``) and ``python -m pliks_ref train --config NAME --set KEY=VALUE``
-(:func:`parse_overrides`). The networks are those of :data:`pliks_ref.learn.models.NETWORKS`.
+A checkpoint records its config as a plain dict, from which :func:`build` rebuilds its network (for :mod:`.train`
+and :mod:`.evaluate`). Used by :mod:`.train` (which re-exports these names), ``tools/ship_checkpoint.py``
+(``--config-name``) and ``python -m pliks_ref train --config NAME --set KEY=VALUE`` (:func:`parse_overrides`). The
+networks are those of :data:`pliks_ref.learn.models.NETWORKS`.
 """
 from __future__ import annotations
 
@@ -17,7 +18,7 @@ from dataclasses import asdict, dataclass, field
 
 from .losses import LOSS_WEIGHTS
 
-__all__ = ["TrainConfig", "CONFIGS", "parse_overrides", "fill_defaults", "same_config"]
+__all__ = ["TrainConfig", "CONFIGS", "RETIRED", "build", "parse_overrides", "fill_defaults", "same_config"]
 
 
 @dataclass
@@ -29,7 +30,6 @@ class TrainConfig:
     n_train: int = 20000
     n_val: int = 256
     data_seed: int = 0
-    data_rounds: int = 1  # epochs split into this many blocks, block r on the set at data_seed + r (train_data)
     val_seed: int = 10_000
     val_set: str = "wide"
     kid_fraction: float = 0.2
@@ -46,7 +46,6 @@ class TrainConfig:
     w_beta_stab: tuple = (100.0, 10.0)
     w_pose_stab: float = 10.0
     w_beta: float = 10.0
-    w_joint: float = 0.0  # PLIKS's joint-consistency rows in the loop (stab and pliks phases, and validation); 0 = paper
     lr_schedule: str = "cosine"
     grad_clip: float = 5.0
     seed: int = 0
@@ -91,6 +90,14 @@ CONFIGS: dict[str, TrainConfig] = {
 }
 
 
+def build(cfg: dict, model):
+    """The network of a config dict (``asdict(TrainConfig)``) for ``model`` (:func:`.models.build_network`)."""
+    from .models import build_network
+
+    return build_network(model, backbone=cfg["backbone"], image_size=cfg["image_size"],
+                         per_segment=cfg["per_segment"], num_betas=cfg["num_betas"], **cfg["backbone_kw"])
+
+
 def parse_overrides(items: list[str]) -> dict:
     """``["epochs_pre=2", "backbone_kw={\"width\": 8}"]`` -> TrainConfig overrides (values parsed as JSON, else str)."""
     import json
@@ -110,9 +117,22 @@ def parse_overrides(items: list[str]) -> dict:
     return out
 
 
+#: fields that :class:`TrainConfig` no longer has, at the value that behaves as their absence: a stored config that
+#: holds one at this value is the config without it (``git show 70a2131`` has the code that used other values).
+RETIRED = {"data_rounds": 1, "w_joint": 0.0}
+
+
 def fill_defaults(saved: dict) -> dict:
     """A checkpoint's stored config with every :class:`TrainConfig` field it lacks (added after it was written) at
-    that field's default, as plain Python."""
+    that field's default, and without the :data:`RETIRED` fields, as plain Python.
+
+    Raises ``ValueError`` when a retired field holds another value (a run this package can no longer train).
+    """
+    bad = {k: saved[k] for k in RETIRED if k in saved and saved[k] != RETIRED[k]}
+    if bad:
+        raise ValueError(f"the config uses training options pliks_ref no longer has: {bad} (retired at their "
+                         f"defaults {RETIRED}); commit 70a2131 trains it")
+    saved = {k: v for k, v in saved.items() if k not in RETIRED}
     defaults = _plain(asdict(TrainConfig(name=saved.get("name", ""))))
     return {**{k: v for k, v in defaults.items() if k not in saved}, **saved}
 

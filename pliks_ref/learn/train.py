@@ -21,21 +21,21 @@ Table 7 ablation evaluates both on one network).
 Our additions (config fields, off by default): the heatmap loss :math:`L_H` on the marginal heatmaps
 (``loss_weights["heatmap"]``, ``heatmap_sigma``; :func:`pliks_ref.learn.losses.heatmap_loss`), horizontal flips with
 mirrored labels (``flip``; :func:`pliks_ref.learn.data.flip_batch`), a bf16 backbone (``backbone_kw["bf16"]``), the
-pose distribution of the rendered sets (``pose_spread``, ``max_heading``; the test sets always use the defaults), and
-PLIKS's joint-consistency rows in the loop (``w_joint``, pixel units; :func:`pliks_ref.system.joint_rows`).
+pose distribution of the rendered sets (``pose_spread``, ``max_heading``; the test sets always use the defaults).
 
 Regulariser weights are in pixel units (:mod:`pliks_ref.learn.pipeline`): the paper's 1 -> 0.1 for
 :math:`\omega_\beta` is in units it does not state; ours decays over the same decade, 100 -> 10
 (measured: with 1.3 px of i.i.d. uv noise and w_beta = 0.1 / 1 / 10 / 100, PLIKS's MPJPE on exact
 rotations' ARE init was 226 / 76 / 58 / 58 mm, ARE alone 80 mm).
 
-Data: ``data_rounds`` consecutive blocks of epochs, each on its own rendered set (:mod:`.train_data`). The configs
-(:class:`TrainConfig`, :data:`CONFIGS`) live in :mod:`.recipes` and are re-exported here.
+Data: every epoch trains on the ``n_train`` crops rendered at ``data_seed`` (:func:`train_loader`; validation:
+:func:`val_loader`). The configs (:class:`TrainConfig`, :data:`CONFIGS`) live in :mod:`.recipes` and are re-exported
+here.
 
 Outputs in ``--out``: ``log.csv`` (one row per epoch: phase, lr, regulariser weights, mean loss
 terms, skipped steps, validation MPJPE / PA-MPJPE for ARE and PLIKS, seconds of training, the epoch's
-``data_seed``, seconds spent rendering its set (``data_s``, 0 when cached or not a new round) and validating
-(``val_s``)), ``last.pt``
+``data_seed``, seconds spent rendering the set (``data_s``; 0 when cached, and after a process's first epoch) and
+validating (``val_s``)), ``last.pt``
 (resumable: network, optimiser, epoch, config) and ``model.pt`` (network + config + final
 metrics, loadable by :func:`pliks_ref.learn.evaluate.load_checkpoint` with ``weights_only=True``).
 """
@@ -51,14 +51,13 @@ from pathlib import Path
 import torch
 import torch.distributed as dist
 
-from .config import build
 from .losses import LOSS_WEIGHTS, body_losses, heatmap_loss, mesh_loss, weighted_sum
 from .pipeline import are_stage, pliks_stage, targets
-from .recipes import CONFIGS, TrainConfig, _plain, fill_defaults, parse_overrides, same_config
-from .train_data import data_round, dataset_paths, train_loader, val_loader
+from .recipes import CONFIGS, TrainConfig, _plain, build, fill_defaults, parse_overrides, same_config
 
 __all__ = ["TrainConfig", "CONFIGS", "build", "dataset_paths", "fill_defaults", "load_init", "network_state",
-           "parse_overrides", "learning_rate", "regularisers", "same_config", "step_losses", "train"]
+           "parse_overrides", "learning_rate", "regularisers", "same_config", "step_losses", "train", "train_loader",
+           "train_set_path", "val_loader", "val_set_path"]
 
 
 #: parameters a network may lack in an ``init_from`` checkpoint: the mesh head's layout MLP, whose last layer starts
@@ -140,6 +139,76 @@ def _to(batch: dict, device) -> dict:
     return {k: (v.to(device, non_blocking=True) if isinstance(v, torch.Tensor) else v) for k, v in batch.items()}
 
 
+def _generate_kw(cfg, workers: int, progress: bool) -> dict:
+    return dict(size=cfg.image_size, progress=progress, workers=workers, spread=cfg.pose_spread,
+                max_heading=cfg.max_heading)
+
+
+def train_set_path(cfg, workers: int = 1, progress: bool = False):
+    """Render, or find in the cache, the training set: ``n_train`` crops at seed ``data_seed``, in the config's pose
+    distribution (``pose_spread``, ``max_heading``)."""
+    from .data import generate
+
+    return generate(n=cfg.n_train, seed=cfg.data_seed, kid_fraction=cfg.kid_fraction,
+                    **_generate_kw(cfg, workers, progress))
+
+
+def val_set_path(cfg, workers: int = 1, progress: bool = False):
+    """Render, or find in the cache, the validation set: ``n_val`` crops of the ``val_set`` preset at ``val_seed``,
+    without crop jitter, in the config's pose distribution (the test sets always use the defaults)."""
+    from .data import generate
+
+    return generate(n=cfg.n_val, seed=cfg.val_seed, presets=(cfg.val_set,), jitter=False,
+                    **_generate_kw(cfg, workers, progress))
+
+
+def dataset_paths(cfg, workers: int = 1, progress: bool = False):
+    """``(train_set_path, val_set_path)`` of a config."""
+    return train_set_path(cfg, workers, progress), val_set_path(cfg, workers, progress)
+
+
+def _on_rank0_first(fn, rank: int, world: int):
+    """``fn()`` on rank 0 (which renders), then on the other ranks (which find its output in the cache)."""
+    out = fn() if rank == 0 else None
+    if world > 1:
+        dist.barrier()
+    return fn() if rank != 0 else out
+
+
+def _workers(world: int) -> int:
+    return max(1, min(2, (os.cpu_count() or 1) // world))
+
+
+def train_loader(cfg, rank: int = 0, world: int = 1, progress: bool = False):
+    """The shuffled training loader (rendered first if it is not cached).
+
+    Returns:
+        ``(loader, sampler, seconds)``: the ``DataLoader`` (``batch_size``, ``drop_last``; shuffled by a generator
+        seeded ``cfg.seed``), its ``DistributedSampler`` (``None`` on one process), and the wall seconds
+        spent rendering or finding the set (a part of the recipe's time).
+    """
+    from .data import ImageDataset
+
+    t0 = time.time()
+    path = _on_rank0_first(lambda: train_set_path(cfg, _workers(world), progress and rank == 0), rank, world)
+    seconds = time.time() - t0
+    train_set = ImageDataset(path)
+    sampler = torch.utils.data.DistributedSampler(train_set, world, rank, shuffle=True, seed=cfg.seed) \
+        if world > 1 else None
+    g = torch.Generator().manual_seed(cfg.seed)
+    loader = torch.utils.data.DataLoader(train_set, batch_size=cfg.batch_size, shuffle=sampler is None,
+                                         sampler=sampler, drop_last=True, generator=g)
+    return loader, sampler, seconds
+
+
+def val_loader(cfg, rank: int = 0, world: int = 1, progress: bool = False):
+    """The validation loader (``val_set`` at ``val_seed``, in order), rendered first if it is not cached."""
+    from .data import ImageDataset
+
+    path = _on_rank0_first(lambda: val_set_path(cfg, _workers(world), progress and rank == 0), rank, world)
+    return torch.utils.data.DataLoader(ImageDataset(path), batch_size=cfg.batch_size, shuffle=False)
+
+
 def step_losses(net, model, batch: dict, cfg: TrainConfig, phase: str, w_beta: float, w_pose: float) -> dict:
     """Forward one batch through network, ARE and (outside pre-training) PLIKS; the loss terms and total.
 
@@ -172,7 +241,7 @@ def step_losses(net, model, batch: dict, cfg: TrainConfig, phase: str, w_beta: f
     terms.update({f"are_{k}": v for k, v in are_t.items()})
     if phase != "pre":
         pk = pliks_stage(model, out["uvd"], out["w"], out["betas"], out["cam"], S, ids, are.R_world, batch["K"],
-                         w_beta=w_beta, w_pose=w_pose, w_joint=cfg.w_joint)
+                         w_beta=w_beta, w_pose=w_pose)
         pk_t = body_losses(pk, gt)
         loss = loss + weighted_sum(pk_t, lw)
         terms.update({f"pliks_{k}": v for k, v in pk_t.items()})
@@ -245,12 +314,11 @@ def train(config: str | TrainConfig = "tiny", out_dir: str | Path | None = None,
     val_data = val_loader(cfg, rank, world, progress)
     log_path = out_dir / "log.csv"
     end_epoch = cfg.epochs if max_epochs is None else min(cfg.epochs, max_epochs)
-    val, loader_round = None, None
+    val = None
     for epoch in range(start_epoch, end_epoch):
         data_s = 0.0
-        if data_round(cfg, epoch) != loader_round:  # a new round: render (or find) its set
-            loader_round = data_round(cfg, epoch)
-            loader, sampler, data_s = train_loader(cfg, loader_round, rank, world, progress)
+        if epoch == start_epoch:  # render (or find) the training set
+            loader, sampler, data_s = train_loader(cfg, rank, world, progress)
             steps = len(loader)
         t0 = time.time()
         if sampler is not None:
@@ -293,11 +361,11 @@ def train(config: str | TrainConfig = "tiny", out_dir: str | Path | None = None,
         if rank == 0:
             t_val = time.time()
             val = evaluate(net, model, val_data, cfg.image_size, modes=("are", "known"), w_beta=cfg.w_beta,
-                           w_joint=cfg.w_joint, device=device)
+                           device=device)
             t_val = time.time() - t_val
             row = {"epoch": epoch + 1, "phase": phase, "lr": opt.param_groups[0]["lr"], "w_beta": w_beta,
                    "w_pose": w_pose, "steps": count, "skipped": skipped, "seconds": round(t_epoch, 1),
-                   "data_seed": cfg.data_seed + loader_round, "data_s": round(data_s, 3), "val_s": round(t_val, 3),
+                   "data_seed": cfg.data_seed, "data_s": round(data_s, 3), "val_s": round(t_val, 3),
                    **{k: v / max(count, 1) for k, v in sorted(sums.items())},
                    **{f"val_{m}_{k}": val[m][k] for m in val if m != "pixels"
                       for k in ("mpjpe", "pa_mpjpe", "pve", "mrpe")},
