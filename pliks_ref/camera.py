@@ -37,6 +37,8 @@ __all__ = [
     "intrinsics",
     "intrinsics_from_fov",
     "default_intrinsics",
+    "FIXED_FOCAL_224",
+    "fixed_intrinsics",
 ]
 
 
@@ -299,3 +301,28 @@ def default_intrinsics(width: int, height: int, focal: float | None = None, *, d
         raise ValueError(f"width and height must be > 0, got {width}x{height}")
     f = math.hypot(width, height) if focal is None else float(focal)
     return intrinsics(f, f, width / 2, height / 2, dtype=dtype, device=device)
+
+
+FIXED_FOCAL_224 = 1000.0  # paper Eq. 2: "an intrinsic matrix with fixed focal length of 1000" (224 px crops)
+
+
+def fixed_intrinsics(size: int, focal_224: float = FIXED_FOCAL_224, batch: int | None = None, *,
+                     dtype: torch.dtype = torch.float64, device: str | torch.device | None = None) -> torch.Tensor:
+    r"""Eq. 2's fixed crop camera (focal 1000 on 224 px crops, scaled with the crop; principal point at the centre).
+
+    .. math::
+        K_f = \begin{bmatrix} f & 0 & S/2 \\ 0 & f & S/2 \\ 0 & 0 & 1 \end{bmatrix}, \qquad f = f_{224}\, S / 224
+
+    Args:
+        size: crop side :math:`S` in pixels, a positive int.
+        focal_224: focal length for a 224 px crop (default 1000, Eq. 2).
+        batch: if given, expand to ``[batch, 3, 3]``.
+
+    Returns:
+        ``[3, 3]`` (or ``[batch, 3, 3]``).
+    """
+    if isinstance(size, bool) or not isinstance(size, int) or size < 1:
+        raise ValueError(f"size must be a positive int (pixels), got {size!r}")
+    f = focal_224 * size / 224.0
+    K = torch.tensor([[f, 0.0, size / 2], [0.0, f, size / 2], [0.0, 0.0, 1.0]], dtype=dtype, device=device)
+    return K if batch is None else K.expand(batch, 3, 3)

@@ -46,12 +46,9 @@ equation), and the shape space must not contain rigid motions of the segments (t
 stock toy model's affine shape fields do, use ``w_beta > 0`` there). :func:`solve_least_squares`
 raises a ``ValueError`` naming the batch elements instead of returning garbage.
 
-Measured (open body model, float64, 16 bodies, wide-FOV 1280x720 cameras, subject 2-8 m and off
-centre, world rotations each perturbed 15°, exact uv; mean vertex error in mm after passes 1..5):
-``linearize="current"``: 84 / 1.1 / 7.7e-4 / 2.3e-9 / 3.5e-12; ``"template"`` (the paper): 84 /
-5.3 / 0.55 / 0.099 / 0.022; ``linear_model="segment"``: ~980 on every pass (the one-hot linear
-model cannot fit blended skinning, and the algebraic DLT error then prefers a smaller, nearer
-body: shape and depth absorb the misfit).
+From exact pixels ``linearize="current"`` converges quadratically to round-off, ``"template"`` (the paper) only
+linearly, and ``linear_model="segment"`` cannot fit blended skinning at all (the algebraic DLT error then prefers a
+smaller, nearer body): ``notebooks/03_linearised_rotation.ipynb`` measures and asserts all three.
 
 Derived in ``notebooks/03_linearised_rotation.ipynb`` (the linear model, blended vs segment, convergence) and
 ``notebooks/04_dlt_system.ipynb`` (the system A x = b, its structure and regularisers); the structured

@@ -1,12 +1,8 @@
 r"""What every PLIKS solver shares: the unknowns, the result, the options, the regulariser rows, casting, threads.
 
-:mod:`pliks_ref.pliks` (the dense system :math:`A x = b`, as the paper writes it), :mod:`pliks_ref.fast` (the
-structured normal equations, the default), :mod:`pliks_ref.temporal` and :mod:`pliks_ref.multiview` all import from
-here, from :mod:`pliks_ref.checks` (their input checks) and from the body-level modules (rotations, lbs, camera)
-only, so no solver imports another at module level. :func:`pliks_ref.pliks.solve` builds one
-:class:`SolveOptions` from its keywords, validates (:func:`pliks_ref.checks.validate_inputs`) and hands it by name
-to :func:`pliks_ref.fast.solve_structured` (``method="structured"``) or to the dense loop; their passes cast
-(:func:`cast_inputs`), add the regulariser rows (:func:`regulariser_rows`) and return a :class:`PliksResult`.
+The dense (:mod:`pliks_ref.pliks`), structured (:mod:`pliks_ref.fast`), temporal and multi-view solvers import
+from here and :mod:`pliks_ref.checks`, never from each other. :func:`pliks_ref.pliks.solve` builds one
+:class:`SolveOptions`, validates it and hands it by name to the structured or the dense loop.
 
 The unknowns: :math:`x = [\omega_{0..23}\ (72),\ \delta\beta\ (n_\beta),\ t_{0..23}\ (72)]`
 (:func:`num_unknowns`, :func:`unpack`); the regulariser rows are the module docstring of :mod:`pliks_ref.pliks`.

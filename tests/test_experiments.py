@@ -33,13 +33,14 @@ def test_table2_small_meets_loose_bounds(open_model64):
 def test_table2_paper_protocol_lifts_with_the_fixed_camera(open_model64):
     """The paper's lift (Eq. 2's K_f, f = 1000 px on 224) differs from the true-K̂ variant, and the PLIKS rows'
     ARE has no GT betas: its rotations differ from the ARE row's; the K̂ variant keeps the ARE row's."""
-    from pliks_ref.experiments.common import paper_lift_K
+    from pliks_ref.camera import fixed_intrinsics
 
-    K = paper_lift_K(224, 2)
-    assert K.shape == (2, 3, 3) and K[0, 0, 0] == 1000 and K[0, 0, 2] == 112
-    assert paper_lift_K(112)[0, 0, 0] == 500  # the same field of view at any crop size
-    with pytest.raises(ValueError, match="crop_size"):
-        paper_lift_K(0)
+    K = fixed_intrinsics(224, batch=2)
+    assert K.shape == (2, 3, 3) and K[0, 0, 0] == 1000 and K[0, 0, 2] == 112 and K.dtype == torch.float64
+    assert fixed_intrinsics(112)[0, 0] == 500  # the same field of view at any crop size
+    for bad in (0, 22.5, True):
+        with pytest.raises(ValueError, match="size"):
+            fixed_intrinsics(bad)
     r = table2.run(n=2, presets=("narrow",), variants=("paper", "K̂, 7 m"), passes=1)
     rot = {(x["are_input"], x["method"]): x["are_rot_deg"] for x in r["rows"]}
     assert rot[("paper", "ARE")] != rot[("K̂, 7 m", "ARE")]  # a different lift

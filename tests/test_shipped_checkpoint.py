@@ -115,27 +115,3 @@ def test_renamed_config_fills_fields_added_after_the_run():
     assert ship.renamed_config(dict(run, data_rounds=1, w_joint=0.0), "small") == dict(run, name="small")  # retired
     with pytest.raises(ValueError, match="no longer has.*w_joint"):
         ship.renamed_config(dict(run, w_joint=0.3), "small")
-
-
-def test_reinit_config_records_a_copy_of_the_init_only_with_equal_weights(tmp_path):
-    """tools/ship_checkpoint.py --init-from: a run started from one file may name another as its init_from only when
-    both hold the same network tensors; a changed value, shape or name, or a run from scratch, is refused."""
-    ship = ship_tool()
-    net = {"a.weight": torch.arange(6.0).reshape(2, 3), "b.bias": torch.zeros(4)}
-    for name, state in {"orig": net, "copy": {k: v.clone() for k, v in net.items()},
-                        "value": dict(net, **{"b.bias": torch.tensor([0.0, 0.0, 1e-7, 0.0])}),
-                        "shape": dict(net, **{"b.bias": torch.zeros(5)}),
-                        "extra": dict(net, **{"c.scale": torch.ones(1)})}.items():
-        torch.save({"network": state, "config": {}}, tmp_path / f"{name}.pt")
-    torch.save({"config": {}}, tmp_path / "bare.pt")
-    run = {"name": "small", "init_from": str(tmp_path / "orig.pt"), "epochs_pre": 2}
-    assert ship.reinit_config(run, str(tmp_path / "copy.pt")) == dict(run, init_from=str(tmp_path / "copy.pt"))
-    assert ship.same_network(str(tmp_path / "orig.pt"), str(tmp_path / "copy.pt")) == []
-    for bad, key in (("value", "b.bias"), ("shape", "b.bias"), ("extra", "c.scale")):
-        assert ship.same_network(str(tmp_path / "orig.pt"), str(tmp_path / f"{bad}.pt")) == [key]
-        with pytest.raises(ValueError, match=rf"different network weights in 1 tensors, e.g. \['{key}'\]"):
-            ship.reinit_config(run, str(tmp_path / f"{bad}.pt"))
-    with pytest.raises(ValueError, match="no 'network' key"):
-        ship.reinit_config(run, str(tmp_path / "bare.pt"))
-    with pytest.raises(ValueError, match="trained from scratch"):
-        ship.reinit_config(dict(run, init_from=""), str(tmp_path / "copy.pt"))

@@ -1,6 +1,6 @@
 """Ship a trained checkpoint: choose PLIKS's inference regularisers on the validation set, write data_samples/.
 
-``python tools/ship_checkpoint.py runs/small/model.pt data_samples/pliks_small.pt [--init-from PATH] [--config-name small]``
+``python tools/ship_checkpoint.py runs/small/model.pt data_samples/pliks_small.pt [--config-name small]``
 
 Reads the training ``model.pt`` (network + config + final validation metrics; ``weights_only=True``),
 evaluates PLIKS-known on the config's validation set (wide FOV, ``val_seed``, never a test seed)
@@ -46,35 +46,6 @@ def renamed_config(cfg: dict, name: str) -> dict:
     return dict(cfg, name=name)
 
 
-def same_network(a: str, b: str) -> list[str]:
-    """Names of the network tensors in which the checkpoints at ``a`` and ``b`` differ (``[]``: identical weights).
-
-    Both are files with a ``"network"`` state dict (:func:`pliks_ref.learn.train.network_state`: a training
-    ``model.pt`` or a shipped file); a tensor present in only one of them counts as differing.
-    """
-    from pliks_ref.learn.train import network_state
-
-    na, nb = (network_state(path, "--init-from") for path in (a, b))
-    return sorted(k for k in set(na) | set(nb)
-                  if k not in na or k not in nb or na[k].shape != nb[k].shape or not torch.equal(na[k], nb[k]))
-
-
-def reinit_config(cfg: dict, path: str) -> dict:
-    """``cfg`` with ``init_from = path``, once ``path`` is shown to hold the very network weights the run started from.
-
-    For a run started from a copy of a checkpoint (e.g. the shipped file) that the recipe names by another path.
-    Raises ``ValueError`` when the run did not start from a checkpoint, or naming the tensors that differ.
-    """
-    src = cfg.get("init_from", "")
-    if not src:
-        raise ValueError("--init-from: the run's config has no init_from (it was trained from scratch)")
-    diff = same_network(src, path)
-    if diff:
-        raise ValueError(f"--init-from: {path} and the run's init_from {src} hold different network weights in "
-                         f"{len(diff)} tensors, e.g. {diff[:3]}")
-    return dict(cfg, init_from=path)
-
-
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("src")
@@ -82,14 +53,9 @@ def main() -> None:
     p.add_argument("--config-name", default=None,
                    help="record the run under this CONFIGS name (the run's config must equal it in every other field; "
                         "for a run launched as another config plus --set overrides)")
-    p.add_argument("--init-from", default=None, metavar="PATH",
-                   help="record PATH as the run's init_from, after checking that it holds the same network weights as "
-                        "the file the run started from (applied before --config-name)")
     args = p.parse_args()
     net, model, ck = load_checkpoint(args.src)
     cfg = ck["config"]
-    if args.init_from is not None:
-        cfg = ck["config"] = reinit_config(cfg, args.init_from)
     if args.config_name is not None:
         cfg = ck["config"] = renamed_config(cfg, args.config_name)
     import math

@@ -3,7 +3,7 @@ r"""Shared pieces of the paper experiments: the Table 2 ARE protocol, error metr
 The **ARE-at-7 m protocol** (paper Sec. 4.1): the network's outputs are pixel-aligned vertices
 :math:`(u_i, v_i, d_i)` in the crop (:math:`d_i` root-relative depth), which Eq. 2 lifts to 3D with a
 *fixed* intrinsic matrix :math:`K_f` (focal length 1000 px with the principal point at the centre of a
-224 px crop, i.e. "f = 1 m" in Sec. 4.1: :func:`paper_lift_K`) and a root depth :math:`c_d`. With the
+224 px crop, i.e. "f = 1 m" in Sec. 4.1: :func:`pliks_ref.camera.fixed_intrinsics`) and a root depth :math:`c_d`. With the
 ground truth for ``(u, v, d)`` and the root depth fixed to :math:`c_d = 7` m for every image,
 
 .. math::
@@ -13,7 +13,7 @@ is the body seen under a weak-perspective camera at the wrong depth and the wron
 image-plane extent is scaled by :math:`7 f_{K_f} / (Z_{root} f_{\hat K})` while the depths are not, so
 the segments ARE sees are stretched anisotropically. ARE (:func:`~pliks_ref.are.estimate_rotations`)
 then gives the world rotations PLIKS starts from. :func:`are_init`'s ``K_lift`` chooses the lift's
-intrinsics (:func:`paper_lift_K`, or the true crop :math:`\hat K`: the ``K̂`` variants of
+intrinsics (:func:`pliks_ref.camera.fixed_intrinsics`, or the true crop :math:`\hat K`: the ``K̂`` variants of
 :mod:`.table2` and the other experiments).
 """
 from __future__ import annotations
@@ -32,7 +32,7 @@ from ..camera import backproject, project
 from ..metrics import mpjpe, mrpe, pve
 from ..pliks import solve
 
-__all__ = ["SOLVER", "PAPER_FOCAL", "PAPER_CROP", "paper_lift_K", "pliks_solve", "load_model", "lift_uvd", "gt_uvd", "are_init", "are_errors", "errors",
+__all__ = ["SOLVER", "pliks_solve", "load_model", "lift_uvd", "gt_uvd", "are_init", "are_errors", "errors",
            "uniform_noise", "Timer",
            "markdown_table", "machine_note", "write_outputs"]
 
@@ -45,25 +45,6 @@ SOLVER = "cholesky"
 
 
 #: Eq. 2's fixed focal length (pixels) and the crop size it refers to (paper Sec. 3.1: 224 px input crops)
-PAPER_FOCAL, PAPER_CROP = 1000.0, 224
-
-
-def paper_lift_K(crop_size: int = PAPER_CROP, batch: int = 1, dtype=torch.float64) -> torch.Tensor:
-    r"""Eq. 2's fixed lift intrinsics :math:`K_f` for a ``crop_size`` crop, ``[batch, 3, 3]``.
-
-    .. math::
-        K_f = \begin{bmatrix} f & 0 & S/2 \\ 0 & f & S/2 \\ 0 & 0 & 1 \end{bmatrix}, \qquad
-        f = 1000\,\mathrm{px} \cdot S / 224
-
-    (the paper's "fixed focal length of 1000" on its 224 px crops, scaled with the crop so that the
-    same field of view is assumed at any crop size; principal point at the crop centre, the pixel
-    convention of :func:`pliks_ref.camera.project`).
-    """
-    if not isinstance(crop_size, int) or crop_size < 1:
-        raise ValueError(f"crop_size must be a positive int (pixels), got {crop_size!r}")
-    f = PAPER_FOCAL * crop_size / PAPER_CROP
-    K = torch.tensor([[f, 0.0, crop_size / 2], [0.0, f, crop_size / 2], [0.0, 0.0, 1.0]], dtype=dtype)
-    return K.expand(batch, 3, 3).clone()
 
 
 def pliks_solve(*args, **kwargs):
@@ -105,7 +86,7 @@ def gt_uvd(verts: torch.Tensor, root: torch.Tensor, K_crop: torch.Tensor) -> tup
 def are_init(model, verts, root, K_crop, betas, depth=7.0, blend_power: float = 2.0, K_lift=None) -> torch.Tensor:
     r"""ARE's world rotations ``[B, 24, 3, 3]`` from ``verts``'s ``(u, v, d)`` lifted at ``depth`` with ``betas``.
 
-    ``K_lift`` (default ``K_crop``) is the intrinsics used to lift: :func:`paper_lift_K` (Table 2's
+    ``K_lift`` (default ``K_crop``) is the intrinsics used to lift: :func:`pliks_ref.camera.fixed_intrinsics` (Table 2's
     paper protocol), an assumed focal's (the focal-length experiment) or, by default, the true crop
     :math:`\hat K` that made the pixels (``K_crop``). ``betas=None`` is the template shape (ARE without
     ground-truth shape, as in the paper's PLIKS rows).

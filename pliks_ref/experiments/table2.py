@@ -3,7 +3,7 @@ r"""Experiment 1, paper Table 2: ARE alone vs PLIKS (1, 2, 3 passes) given groun
 Protocol (paper Sec. 4.1; the default variant ``paper``): for every scene,
 
 * the **ARE** row gets the GT pixel-aligned vertices ``(u, v, d)`` of the crop, lifted by Eq. 2 with the
-  *fixed* intrinsics :math:`K_f` (f = 1000 px on a 224 px crop, :func:`.common.paper_lift_K`) at a fixed
+  *fixed* intrinsics :math:`K_f` (f = 1000 px on a 224 px crop, :func:`pliks_ref.camera.fixed_intrinsics`) at a fixed
   root depth of 7 m, and the GT betas; the body posed with ARE's rotations and the GT betas is scored;
 * the **PLIKS** rows' initialisation is ARE on the same lift *without* GT betas (the template shape:
   "we only provide the GT SMPL mesh vertex projections and a root depth of 7 m to the ARE module");
@@ -41,11 +41,11 @@ from __future__ import annotations
 
 import torch
 
+from ..camera import fixed_intrinsics
 from ..metrics import mpjpe
 from ..rotations import rotation_angle
 from ..synth import make_scenes
-from .common import pliks_solve as solve, Timer, are_errors, are_init, errors, load_model, machine_note, markdown_table, \
-    paper_lift_K
+from .common import pliks_solve as solve, Timer, are_errors, are_init, errors, load_model, machine_note, markdown_table
 
 PAPER = {"narrow": {"ARE": (23.0, 24.9), "PLIKS 1 pass": (1.3, 1.5)},
          "agora": {"ARE": (52.0, 55.3), "PLIKS 1 pass": (8.4, 10.3), "PLIKS 2 passes": (1.1, 1.7)}}
@@ -88,7 +88,7 @@ def run(n: int = 64, seed: int = 0, presets=("narrow", "agora", "narrow_7m"), pa
         for vname in variants:
             v = VARIANTS[vname]
             depth = 7.0 if v["depth"] == "7m" else s.joints[:, 0, 2]
-            K_lift = paper_lift_K(s.crop_size, n, s.K_crop.dtype) if v["lift"] == "fixed" else None
+            K_lift = fixed_intrinsics(s.crop_size, batch=n, dtype=s.K_crop.dtype) if v["lift"] == "fixed" else None
             R_are = are_init(model, s.verts, s.joints[:, 0], s.K_crop, s.betas, depth, v["blend_power"], K_lift)
             main = vname == MAIN
             e = are_errors(model, R_are, s.betas, s.verts, s.joints)

@@ -40,7 +40,7 @@ from dataclasses import dataclass
 import torch
 
 from ..are import estimate_rotations, world_to_relative
-from ..camera import crop_intrinsics, split_inplane_rotation
+from ..camera import FIXED_FOCAL_224, crop_intrinsics, fixed_intrinsics, split_inplane_rotation
 from ..pliks import solve
 from ..rotations import axis_angle_to_matrix
 
@@ -48,26 +48,8 @@ __all__ = ["FIXED_FOCAL_224", "WEAK_FOCAL_224", "MODES", "fixed_intrinsics", "to
            "weak_perspective_depth", "weak_perspective_project", "lift_mesh", "regulariser_scale",
            "solver_intrinsics", "targets", "are_stage", "pliks_stage", "StageOutput"]
 
-FIXED_FOCAL_224 = 1000.0  # paper Eq. 2: "an intrinsic matrix with fixed focal length of 1000" (224 crops)
 WEAK_FOCAL_224 = 5000.0   # a near-orthographic camera (the weak-perspective convention of SPIN-like codes)
 MODES = ("are", "weak", "fov", "known")
-
-
-def fixed_intrinsics(size: int, focal_224: float = FIXED_FOCAL_224, batch: int | None = None,
-                     dtype=torch.float32, device=None) -> torch.Tensor:
-    r"""The fixed crop camera :math:`K_f = [[f, 0, S/2], [0, f, S/2], [0, 0, 1]]`, :math:`f = f_{224} S / 224`.
-
-    Args:
-        size: crop side S (pixels).
-        focal_224: focal length for a 224 crop (default 1000, paper Eq. 2).
-        batch: if given, expand to ``[batch, 3, 3]``.
-
-    Returns:
-        ``[3, 3]`` (or ``[batch, 3, 3]``).
-    """
-    f = focal_224 * size / 224.0
-    K = torch.tensor([[f, 0.0, size / 2], [0.0, f, size / 2], [0.0, 0.0, 1.0]], dtype=dtype, device=device)
-    return K if batch is None else K.expand(batch, 3, 3)
 
 
 def to_pixels(uv: torch.Tensor, size: int) -> torch.Tensor:
