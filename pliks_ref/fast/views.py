@@ -20,6 +20,8 @@ vertices: numba (:mod:`.views_kernels`) or torch GEMMs.
 """
 from __future__ import annotations
 
+from dataclasses import replace
+
 import torch
 
 from ..are import world_to_relative
@@ -198,7 +200,8 @@ def solve_views_structured(model, uv, K, R_cam, t_cam, R_init, w=None, betas_ini
     if structured:
         def step(uv_, K_, Rc, tc, R, b_lin, w_, options):  # noqa: F811
             return _solve_pass(model, uv_, K_, Rc, tc, R, b_lin, w_, vertex_ids=vertex_ids, options=options)
-    fz = _use_fused(uv_, K_, Rc, tc, R, w_, beta0, o.beta_prior) if o.fused is None else o.fused
+    fz = _use_fused(uv, K, R_cam, t_cam, R_init, w, betas_init, *o.tensors()) if o.fused is None else o.fused
+    o = replace(o, fused=fz)  # every pass and its normal equations take the same path (torch when a gradient is needed)
     idx = slice(None) if vertex_ids is None else vertex_ids
     betas, residuals = beta0, []
     with one_torch_thread(fz and structured):
