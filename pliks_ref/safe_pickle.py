@@ -5,15 +5,26 @@ dtypes, and inert placeholders for chumpy arrays and scipy sparse matrices) and 
 global with :class:`UnsafePickleError` before anything runs. numpy's reconstructors only *record*
 their call on a placeholder; :mod:`pliks_ref.smpl_io` builds the arrays afterwards, with their
 declared sizes bounded (:data:`pliks_ref.smpl_io.MAX_ARRAY_ELEMENTS`).
+
+Before unpickling, the opcodes are scanned (:func:`check_expansion`, no object is built) for values
+that shared references (the memo) make far larger than the file: a few hundred bytes can describe a
+list holding the same list twice, 31 levels deep, i.e. 2³¹ elements once converted. Such a pickle
+is refused before anything is unpickled.
 """
 from __future__ import annotations
 
+import io
 import pickle
+import pickletools
 from typing import Any
 
 import numpy as np
 
-__all__ = ["ModelFileError", "UnsafePickleError", "RestrictedUnpickler"]
+__all__ = ["ModelFileError", "UnsafePickleError", "RestrictedUnpickler", "check_expansion", "MAX_EXPANSION",
+           "MAX_EXPANSION_FACTOR"]
+
+MAX_EXPANSION = 1 << 22  # elements (8-byte units) any pickle may expand to through shared references
+MAX_EXPANSION_FACTOR = 8  # a larger pickle may expand to this many times what it stores
 
 
 class ModelFileError(ValueError):
@@ -159,6 +170,145 @@ def _numpy_scalar() -> Any:
     return mod.scalar
 
 
+# ----------------------------------------------------------------------------- expansion scan
+class _Node:
+    """A container-like value in the scan: its own weight plus the containers it refers to (shared ones too)."""
+
+    __slots__ = ("weight", "children")
+
+    def __init__(self, weight: int, children: list) -> None:
+        self.weight = weight
+        self.children = children
+
+
+_MARK = object()
+_SCALARS = frozenset({pickletools.pyint, pickletools.pylong, pickletools.pyinteger_or_bool, pickletools.pybool,
+                      pickletools.pyfloat, pickletools.pystring, pickletools.pybytes, pickletools.pybytes_or_str,
+                      pickletools.pyunicode, pickletools.pynone})
+_MUTATORS = frozenset({"APPEND", "APPENDS", "SETITEM", "SETITEMS", "ADDITEMS", "BUILD"})
+
+
+def _weight(arg: Any) -> int:
+    """An opcode argument's size in 8-byte elements (1 for a number, 1 + len // 8 for a string)."""
+    return 1 + len(arg) // 8 if isinstance(arg, (str, bytes, bytearray)) else 1
+
+
+def _expanded(root: Any, limit: int) -> int:
+    """The weight of ``root`` with every reference expanded (a reference cycle counts once), capped at ``limit + 1``."""
+    if not isinstance(root, _Node):
+        return root
+    done: dict[int, int] = {}
+    active = {id(root)}
+    work = [(root, 0)]
+    acc = [root.weight]
+    while work:
+        node, i = work[-1]
+        if i < len(node.children):
+            work[-1] = (node, i + 1)
+            child = node.children[i]
+            if id(child) in done:
+                acc[-1] += done[id(child)]
+            elif id(child) in active:
+                acc[-1] += 1
+            else:
+                active.add(id(child))
+                work.append((child, 0))
+                acc.append(child.weight)
+        else:
+            work.pop()
+            active.discard(id(node))
+            done[id(node)] = value = acc.pop()
+            if not acc:
+                return value
+            acc[-1] += value
+        if acc[-1] > limit:
+            return limit + 1
+    return done[id(root)]
+
+
+def check_expansion(file: Any) -> None:
+    """Scan one pickle's opcodes from ``file`` and refuse it when shared references expand it far beyond its size.
+
+    The scan follows the pickle machine's stack and memo without building any object: every value weighs about
+    its size in 8-byte elements, a container the sum of its items, and a memo reference as much as the value it
+    names. A pickle is refused when its result weighs more than :data:`MAX_EXPANSION` and more than
+    :data:`MAX_EXPANSION_FACTOR` times the total weight of the values it stores (each counted once). Memory is
+    proportional to the number of container opcodes. A pickle the scan cannot follow is left to the unpickler
+    (which refuses it).
+
+    Args:
+        file: a binary file positioned at the pickle (read, not rewound).
+
+    Raises:
+        UnsafePickleError: the pickle expands too far.
+    """
+    stack: list = []
+    memo: dict = {}
+    stored = 0
+    root = None
+    try:
+        for op, arg, _ in pickletools.genops(file):
+            name = op.name
+            if name == "MARK":
+                stack.append(_MARK)
+            elif name in ("PUT", "BINPUT", "LONG_BINPUT"):
+                memo[arg] = stack[-1]
+            elif name == "MEMOIZE":
+                memo[len(memo)] = stack[-1]
+            elif name in ("GET", "BINGET", "LONG_BINGET"):
+                stack.append(memo[arg])
+            elif name == "DUP":
+                stack.append(stack[-1])
+            elif name == "STOP":
+                root = stack.pop()
+                break
+            else:
+                before = op.stack_before
+                if pickletools.markobject in before:
+                    k = len(stack) - 1 - stack[::-1].index(_MARK)
+                    popped = stack[k + 1:]
+                    del stack[k:]
+                    below = before.index(pickletools.markobject)
+                else:
+                    popped, below = [], len(before)
+                if below:
+                    if len(stack) < below:
+                        return
+                    popped = stack[-below:] + popped
+                    del stack[-below:]
+                if any(p is _MARK for p in popped):
+                    return
+                if not op.stack_after:
+                    continue
+                if name in _MUTATORS:
+                    target = popped[0]
+                    if not isinstance(target, _Node):
+                        return
+                    for p in popped[1:]:
+                        if isinstance(p, _Node):
+                            target.children.append(p)
+                        else:
+                            target.weight += p
+                    stack.append(target)
+                    continue
+                w = _weight(arg)
+                stored += w
+                if not popped and op.stack_after[0] in _SCALARS:
+                    stack.append(w)
+                else:
+                    stack.append(_Node(w + sum(p for p in popped if not isinstance(p, _Node)),
+                                       [p for p in popped if isinstance(p, _Node)]))
+    except Exception:  # not a pickle the scan can follow: the unpickler reports it
+        return
+    if root is None:
+        return
+    limit = max(MAX_EXPANSION, MAX_EXPANSION_FACTOR * stored)
+    if _expanded(root, limit) > limit:
+        raise UnsafePickleError(
+            f"refusing the pickle: through shared (memo) references its value expands to more than {limit} elements "
+            f"while it stores {stored}; an SMPL model file holds its arrays once")
+
+
 class RestrictedUnpickler(pickle.Unpickler):
     """Unpickler that rebuilds only numpy / scipy.sparse / chumpy-array data and refuses anything else.
 
@@ -172,8 +322,29 @@ class RestrictedUnpickler(pickle.Unpickler):
     ``scipy.sparse`` csc/csr/coo matrices (as placeholders converted to dense numpy). Any other
     global (``os.system``, ``builtins.eval``, ``subprocess.Popen``, ``pickle.PickleBuffer``, ...)
     raises :class:`UnsafePickleError` naming it, before it is called. No out-of-band buffers are
-    given, so protocol 5's ``NEXT_BUFFER`` fails as unreadable.
+    given, so protocol 5's ``NEXT_BUFFER`` fails as unreadable. :meth:`load` first runs
+    :func:`check_expansion` on the pickle (an unseekable file is read into memory for that).
     """
+
+    def __init__(self, file: Any, **kwargs: Any) -> None:
+        """Args: as :class:`pickle.Unpickler` (``file`` a binary file; read once more by the scan)."""
+        if not (hasattr(file, "seekable") and file.seekable()):
+            file = io.BytesIO(file.read())
+        super().__init__(file, **kwargs)
+        self._source = file
+
+    def load(self) -> Any:
+        """Unpickle one value after :func:`check_expansion`.
+
+        Raises:
+            UnsafePickleError: a refused global, or a pickle that expands too far.
+        """
+        pos = self._source.tell()
+        try:
+            check_expansion(self._source)
+        finally:
+            self._source.seek(pos)
+        return super().load()
 
     def find_class(self, module: str, name: str) -> Any:
         if (module, name) in _NUMPY_ALLOWED:

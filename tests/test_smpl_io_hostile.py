@@ -386,3 +386,75 @@ def test_npz_unused_large_member_is_not_read(toy_arrays, tmp_path):
     np.testing.assert_array_equal(arrays["shapedirs"], toy_arrays["shapedirs"])
     used = sum(v.nbytes for v in toy_arrays.values())
     assert peak < used + 8 * 2 ** 20, f"peak {peak / 2 ** 20:.1f} MiB while loading {used / 2 ** 20:.1f} MiB of arrays"
+
+
+
+_SHARED_PICKLES = r"""
+import resource, struct, sys
+from pliks_ref.smpl_io import ModelFileError, load_smpl_arrays
+
+I = lambda i: struct.pack("<I", i)  # noqa: E731  a 4-byte memo index / length
+HEAD = b"\x80\x02}q\x00X\x09\x00\x00\x00shapedirsq\x01"  # PROTO 2, {} and the key
+
+def nested(levels):
+    # L0 = [1, 1]; L[i] = [L[i-1], L[i-1]] by memo reference: 2 ** levels leaves
+    op = [HEAD, b"]r" + I(10) + b"(K\x01K\x01e0"]
+    op += [b"]r" + I(10 + i) + b"(j" + I(9 + i) + b"j" + I(9 + i) + b"e0" for i in range(1, levels)]
+    return b"".join(op + [b"j" + I(9 + levels) + b"s."])
+
+def late(levels):
+    # every list made empty first; L[i] gets its items (references to the still empty L[i-1]) before L[i-1] does
+    op = [HEAD] + [b"]r" + I(10 + i) + b"0" for i in range(levels)]
+    op += [b"j" + I(10 + i) + b"(j" + I(9 + i) + b"j" + I(9 + i) + b"e0" for i in range(levels - 1, 0, -1)]
+    return b"".join(op + [b"j" + I(10) + b"(K\x01K\x01e0", b"j" + I(9 + levels) + b"s."])
+
+def string():
+    # one 1 MiB string, held 400 times by one list
+    return HEAD + b"](X" + I(2 ** 20) + b"a" * 2 ** 20 + b"r" + I(10) + (b"j" + I(10)) * 399 + b"es."
+
+which, path = sys.argv[1], sys.argv[2]
+with open(path, "wb") as f:
+    f.write({"nested": nested, "late": late, "string": lambda _: string()}[which](31))
+before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+try:
+    load_smpl_arrays(path)
+except ModelFileError as e:
+    print(type(e).__name__, "|", str(e).replace("\n", " "))
+else:
+    print("loaded")
+print("growth_mb", (resource.getrusage(resource.RUSAGE_SELF).ru_maxrss - before) / 1024)
+"""
+
+
+@pytest.mark.parametrize("which", ["nested", "late", "string"])
+def test_shared_reference_pickle_is_refused_with_bounded_memory(tmp_path, which):
+    """Pickles that memo references expand (2^31 nested list leaves in 611 bytes; the same, each list filled after
+    it is referenced; a 1 MiB string held 400 times) are refused by the scan; peak RSS grows < 200 MB.
+
+    Each runs in a fresh interpreter, so ``ru_maxrss`` (the process's peak resident size, KiB) measures the load.
+    """
+    import subprocess
+
+    path = tmp_path / f"{which}.pkl"
+    p = subprocess.run([sys.executable, "-c", _SHARED_PICKLES, which, str(path)], capture_output=True, text=True,
+                       timeout=120)
+    assert p.returncode == 0, p.stderr[-2000:]
+    if which != "string":
+        assert path.stat().st_size < 1000
+    out = p.stdout
+    assert out.startswith("UnsafePickleError") and "shared (memo) references" in out and "shapedirs" not in \
+        out.split("|")[0], out
+    growth = float(out.rsplit("growth_mb", 1)[1])
+    assert growth < 200, f"peak RSS grew {growth:.0f} MB while refusing the pickle"
+
+
+def test_legitimate_sharing_and_self_references_pass_the_scan():
+    """Shared small values (dtypes, strings) and a self-referencing list are not refused by the scan."""
+    from pliks_ref.safe_pickle import check_expansion
+
+    a = np.arange(6.0)
+    lst = [1, 2]
+    lst.append(lst)
+    for obj in ({"a": a, "b": a, "dtypes": [a.dtype] * 100, "names": ["x" * 50] * 1000}, lst, list(range(10 ** 5))):
+        for protocol in (2, 5):
+            check_expansion(io.BytesIO(pickle.dumps(obj, protocol=protocol)))
