@@ -29,21 +29,32 @@ Files in a dataset folder: ``images.npy`` (uint8 ``[n, S, S, 3]``, RGB), ``label
 (bool ``[n, S, S]`` silhouettes, ``save_masks=True``), ``meta.json`` and a
 ``done`` marker (the arguments as JSON, plus the size and sha256 of every file) that makes the folder a cache.
 
-Generation is safe to race: a set is rendered into a hidden temporary folder beside its target, under
-an exclusive lock on ``.<name>.lock``, and renamed into place only when complete; a second process
-asking for the same set waits for the lock and then uses the finished set. A reader therefore sees a
-complete set or none. Opening a set checks its ``done`` record (file sizes always; sha256 with
-``ImageDataset(path, verify=True)``); a damaged cache is re-rendered by :func:`generate`.
+Generation is safe to race: a set is rendered into a hidden temporary folder ``.<name>.tmp-<pid>`` beside
+its target, under an exclusive lock on ``.<name>.lock``, and renamed into place only when complete; a
+second process asking for the same set waits for the lock and then uses the finished set. A reader
+therefore sees a complete set or none. A finished set is returned without the lock, so a read-only
+cache works. The temporary folders of generators that died (killed mid-render) are removed by the
+next generator of that folder. Opening a set checks its ``done`` record (file sizes always; sha256
+with ``ImageDataset(path, verify=True)``); a damaged cache is re-rendered by :func:`generate`.
+
+:func:`generate` only ever replaces what it wrote: the target must be absent, an empty folder, or a
+folder holding a ``done`` marker and nothing but the set's file names; anything else raises
+:class:`OutDirError` before rendering.
 """
 from __future__ import annotations
 
+import ast
 import contextlib
 import hashlib
 import json
 import math
+import numbers
 import os
+import re
 import shutil
+import sys
 import time
+import warnings
 from pathlib import Path
 from typing import Sequence
 
@@ -56,13 +67,19 @@ from ...rotations import axis_angle_to_matrix, matrix_to_axis_angle
 from ...synth import PRESETS, make_scenes
 from .render import augment_image, clothing_colors, random_background, random_light, render_mesh
 
-__all__ = ["VERSION", "PRESET_NAMES", "LABEL_KEYS", "default_root", "dataset_name", "generate", "load_labels",
-           "ImageDataset", "crop_jitter", "collate"]
+__all__ = ["VERSION", "PRESET_NAMES", "LABEL_KEYS", "OutDirError", "default_root", "dataset_name", "generate",
+           "load_labels", "ImageDataset", "crop_jitter", "collate"]
 
 VERSION = 2  # 2: hair and chest-print cues (front / back) in the clothing model
 PRESET_NAMES: tuple[str, ...] = tuple(PRESETS)  # stable ids for the ``preset`` label
 LABEL_KEYS = ("pose", "betas", "transl", "K", "joints", "K_full", "bbox_center", "bbox_size", "rotation", "preset")
 _MODEL = None  # per-process float64 body model (loaded lazily; workers load their own)
+_SET_FILES = frozenset({"images.npy", "labels.npz", "masks.npy", "meta.json", "done"})  # all a set folder holds
+_MAX_SIZE = 4096  # crop side limit (pixels)
+
+
+class OutDirError(ValueError):
+    """Raised when ``out_dir`` holds something :func:`generate` did not write (it is never replaced)."""
 
 
 def default_root() -> Path:
@@ -230,42 +247,229 @@ def generate(out_dir: str | os.PathLike | None = None, n: int = 20000, seed: int
 
     Returns:
         The dataset folder.
+
+    Raises:
+        ValueError: an argument is out of range or of the wrong type (the message names it).
+        OutDirError: ``out_dir`` is a file, a symbolic link, or a folder with contents that are not a data set
+            written here (nothing is rendered, nothing is removed).
+        RuntimeError: called while a spawned worker process re-imports the calling script (a script that calls
+            ``generate`` at top level outside ``if __name__ == "__main__":``, re-run by a worker).
     """
-    if not isinstance(n, (int, np.integer)) or n <= 0:
-        raise ValueError(f"n must be a positive int, got {n!r}")
-    if not isinstance(size, (int, np.integer)) or size < 16:
-        raise ValueError(f"size must be an int >= 16, got {size!r}")
+    _check_not_bootstrapping()
+    _check_generate_args(out_dir, n, seed, size, presets, kid_fraction, jitter, augment, workers, progress, chunk,
+                         save_masks, spread, max_heading)
     presets = tuple(presets) if not isinstance(presets, str) else (presets,)
-    if not presets or any(p not in PRESET_NAMES for p in presets):
-        raise ValueError(f"presets must be a non-empty subset of {list(PRESET_NAMES)}, got {list(presets)}")
-    if not (0.0 <= kid_fraction <= 1.0):
-        raise ValueError(f"kid_fraction must be in [0, 1], got {kid_fraction}")
-    if not isinstance(workers, (int, np.integer)) or workers < 1:
-        raise ValueError(f"workers must be an int >= 1, got {workers!r}")
-    if not isinstance(chunk, (int, np.integer)) or chunk < 1:
-        raise ValueError(f"chunk must be a positive int, got {chunk!r}")
-    if not 0.0 <= float(spread) <= 2.0:
-        raise ValueError(f"spread must be in [0, 2], got {spread}")
-    if not 0.0 <= float(max_heading) <= math.pi:
-        raise ValueError(f"max_heading must be in [0, pi], got {max_heading}")
     augment = jitter if augment is None else augment
     a = _args(n, seed, size, presets, kid_fraction, jitter, augment, chunk, save_masks, spread, max_heading)
     out = Path(out_dir) if out_dir is not None else default_root() / dataset_name(
         n, seed, size, presets, kid_fraction, jitter, augment, chunk, save_masks, spread, max_heading)
+    if _verify(out, a, checksum=False) is None:  # a finished set is read without the lock (read-only caches)
+        _sweep_if_idle(out)
+        return out
+    _refuse_foreign(out)
     with _lock(out):  # one generator per folder; a second one waits here, then finds the finished set
         if _verify(out, a, checksum=False) is None:
             return out
+        _refuse_foreign(out)
+        _sweep(out)
         tmp = out.parent / f".{out.name}.tmp-{os.getpid()}"
         if tmp.exists():
             shutil.rmtree(tmp)
         tmp.mkdir(parents=True)
         try:
-            _render_into(tmp, a, workers, progress, out.name)
+            _render_into(tmp, a, workers if _spawn_is_safe() else 1, progress, out.name)
             _publish(tmp, out)
         finally:
             if tmp.exists():
                 shutil.rmtree(tmp, ignore_errors=True)
     return out
+
+
+def _check_generate_args(out_dir, n, seed, size, presets, kid_fraction, jitter, augment, workers, progress, chunk,
+                         save_masks, spread, max_heading) -> None:
+    """Check every argument of :func:`generate` before anything is written.
+
+    Raises:
+        ValueError: naming the first bad argument and its value.
+    """
+    def is_int(v):
+        return isinstance(v, (int, np.integer)) and not isinstance(v, (bool, np.bool_))
+
+    def is_real(v):
+        return isinstance(v, numbers.Real) and not isinstance(v, (bool, np.bool_)) and math.isfinite(v)
+
+    if out_dir is not None and not isinstance(out_dir, (str, os.PathLike)):
+        raise ValueError(f"out_dir must be a path (str or os.PathLike) or None, got {type(out_dir).__name__}")
+    if not is_int(n) or n <= 0:
+        raise ValueError(f"n must be a positive int, got {n!r}")
+    if not is_int(seed) or seed < 0:
+        raise ValueError(f"seed must be an int >= 0, got {seed!r}")
+    if not is_int(size) or not 16 <= size <= _MAX_SIZE:
+        raise ValueError(f"size must be an int in [16, {_MAX_SIZE}], got {size!r}")
+    names = (presets,) if isinstance(presets, str) else presets
+    try:
+        names = tuple(names)
+    except TypeError:
+        raise ValueError(f"presets must be a non-empty subset of {list(PRESET_NAMES)}, got {presets!r}") from None
+    if not names or any(not isinstance(p, str) or p not in PRESET_NAMES for p in names):
+        raise ValueError(f"presets must be a non-empty subset of {list(PRESET_NAMES)}, got {list(names)}")
+    if not is_real(kid_fraction) or not 0.0 <= kid_fraction <= 1.0:
+        raise ValueError(f"kid_fraction must be a number in [0, 1], got {kid_fraction!r}")
+    def is_flag(v):
+        return isinstance(v, (bool, np.bool_)) or (is_int(v) and v in (0, 1))
+
+    for name, v in (("jitter", jitter), ("progress", progress), ("save_masks", save_masks)):
+        if not is_flag(v):
+            raise ValueError(f"{name} must be a bool, got {v!r}")
+    if augment is not None and not is_flag(augment):
+        raise ValueError(f"augment must be a bool or None, got {augment!r}")
+    if not is_int(workers) or workers < 1:
+        raise ValueError(f"workers must be an int >= 1, got {workers!r}")
+    if not is_int(chunk) or chunk < 1:
+        raise ValueError(f"chunk must be a positive int, got {chunk!r}")
+    if not is_real(spread) or not 0.0 <= spread <= 2.0:
+        raise ValueError(f"spread must be a number in [0, 2], got {spread!r}")
+    if not is_real(max_heading) or not 0.0 <= max_heading <= math.pi:
+        raise ValueError(f"max_heading must be a number in [0, pi], got {max_heading!r}")
+
+
+def _refuse_foreign(out: Path) -> None:
+    """Refuse a target :func:`generate` may not replace: only an absent path, an empty folder or a folder with a
+    ``done`` marker and nothing but the set's files (a set written here, finished or damaged) may be.
+
+    Raises:
+        OutDirError: naming ``out_dir`` and what it holds.
+    """
+    why = None
+    if out.is_symlink():
+        why = "is a symbolic link"
+    elif not out.exists():
+        return
+    elif not out.is_dir():
+        why = "is an existing file, not a data set folder"
+    else:
+        try:
+            entries = list(out.iterdir())
+        except OSError as e:
+            raise OutDirError(f"out_dir {out} cannot be listed ({e.strerror or e}); not replaced") from None
+        if not entries:
+            return
+        names = sorted(p.name for p in entries)
+        foreign = [p.name for p in entries if p.name not in _SET_FILES or p.is_symlink() or not p.is_file()]
+        if "done" not in names:
+            more = " ..." if len(names) > 5 else ""
+            why = f"is a folder without a data set's 'done' marker (it holds {names[:5]}{more})"
+        elif foreign:
+            why = f"holds entries a data set does not have: {sorted(foreign)[:5]}"
+    if why is not None:
+        raise OutDirError(f"out_dir {out} {why}; generate replaces only an absent path, an empty folder or a data set "
+                          f"it wrote; choose another out_dir (nothing was rendered or removed)")
+
+
+_STALE = r"\.{}\.(?:tmp|old)-([0-9]+)"  # the temporary and moved-aside folders of the generator of process <pid>
+
+
+def _pid_alive(pid: int) -> bool:
+    """Whether process ``pid`` exists and is not a zombie (unknown: treated as alive)."""
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except (PermissionError, OverflowError, ValueError):
+        return True
+    try:
+        with open(f"/proc/{pid}/stat", "rb") as f:
+            return f.read().rsplit(b")", 1)[-1].split()[0] != b"Z"
+    except (OSError, IndexError):
+        return True
+
+
+def _sweep(out: Path) -> None:
+    """Remove the ``.<name>.tmp-<pid>`` / ``.<name>.old-<pid>`` folders of dead generators of ``out`` (call under
+    its lock; never a live process's, never another name's)."""
+    pat = re.compile(_STALE.format(re.escape(out.name)))
+    try:
+        entries = list(out.parent.iterdir())
+    except OSError:
+        return
+    for p in entries:
+        m = pat.fullmatch(p.name)
+        if m and int(m[1]) != os.getpid() and not _pid_alive(int(m[1])) and p.is_dir() and not p.is_symlink():
+            shutil.rmtree(p, ignore_errors=True)
+
+
+def _sweep_if_idle(out: Path) -> None:
+    """:func:`_sweep` when the folder's lock is free now and can be taken; otherwise (busy, read-only) nothing."""
+    import fcntl
+
+    try:
+        with open(out.parent / f".{out.name}.lock", "a") as f:
+            try:
+                fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except OSError:
+                return
+            try:
+                _sweep(out)
+            finally:
+                fcntl.flock(f, fcntl.LOCK_UN)
+    except OSError:
+        pass
+
+
+def _check_not_bootstrapping() -> None:
+    """Refuse to run inside a spawned worker that is still importing the parent's main module.
+
+    Raises:
+        RuntimeError: in that case (the script calls ``generate`` outside an ``if __name__ == "__main__":`` guard).
+    """
+    import multiprocessing as mp
+
+    if getattr(mp.current_process(), "_inheriting", False):
+        raise RuntimeError("generate() was called while a worker process re-imported the main script; call it "
+                           "under `if __name__ == \"__main__\":` (the render falls back to one process)")
+
+
+def _spawn_is_safe() -> bool:
+    """Whether spawned workers can start without re-running the main-module statement that called us.
+
+    A spawned worker re-imports the main module (as ``__mp_main__``): a module run as ``python -m pkg`` (a
+    ``__main__`` submodule), ``python -c`` or a REPL is not re-run; a script or module is, and the statement now
+    executing at its top level runs again unless it is the body of an ``if __name__ == "__main__":`` guard.
+    Unknown (no source): not safe.
+    """
+    main = sys.modules.get("__main__")
+    if main is None:
+        return True
+    name = getattr(getattr(main, "__spec__", None), "name", None)
+    if name is not None and (name == "__main__" or name.endswith(".__main__")):
+        return True
+    path = getattr(main, "__file__", None)
+    if path is None:
+        return name is None
+    frame = sys._getframe(1)
+    while frame is not None and not (frame.f_code.co_name == "<module>" and frame.f_globals is vars(main)):
+        frame = frame.f_back
+    if frame is None:
+        return True  # the main module's top-level code is not running (called later, e.g. from a thread)
+    line = frame.f_lineno
+    try:
+        tree = ast.parse(Path(path).read_bytes())
+    except (OSError, SyntaxError, ValueError):
+        return False
+    for node in tree.body:
+        if node.lineno <= line <= node.end_lineno:
+            return (isinstance(node, ast.If) and _is_main_test(node.test)
+                    and node.body[0].lineno <= line <= node.body[-1].end_lineno)
+    return False
+
+
+def _is_main_test(test: ast.expr) -> bool:
+    """Whether ``test`` is ``__name__ == "__main__"`` (either order)."""
+    if not (isinstance(test, ast.Compare) and len(test.ops) == 1 and isinstance(test.ops[0], ast.Eq)):
+        return False
+    sides = (test.left, test.comparators[0])
+    return (any(isinstance(x, ast.Name) and x.id == "__name__" for x in sides)
+            and any(isinstance(x, ast.Constant) and x.value == "__main__" for x in sides))
 
 
 def _file_records(folder: Path, names) -> dict:
@@ -335,9 +539,14 @@ def _lock(out: Path):
 
 
 def _publish(tmp: Path, out: Path) -> None:
-    """Move the finished ``tmp`` folder to ``out`` atomically (an older ``out`` is renamed away first, then deleted)."""
+    """Move the finished ``tmp`` folder to ``out`` atomically (an older ``out`` is renamed away first, then deleted).
+
+    Raises:
+        OutDirError: ``out`` came to hold something that is not a set of ours while rendering (left alone).
+    """
     old = None
-    if out.exists():
+    if out.exists() or out.is_symlink():
+        _refuse_foreign(out)
         old = out.parent / f".{out.name}.old-{os.getpid()}"
         os.replace(out, old)
     os.replace(tmp, out)
@@ -346,7 +555,11 @@ def _publish(tmp: Path, out: Path) -> None:
 
 
 def _render_into(folder: Path, a: dict, workers: int, progress: bool, name: str) -> None:
-    """Render the set of arguments ``a`` into the empty ``folder``: arrays, labels, meta, then the ``done`` record."""
+    """Render the set of arguments ``a`` into the empty ``folder``: arrays, labels, meta, then the ``done`` record.
+
+    With ``workers > 1`` the chunks go to spawned processes; when one dies (killed, or unable to import the
+    main script) the chunks not yet received are rendered in this process (the same bytes), with a warning.
+    """
     n, size, chunk, save_masks = a["n"], a["size"], a["chunk"], a["save_masks"]
     t0 = time.perf_counter()
     images_path = folder / "images.npy"
@@ -359,22 +572,33 @@ def _render_into(folder: Path, a: dict, workers: int, progress: bool, name: str)
     if progress:
         from tqdm.auto import tqdm
         bar = tqdm(total=n, unit="img", desc=f"rendering {name}")
-    if workers == 1:
+
+    def collect(results):
+        for start, lab in results:
+            labels[start] = lab
+            if bar is not None:
+                bar.update(len(lab["pose"]))
+
+    if workers > 1:
+        import multiprocessing as mp
+        from concurrent.futures import ProcessPoolExecutor, as_completed
+        from concurrent.futures.process import BrokenProcessPool
+
+        pool = ProcessPoolExecutor(min(workers, len(tasks)), mp_context=mp.get_context("spawn"))
+        try:
+            collect(f.result() for f in as_completed([pool.submit(_render_chunk, t) for t in tasks]))
+        except BrokenProcessPool as e:
+            warnings.warn(f"a rendering worker process died ({e}); rendering the remaining chunks in this process",
+                          RuntimeWarning, stacklevel=3)
+        finally:
+            pool.shutdown(wait=True, cancel_futures=True)
+    left = [t for t in tasks if t[1] not in labels]
+    if left:
         threads = torch.get_num_threads()
         try:
-            for start, lab in map(_render_chunk, tasks):
-                labels[start] = lab
-                if bar is not None:
-                    bar.update(len(lab["pose"]))
+            collect(map(_render_chunk, left))
         finally:
             torch.set_num_threads(threads)
-    else:
-        import multiprocessing as mp
-        with mp.get_context("spawn").Pool(min(workers, len(tasks))) as pool:
-            for start, lab in pool.imap_unordered(_render_chunk, tasks):
-                labels[start] = lab
-                if bar is not None:
-                    bar.update(len(lab["pose"]))
     if bar is not None:
         bar.close()
     order = sorted(labels)
