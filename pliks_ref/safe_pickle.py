@@ -188,9 +188,42 @@ _SCALARS = frozenset({pickletools.pyint, pickletools.pylong, pickletools.pyinteg
 _MUTATORS = frozenset({"APPEND", "APPENDS", "SETITEM", "SETITEMS", "ADDITEMS", "BUILD"})
 
 
-def _weight(arg: Any) -> int:
-    """An opcode argument's size in 8-byte elements (1 for a number, 1 + len // 8 for a string)."""
-    return 1 + len(arg) // 8 if isinstance(arg, (str, bytes, bytearray)) else 1
+_OPCODES = {op.code.encode("latin-1"): op for op in pickletools.opcodes}
+_LENGTH_PREFIX = {pickletools.TAKEN_FROM_ARGUMENT1: ("<B", 1), pickletools.TAKEN_FROM_ARGUMENT4: ("<i", 4),
+                  pickletools.TAKEN_FROM_ARGUMENT4U: ("<I", 4), pickletools.TAKEN_FROM_ARGUMENT8U: ("<Q", 8)}
+
+
+def _opcodes(file: Any):
+    """Yield ``(opcode, argument, payload bytes)`` of one pickle, through STOP (as :func:`pickletools.genops`, but a
+    length-prefixed payload (string, bytes, long) is skipped, not read: its argument is None).
+
+    Raises:
+        ValueError: an unknown opcode, or a pickle that ends early.
+    """
+    import struct
+
+    pos = file.tell()
+    end = file.seek(0, io.SEEK_END)
+    file.seek(pos)
+    while True:
+        op = _OPCODES.get(file.read(1))
+        if op is None:
+            raise ValueError("unknown opcode or end of data")
+        desc, arg, size = op.arg, None, 0
+        if desc is not None and desc.n in _LENGTH_PREFIX:
+            fmt, k = _LENGTH_PREFIX[desc.n]
+            raw = file.read(k)
+            if len(raw) != k:
+                raise ValueError("truncated length")
+            size = struct.unpack(fmt, raw)[0]
+            if size < 0 or file.seek(size, io.SEEK_CUR) > end:
+                raise ValueError("payload past the end")
+        elif desc is not None:
+            arg = desc.reader(file)
+            size = len(arg) if isinstance(arg, (str, bytes, bytearray)) else 0
+        yield op, arg, size
+        if op.name == "STOP":
+            return
 
 
 def _expanded(root: Any, limit: int) -> int:
@@ -247,7 +280,7 @@ def check_expansion(file: Any) -> None:
     stored = 0
     root = None
     try:
-        for op, arg, _ in pickletools.genops(file):
+        for op, arg, nbytes in _opcodes(file):
             name = op.name
             if name == "MARK":
                 stack.append(_MARK)
@@ -291,7 +324,7 @@ def check_expansion(file: Any) -> None:
                             target.weight += p
                     stack.append(target)
                     continue
-                w = _weight(arg)
+                w = 1 + nbytes // 8
                 stored += w
                 if not popped and op.stack_after[0] in _SCALARS:
                     stack.append(w)
