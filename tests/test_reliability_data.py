@@ -211,7 +211,7 @@ def test_killed_generator_leaves_no_temporary_folder(tmp_path):
     while not any(q.name.startswith(".set.tmp-") for q in tmp_path.iterdir()):
         assert time.time() - t0 < 60 and p.poll() is None, "the generator never started rendering"
         time.sleep(0.02)
-    time.sleep(0.3)
+    time.sleep(0.1)  # rendering has started (the folder is made just before it; the model load alone takes longer)
     p.send_signal(signal.SIGKILL)
     p.wait()
     assert (tmp_path / f".set.tmp-{p.pid}").is_dir()
