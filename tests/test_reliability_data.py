@@ -14,7 +14,7 @@ from pathlib import Path
 import pytest
 
 from pliks_ref import DEFAULT_MODEL_PATH
-from pliks_ref.learn.data import ImageDataset, OutDirError, dataset, generate
+from pliks_ref.learn.data import ImageDataset, OutDirError, cache, dataset, generate
 
 pytestmark = pytest.mark.skipif(not DEFAULT_MODEL_PATH.exists(), reason="embedded open model not built")
 
@@ -119,12 +119,12 @@ def test_spawn_safety_of_the_calling_statement(tmp_path, monkeypatch):
     for line in (1, 3, 5):  # run a statement at that line of the fake script, as its top-level code
         code = compile("\n" * (line - 1) + "v = check()", str(tmp_path / "s.py"), "exec")
         g = vars(main)
-        g["check"] = dataset._spawn_is_safe
+        g["check"] = cache.spawn_is_safe
         exec(code, g)
         verdicts[line] = g["v"]
     assert verdicts == {1: False, 3: True, 5: False}
     main.__spec__ = types.SimpleNamespace(name="pkg.__main__")
-    assert dataset._spawn_is_safe()
+    assert cache.spawn_is_safe()
 
 
 def _read_only(monkeypatch, root: Path):

@@ -1,5 +1,6 @@
 """The synthetic image training set: a numba z-buffer renderer (:mod:`.render`) and the dataset
-generator / cache / torch ``Dataset`` (:mod:`.dataset`).
+generator / cache / torch ``Dataset`` (:mod:`.dataset`; what a set folder may hold, its lock and clean-up:
+:mod:`.cache`).
 
 .. code-block:: python
 
