@@ -9,6 +9,9 @@
 * ``eval --ckpt PATH --set narrow|wide --n N --seed S``: JSON metrics of every ablation mode
   (:mod:`pliks_ref.learn.evaluate`; ``--inputs oracle-w|gt-uv`` feeds ARE / PLIKS partly from the ground truth);
   ``ablation --ckpt PATH --n N --seed S --out F.json``: both sets.
+
+An error in what the user gave (an option, a file, a folder in use) prints one line ``error: ...`` and exits 2;
+``--debug`` shows its traceback instead.
 """
 from __future__ import annotations
 
@@ -21,6 +24,7 @@ from . import demo
 
 def _check_args(parser: argparse.ArgumentParser, args: argparse.Namespace) -> None:
     """Reject bad arguments before any work (rendering, training) starts: ``parser.error`` names the option."""
+    import math
     import os
     from pathlib import Path
 
@@ -49,8 +53,9 @@ def _check_args(parser: argparse.ArgumentParser, args: argparse.Namespace) -> No
             parser.error(f"--n must be >= 1, got {args.n}")
         for name in ("w_beta", "w_pose", "w_joint"):
             v = getattr(args, name)
-            if v is not None and not v >= 0:
-                parser.error(f"--{name.replace('_', '-')} must be >= 0 (pixel units, learn.pipeline), got {v}")
+            if v is not None and not (math.isfinite(v) and v >= 0):
+                parser.error(f"--{name.replace('_', '-')} must be >= 0 and finite (pixel units, learn.pipeline), "
+                             f"got {v}")
     if args.cmd == "eval":
         if args.iters < 1:
             parser.error(f"--iters must be >= 1, got {args.iters}")
@@ -59,6 +64,8 @@ def _check_args(parser: argparse.ArgumentParser, args: argparse.Namespace) -> No
             parser.error(f"--modes must be a comma-separated subset of are,weak,fov,known; got {sorted(bad)}")
     if args.cmd == "ablation" and args.out is not None:
         out = Path(args.out)
+        if out.is_dir():
+            parser.error(f"--out {args.out} is a directory; give the JSON file's name (e.g. {out / 'ablation.json'})")
         parent = out.parent if str(out.parent) else Path(".")
         try:  # check that --out can be written now, not after the whole evaluation
             parent.mkdir(parents=True, exist_ok=True)
@@ -75,6 +82,7 @@ def main(argv: list[str] | None = None) -> int:
 
     parser = argparse.ArgumentParser(prog="python -m pliks_ref", description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--debug", action="store_true", help="show the traceback of an error, not one line")
     sub = parser.add_subparsers(dest="cmd", required=True)
     d = sub.add_parser("demo", help="figures of the body model, ARE + PLIKS, and image -> mesh")
     d.add_argument("--model", default=None, help="SMPL-format .pkl/.npz (default: the embedded open model)")
@@ -102,6 +110,8 @@ def main(argv: list[str] | None = None) -> int:
     t.add_argument("--device", default="cpu", help="cpu | cuda")
     t.add_argument("--no-resume", action="store_true", help="start afresh even if OUT/last.pt exists")
     t.add_argument("--max-epochs", type=int, default=None, help="stop after this many epochs (schedule unchanged)")
+    t.add_argument("--force", action="store_true",
+                   help="train again from scratch even if OUT holds the finished run (left alone otherwise)")
     t.add_argument("--n-train", type=int, default=None, help="override the config's training-set size")
     t.add_argument("--seed", type=int, default=None, help="override the config's seed")
     t.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
@@ -130,8 +140,25 @@ def main(argv: list[str] | None = None) -> int:
                        help="PLIKS joint-consistency weight, 0 = the paper's solver (default: the checkpoint's)")
         p.add_argument("--flip-test", default=None, choices=["on", "off"],
                        help="average the network over the crop and its mirror (default: the checkpoint's choice)")
+    for p in (t, e, a):
+        p.add_argument("--debug", action="store_true", default=argparse.SUPPRESS,
+                       help="show the traceback of an error, not one line")
     args = parser.parse_args(argv)
     _check_args(parser, args)
+    if getattr(args, "max_epochs", None) is not None and args.max_epochs < 1:
+        parser.error(f"--max-epochs must be >= 1, got {args.max_epochs}")
+    from .learn.runfiles import RunLockedError
+    try:
+        return _run(parser, args, argv)
+    except (ValueError, TypeError, OSError, RunLockedError) as err:  # a user error: bad input, file or folder
+        if args.debug:
+            raise
+        print(f"error: {err}", file=sys.stderr)
+        return 2
+
+
+def _run(parser: argparse.ArgumentParser, args: argparse.Namespace, argv: list[str] | None) -> int:
+    """Carry out the parsed command; returns the exit status (errors propagate to :func:`main`)."""
     if args.cmd == "demo":
         demo.run(model_path=args.model, out_dir=args.out, figures_dir=args.figures)
     elif args.cmd == "data":
@@ -152,8 +179,9 @@ def main(argv: list[str] | None = None) -> int:
         over = {k: v for k, v in (("n_train", args.n_train), ("seed", args.seed)) if v is not None}
         over.update(parse_overrides(args.set))
         res = train(args.config, out_dir=args.out, device=args.device, resume=not args.no_resume,
-                    progress=not args.no_progress, max_epochs=args.max_epochs, **over)
-        if res["val"] is not None:  # rank 0 (the other ranks of a torchrun job do not evaluate)
+                    progress=not args.no_progress, max_epochs=args.max_epochs, force=args.force, **over)
+        # rank 0 (the other ranks of a torchrun job do not evaluate); a finished run printed its one line
+        if res["val"] is not None and not res.get("finished"):
             print(json.dumps({"epoch": res["epoch"], "seconds": round(res["seconds"], 1), "val": res["val"]}, indent=2))
     elif args.cmd == "eval":
         from .learn.evaluate import format_table, run_eval

@@ -115,3 +115,34 @@ def test_renamed_config_fills_fields_added_after_the_run():
     assert ship.renamed_config(dict(run, data_rounds=1, w_joint=0.0), "small") == dict(run, name="small")  # retired
     with pytest.raises(ValueError, match="no longer has.*w_joint"):
         ship.renamed_config(dict(run, w_joint=0.3), "small")
+
+
+@pytest.mark.skipif(not CHECKPOINT_PATH.exists(), reason="no shipped checkpoint")
+def test_shipped_checkpoint_matches_its_recorded_sha256():
+    from pliks_ref.demo.network import CHECKPOINT_SHA256_PATH
+    from pliks_ref.learn.runfiles import sha256_path, verify_sha256
+
+    assert sha256_path(CHECKPOINT_PATH) == CHECKPOINT_SHA256_PATH
+    assert verify_sha256(CHECKPOINT_PATH, required=True)
+
+
+@pytest.mark.skipif(not CHECKPOINT_PATH.exists(), reason="no shipped checkpoint")
+def test_corrupted_shipped_checkpoint_is_refused(tmp_path):
+    """64 random bytes overwritten mid-file: refused by its sha256, by load_checkpoint and by the demo."""
+    import os
+    import shutil
+
+    from pliks_ref.demo import network as demo_network
+    from pliks_ref.learn.evaluate import load_checkpoint
+    from pliks_ref.learn.runfiles import sha256_path
+
+    bad = tmp_path / CHECKPOINT_PATH.name
+    shutil.copyfile(CHECKPOINT_PATH, bad)
+    shutil.copyfile(sha256_path(CHECKPOINT_PATH), sha256_path(bad))
+    with open(bad, "r+b") as f:
+        f.seek(bad.stat().st_size // 2)
+        f.write(os.urandom(64))
+    with pytest.raises(ValueError, match=rf"{bad} is corrupted: its sha256 is [0-9a-f]{{64}}"):
+        load_checkpoint(bad)
+    with pytest.raises(ValueError, match="is corrupted"):
+        demo_network.run(out_dir=tmp_path, ckpt=bad)

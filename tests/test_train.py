@@ -201,6 +201,12 @@ def test_step_from_a_collapsed_prediction_has_finite_gradients():
     (["eval", "--ckpt", "/nonexistent.pt"], "no such file"),
     (["ablation", "--ckpt", __file__, "--out", "/proc/x.json"], "cannot be written"),
     (["eval", "--ckpt", __file__, "--w-beta", "-1"], "--w-beta must be >= 0"),
+    (["eval", "--ckpt", __file__, "--w-beta", "inf"], "--w-beta must be >= 0 and finite"),
+    (["ablation", "--ckpt", __file__, "--w-pose", "nan"], "--w-pose must be >= 0 and finite"),
+    (["eval", "--ckpt", __file__, "--w-joint=-inf"], "--w-joint must be >= 0 and finite"),
+    (["ablation", "--ckpt", __file__, "--out", os.path.dirname(__file__)], "is a directory"),
+    (["ablation", "--ckpt", __file__, "--n", "0"], "--n must be >= 1"),
+    (["train", "--max-epochs", "0"], "--max-epochs must be >= 1"),
     (["eval", "--ckpt", __file__, "--n", "0"], "--n must be >= 1"),
     (["eval", "--ckpt", __file__, "--modes", "are,bogus"], "--modes must be"),
 ])
@@ -272,6 +278,9 @@ def test_ship_checkpoint_chooses_the_inference_on_validation(tiny_run, tmp_path,
     monkeypatch.setattr(ship, "GRID", dict(w_betas=(1.0, 10.0), w_poses=(0.0, 1.0), w_joints=(0.0, 0.3)))  # small, fast
     ship.main()
     assert "chose w_beta" in capsys.readouterr().out
+    from pliks_ref.learn.runfiles import verify_sha256
+
+    assert verify_sha256(dst, required=True)  # the sidecar dst.sha256, checked by load_checkpoint
     ck = torch.load(dst, weights_only=True)
     grid = [r for r in ck["inference"]["grid"] if "w_beta" in r]
     assert {r["flip"] for r in ck["inference"]["grid"]} == set(ship.FLIPS) == {False, True}

@@ -8,7 +8,8 @@ over a grid of ``(w_beta, w_pose, w_joint)`` (:func:`pliks_ref.learn.evaluate.sw
 the paper's solver, > 0 adds the joint-consistency rows) without and with the flip test
 (:data:`FLIPS`, :mod:`pliks_ref.learn.flip_test`), stores the best
 as the checkpoint's ``"inference"`` entry together with the grid and how it was chosen, and saves
-the result (network weights and buffers, config, metrics: a few MB, no optimiser state).
+the result (network weights and buffers, config, metrics: a few MB, no optimiser state) atomically, with its sha256
+in ``<dst>.sha256`` (``sha256sum`` format), which loading it checks.
 """
 from __future__ import annotations
 
@@ -19,6 +20,7 @@ import torch
 
 from pliks_ref.learn.data import ImageDataset, generate
 from pliks_ref.learn.evaluate import load_checkpoint, sweep_regularisers
+from pliks_ref.learn.runfiles import atomic_save, write_sha256
 
 #: The test-time augmentations compared on validation: without and with the flip test.
 FLIPS = (False, True)
@@ -70,12 +72,13 @@ def main() -> None:
                        "flip": best["flip"], "selected_on": f"validation set: {cfg['val_set']} preset, n = {cfg['n_val']}, "
                                                             f"seed {cfg['val_seed']} (lowest PLIKS-known MPJPE)",
                        "grid": rows}
-    torch.save({k: ck[k] for k in ("network", "config", "epoch", "metrics", "seconds", "world_size", "inference")
-                if k in ck}, args.dst)
+    atomic_save({k: ck[k] for k in ("network", "config", "epoch", "metrics", "seconds", "world_size", "inference")
+                 if k in ck}, args.dst)
+    side = write_sha256(args.dst)  # checked by pliks_ref.learn.evaluate.load_checkpoint
     print(json.dumps(rows, indent=1))
     are = next(r for r in rows if r.get("mode") == "are" and r["flip"] == best["flip"])
     print(f"chose w_beta = {best['w_beta']}, w_pose = {best['w_pose']}, w_joint = {best['w_joint']}, "
-          f"flip = {best['flip']}: val MPJPE {best['mpjpe']:.1f} mm (ARE {are['mpjpe']:.1f}); wrote {args.dst}")
+          f"flip = {best['flip']}: val MPJPE {best['mpjpe']:.1f} mm (ARE {are['mpjpe']:.1f}); wrote {args.dst} and {side}")
 
 
 if __name__ == "__main__":

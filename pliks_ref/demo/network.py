@@ -16,11 +16,14 @@ import torch
 
 from ..metrics import mpjpe, pa_mpjpe, pve
 
-__all__ = ["SAMPLES_PATH", "CHECKPOINT_PATH", "load_samples", "image_to_mesh", "run"]
+__all__ = ["SAMPLES_PATH", "CHECKPOINT_PATH", "CHECKPOINT_SHA256_PATH", "load_samples", "image_to_mesh", "run"]
 
 _ROOT = Path(__file__).resolve().parents[2] / "data_samples"  # the repository's data_samples/
 SAMPLES_PATH = _ROOT / "sample_images.npz"
 CHECKPOINT_PATH = _ROOT / "pliks_small.pt"
+#: the shipped checkpoint's sha256 (``sha256sum`` format), checked whenever it is loaded
+#: (:func:`pliks_ref.learn.evaluate.load_checkpoint`); written by ``tools/ship_checkpoint.py``
+CHECKPOINT_SHA256_PATH = _ROOT / "pliks_small.pt.sha256"
 
 
 def load_samples(path: str | Path = SAMPLES_PATH) -> dict[str, torch.Tensor]:
@@ -102,7 +105,12 @@ def _figure(model, batch, out, size, path: Path) -> Path:
 
 def run(out_dir: str | Path = "outputs", ckpt: str | Path = CHECKPOINT_PATH,
         samples: str | Path = SAMPLES_PATH) -> tuple[Path | None, dict]:
-    """Image -> mesh on the sample images; prints errors, writes the figure. Skips (returns None) without a checkpoint."""
+    """Image -> mesh on the sample images; prints errors, writes the figure. Skips (returns None) without a checkpoint.
+
+    Raises:
+        CheckpointError: the checkpoint is corrupted (sha256 against :data:`CHECKPOINT_SHA256_PATH` for the shipped
+            one), damaged or holds non-finite weights.
+    """
     from ..learn.evaluate import inference_flip, inference_joint, inference_params, load_checkpoint
 
     ckpt, samples = Path(ckpt), Path(samples)

@@ -256,24 +256,37 @@ def summarise(values: dict[str, torch.Tensor]) -> dict:
 def load_checkpoint(path, map_location="cpu"):
     """Load a training checkpoint safely (``torch.load(weights_only=True)``) and rebuild its network.
 
+    The file is checked first (:func:`~pliks_ref.learn.runfiles.load_checked`): against its sha256 sidecar
+    ``<path>.sha256`` when it has one (the shipped checkpoint must have one), whole, with finite weights.
+
     Returns:
         ``(net, model, ckpt)``: the network in eval mode, its body model, the checkpoint dict
         (``config``, ``epoch``, ``metrics`` ...).
+
+    Raises:
+        CheckpointError (a ``ValueError``): the file is corrupted, damaged, incomplete or does not fit its config's
+        network, naming the file. FileNotFoundError: no such file.
     """
+    from pathlib import Path
+
     from ..body_model import BodyModel
     from .recipes import build
+    from .runfiles import CheckpointError, load_checked
 
-    ckpt = torch.load(path, map_location=map_location, weights_only=True)
-    if not isinstance(ckpt, dict) or "network" not in ckpt or "config" not in ckpt:
-        raise ValueError(f"{path} is not a pliks_ref training checkpoint (needs 'network' and 'config' keys)")
+    shipped = Path(path).resolve() == (Path(__file__).resolve().parents[2] / "data_samples" / "pliks_small.pt")
+    ckpt = load_checked(path, need=("network", "config"), map_location=map_location, sha256=True if shipped else None)
     need = ("name", "backbone", "backbone_kw", "image_size", "per_segment", "num_betas", "w_beta")
-    missing = [k for k in need if not isinstance(ckpt["config"], dict) or k not in ckpt["config"]]
+    missing = [k for k in need if k not in ckpt["config"]]
     if missing:
         raise ValueError(f"{path}: the checkpoint's config lacks {missing} (a pliks_ref.learn.train config dict is "
                          f"needed)")
     model = BodyModel.load(num_betas=ckpt["config"]["num_betas"], kid=True)
     net = build(ckpt["config"], model)
-    net.load_state_dict(ckpt["network"])
+    try:
+        net.load_state_dict(ckpt["network"])
+    except RuntimeError as e:
+        raise CheckpointError(f"{path}: its weights do not fit its config's network "
+                              f"({str(e).strip().splitlines()[0][:200]})") from None
     net.eval()
     return net, model, ckpt
 
@@ -364,8 +377,10 @@ def run_ablation(ckpt: str, n: int = 500, seed: int = 1000, sets=("wide", "narro
                                 w_joint=w_joint) for s in sets}}
     res["margin"] = {s: 1.0 - r["modes"]["known"]["mpjpe"] / r["modes"]["are"]["mpjpe"] for s, r in res["sets"].items()}
     if out is not None:
+        from .runfiles import atomic_write_text
+
         Path(out).parent.mkdir(parents=True, exist_ok=True)
-        Path(out).write_text(json.dumps(res, indent=2) + "\n")
+        atomic_write_text(out, json.dumps(res, indent=2) + "\n")
     return res
 
 

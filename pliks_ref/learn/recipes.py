@@ -14,11 +14,11 @@ networks are those of :data:`pliks_ref.learn.models.NETWORKS`.
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, fields
 
 from .losses import LOSS_WEIGHTS
 
-__all__ = ["TrainConfig", "CONFIGS", "RETIRED", "build", "parse_overrides", "fill_defaults", "same_config"]
+__all__ = ["TrainConfig", "CONFIGS", "RETIRED", "build", "check_field", "parse_overrides", "fill_defaults", "same_config"]
 
 
 @dataclass
@@ -60,6 +60,21 @@ class TrainConfig:
     def epochs(self) -> int:
         return self.epochs_pre + self.epochs_stab + self.epochs_pliks
 
+    def validate(self) -> "TrainConfig":
+        """Check every field's type and range, and ``n_train >= batch_size`` and ``epochs >= 1``; returns ``self``.
+
+        Raises:
+            TypeError / ValueError: naming the field and what it accepts.
+        """
+        for f in fields(self):
+            check_field(f.name, getattr(self, f.name))
+        if self.epochs < 1:
+            raise ValueError(f"epochs_pre + epochs_stab + epochs_pliks must be >= 1, got {self.epochs}")
+        if self.n_train < self.batch_size:
+            raise ValueError(f"n_train ({self.n_train}) must be >= batch_size ({self.batch_size}): training drops "
+                             f"the last incomplete batch, so no step would run")
+        return self
+
 
 CONFIGS: dict[str, TrainConfig] = {
     # notebook 06 and the DDP test: 64 px, 1024 images, ~90 s of training on 2 cores. An easier pose distribution
@@ -98,10 +113,85 @@ def build(cfg: dict, model):
                          per_segment=cfg["per_segment"], num_betas=cfg["num_betas"], **cfg["backbone_kw"])
 
 
+def _num(v) -> bool:
+    return isinstance(v, (int, float)) and not isinstance(v, bool)
+
+
+def _int(lo: int):
+    return (lambda v: isinstance(v, int) and not isinstance(v, bool) and v >= lo), f"an int >= {lo}"
+
+
+def _float(lo: float, hi: float = math.inf, lo_open: bool = False):
+    ok = lambda v: _num(v) and math.isfinite(v) and (v > lo if lo_open else v >= lo) and v <= hi  # noqa: E731
+    rng = f"{'(' if lo_open else '['}{lo:g}, {hi:g}]" if hi < math.inf else f"{'>' if lo_open else '>='} {lo:g}"
+    return ok, f"a finite number {'in ' if hi < math.inf else ''}{rng}"
+
+
+def _choice(names):
+    return (lambda v: v in names), f"one of {list(names)}"
+
+
+def _presets():
+    from ..synth import PRESETS
+    return tuple(PRESETS)
+
+
+#: field -> (check, what it accepts); val_set's choices are looked up when checked (the synth presets)
+_CHECKS = {
+    "name": ((lambda v: isinstance(v, str) and v != ""), "a non-empty string"),
+    "image_size": ((lambda v: _int(16)[0](v) and v <= 4096), "an int in [16, 4096]"),
+    "n_train": _int(1), "n_val": _int(1), "data_seed": _int(0), "val_seed": _int(0), "seed": _int(0),
+    "val_set": None,
+    "kid_fraction": _float(0.0, 1.0),
+    "backbone": _choice(("hrnet", "resnet")),
+    "backbone_kw": ((lambda v: isinstance(v, dict)), "a JSON object of backbone options"),
+    "per_segment": _int(1), "num_betas": _int(1), "batch_size": _int(1),
+    "epochs_pre": _int(0), "epochs_stab": _int(0), "epochs_pliks": _int(0),
+    "lr_pre": _float(0.0, lo_open=True), "lr_pliks": _float(0.0, lo_open=True),
+    "w_beta_stab": ((lambda v: isinstance(v, (tuple, list)) and len(v) == 2 and all(_float(0.0, lo_open=True)[0](x)
+                                                                                     for x in v)),
+                    "two finite numbers > 0, [start, end]"),
+    "w_pose_stab": _float(0.0), "w_beta": _float(0.0),
+    "lr_schedule": _choice(("constant", "cosine")),
+    "grad_clip": _float(0.0, lo_open=True),
+    "loss_weights": ((lambda v: isinstance(v, dict) and "mesh" in v and set(v) <= set(LOSS_WEIGHTS)
+                      and all(_float(0.0)[0](x) for x in v.values())),
+                     f"a JSON object of finite weights >= 0 with 'mesh', terms among {sorted(LOSS_WEIGHTS)}"),
+    "heatmap_sigma": _float(0.0, lo_open=True),
+    "flip": _float(0.0, 1.0),
+    "pose_spread": _float(0.0, 2.0),
+    "max_heading": _float(0.0, math.pi),
+    "init_from": ((lambda v: isinstance(v, str)), "a path (string; \"\" = from scratch)"),
+}
+
+
+def check_field(name: str, value) -> None:
+    """Check one :class:`TrainConfig` field's value.
+
+    Raises:
+        ValueError: ``name`` is no field, or ``value`` is out of range (the message gives the range / choices).
+        TypeError: ``value`` has the wrong type.
+    """
+    if name not in _CHECKS:
+        raise ValueError(f"{name!r} is not a TrainConfig field (the fields: {sorted(_CHECKS)})")
+    ok, what = _choice(_presets()) if name == "val_set" else _CHECKS[name]
+    if ok(value):
+        return
+    numeric = "number" in what or "int" in what
+    wrong_type = (numeric and not _num(value) and name != "w_beta_stab") or \
+        ("int" in what and isinstance(value, float)) or ("string" in what and not isinstance(value, str)) or \
+        ("JSON object" in what and not isinstance(value, dict))
+    raise (TypeError if wrong_type else ValueError)(f"{name} must be {what}, got {value!r}")
+
+
 def parse_overrides(items: list[str]) -> dict:
-    """``["epochs_pre=2", "backbone_kw={\"width\": 8}"]`` -> TrainConfig overrides (values parsed as JSON, else str)."""
+    """``["epochs_pre=2", "backbone_kw={\"width\": 8}"]`` -> TrainConfig overrides (values parsed as JSON, else str).
+
+    Raises:
+        ValueError / TypeError: an item is not ``KEY=VALUE`` with KEY a field, or its value is out of that field's
+            range (:func:`check_field`).
+    """
     import json
-    from dataclasses import fields
 
     names = {f.name for f in fields(TrainConfig)}
     out = {}
@@ -114,6 +204,7 @@ def parse_overrides(items: list[str]) -> dict:
         except json.JSONDecodeError:
             v = val
         out[key] = tuple(v) if isinstance(v, list) else v
+        check_field(key, out[key])
     return out
 
 

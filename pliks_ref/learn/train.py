@@ -36,12 +36,13 @@ Outputs in ``--out``: ``log.csv`` (one row per epoch: phase, lr, regulariser wei
 terms, skipped steps, validation MPJPE / PA-MPJPE for ARE and PLIKS, seconds of training, the epoch's
 ``data_seed``, seconds spent rendering the set (``data_s``; 0 when cached, and after a process's first epoch) and
 validating (``val_s``)), ``last.pt``
-(resumable: network, optimiser, epoch, config) and ``model.pt`` (network + config + final
-metrics, loadable by :func:`pliks_ref.learn.evaluate.load_checkpoint` with ``weights_only=True``).
+(resumable: network, optimiser, epoch, config, the epoch's metrics and the log's rows) and ``model.pt`` (network +
+config + final metrics, loadable by :func:`pliks_ref.learn.evaluate.load_checkpoint` with ``weights_only=True``).
+Each is written atomically (:mod:`.runfiles`), ``last.pt`` before ``log.csv``, and on resume the log is rewritten
+from ``last.pt``'s record, so the two agree after any failure; ``.run.lock`` holds the folder for one trainer.
 """
 from __future__ import annotations
 
-import csv
 import math
 import os
 import time
@@ -53,7 +54,8 @@ import torch.distributed as dist
 
 from .losses import LOSS_WEIGHTS, body_losses, heatmap_loss, mesh_loss, weighted_sum
 from .pipeline import are_stage, pliks_stage, targets
-from .recipes import CONFIGS, TrainConfig, _plain, build, fill_defaults, parse_overrides, same_config
+from .recipes import CONFIGS, TrainConfig, _plain, build, check_field, fill_defaults, parse_overrides, same_config
+from .runfiles import CheckpointError, RunLock, atomic_save, load_checked, read_csv, write_csv
 
 __all__ = ["TrainConfig", "CONFIGS", "build", "dataset_paths", "fill_defaults", "load_init", "network_state",
            "parse_overrides", "learning_rate", "regularisers", "same_config", "step_losses", "train", "train_loader",
@@ -68,12 +70,10 @@ _NEW_HEAD_KEYS = ("mesh_head.layout_mlp.",)
 def network_state(path, arg: str = "init_from") -> dict:
     """The ``"network"`` state dict of a training or shipped checkpoint file (``weights_only`` load).
 
-    Raises ``ValueError`` naming ``arg`` (the option that gave ``path``) when the file has no such entry.
+    Raises :class:`~pliks_ref.learn.runfiles.CheckpointError` naming ``path`` and ``arg`` (the option that gave it) when
+    the file is damaged, has no such entry or non-finite weights.
     """
-    state = torch.load(path, map_location="cpu", weights_only=True)
-    if not isinstance(state, dict) or "network" not in state:
-        raise ValueError(f"{arg}: {path} is not a pliks_ref training checkpoint (no 'network' key)")
-    return state["network"]
+    return load_checked(path, need=("network",), hint=f"{arg} names it")["network"]
 
 
 def load_init(net, path) -> list[str]:
@@ -251,8 +251,12 @@ def step_losses(net, model, batch: dict, cfg: TrainConfig, phase: str, w_beta: f
 
 def train(config: str | TrainConfig = "tiny", out_dir: str | Path | None = None, device: str = "cpu",
           resume: bool = True, progress: bool = True, max_epochs: int | None = None, verbose: bool = True,
-          **overrides) -> dict:
+          force: bool = False, **overrides) -> dict:
     """Train a config end to end (module docstring); returns the final validation metrics.
+
+    The config is checked (:meth:`TrainConfig.validate`) before anything is rendered; ``out_dir`` is locked for the
+    run (:class:`~pliks_ref.learn.runfiles.RunLock`) and every file in it is written atomically. A run whose
+    ``model.pt`` already holds this config's final epoch is left as it is (one line says so) unless ``force``.
 
     Args:
         config: a name in :data:`CONFIGS` or a :class:`TrainConfig`.
@@ -260,22 +264,69 @@ def train(config: str | TrainConfig = "tiny", out_dir: str | Path | None = None,
         device: ``"cpu"`` or ``"cuda"`` (with torchrun: ``cuda:<local_rank>``).
         resume: continue from ``out_dir/last.pt`` when it exists (same config required).
         progress: tqdm progress bars (rank 0).
-        max_epochs: stop after this many epochs in total (the schedule is unchanged; for tests).
+        max_epochs: stop after this many epochs in total (>= 1; the schedule is unchanged; for tests).
         verbose: print one summary line per epoch (rank 0).
+        force: train again from scratch even when ``out_dir`` holds the finished run.
         overrides: TrainConfig fields to replace (e.g. ``n_train=256``).
 
     Returns:
-        dict: ``epoch``, ``val`` (per mode ``are`` / ``known``: mpjpe, pa_mpjpe, pve, mrpe), ``seconds``.
+        dict: ``epoch``, ``val`` (per mode ``are`` / ``known``: mpjpe, pa_mpjpe, pve, mrpe), ``seconds``, and
+        ``finished: True`` when the run was already finished (nothing was done).
+
+    Raises:
+        ValueError / TypeError: a config field or ``max_epochs`` out of range (before any work).
+        CheckpointError: ``last.pt`` (on resume) or ``model.pt`` is damaged.
+        RunLockedError: another process trains in ``out_dir``.
     """
+    cfg = CONFIGS[config] if isinstance(config, str) else config
+    for k, v in overrides.items():
+        check_field(k, v)
+    cfg = replace(cfg, **overrides) if overrides else cfg
+    cfg.validate()
+    if max_epochs is not None and not (isinstance(max_epochs, int) and max_epochs >= 1):
+        raise ValueError(f"max_epochs must be an int >= 1, got {max_epochs!r}")
+    rank, world, local = _dist_info()
+    if cfg.n_train // world < cfg.batch_size:
+        raise ValueError(f"n_train ({cfg.n_train}) over {world} processes leaves fewer than batch_size "
+                         f"({cfg.batch_size}) crops per process")
+    out_dir = Path(out_dir or Path("runs") / cfg.name)
+    end_epoch = cfg.epochs if max_epochs is None else min(cfg.epochs, max_epochs)
+    if rank == 0:
+        out_dir.mkdir(parents=True, exist_ok=True)
+        with RunLock(out_dir):
+            done = None if force else _finished(out_dir, cfg, end_epoch, verbose)
+            return done or _train(cfg, out_dir, device, resume and not force, progress, end_epoch, verbose,
+                                  rank, world, local)
+    done = None if force else _finished(out_dir, cfg, end_epoch, False)
+    return done or _train(cfg, out_dir, device, resume and not force, progress, end_epoch, verbose, rank, world, local)
+
+
+def _finished(out_dir: Path, cfg: TrainConfig, end_epoch: int, verbose: bool) -> dict | None:
+    """The result of the finished run in ``out_dir`` (its ``model.pt`` holds ``cfg`` at ``end_epoch`` with metrics),
+    printing one line about it when ``verbose``; None when there is none."""
+    path = out_dir / "model.pt"
+    if not path.exists():
+        return None
+    ck = load_checked(path, need=("network", "config", "epoch"), hint="use --force to train it afresh")
+    if not ck.get("metrics") or ck["epoch"] < end_epoch or not same_config(ck["config"], cfg):
+        return None
+    if verbose:
+        m = ck["metrics"]
+        mm = lambda mode: f"{m[mode]['mpjpe']:.1f}" if (m.get(mode) or {}).get("mpjpe") is not None else "n/a"  # noqa
+        print(f"[{cfg.name}] {out_dir} is finished ({ck['epoch']}/{cfg.epochs} epochs): val MPJPE ARE {mm('are')} / "
+              f"PLIKS {mm('known')} mm; left as it is (--force trains it again)", flush=True)
+    return {"epoch": ck["epoch"], "val": ck["metrics"], "seconds": ck.get("seconds", 0.0), "finished": True}
+
+
+def _train(cfg: TrainConfig, out_dir: Path, device: str, resume: bool, progress: bool, end_epoch: int, verbose: bool,
+           rank: int, world: int, local: int) -> dict:
+    """:func:`train`'s work, once the config is checked and (rank 0) the folder locked."""
     from tqdm.auto import tqdm
 
     from ..body_model import BodyModel
     from .data import flip_batch
     from .evaluate import evaluate
 
-    cfg = CONFIGS[config] if isinstance(config, str) else config
-    cfg = replace(cfg, **overrides) if overrides else cfg
-    rank, world, local = _dist_info()
     if world > 1 and not dist.is_initialized():
         dist.init_process_group("nccl" if device.startswith("cuda") else "gloo")
     if device.startswith("cuda") and world > 1:
@@ -283,9 +334,6 @@ def train(config: str | TrainConfig = "tiny", out_dir: str | Path | None = None,
         torch.cuda.set_device(device)
     if device == "cpu":
         torch.set_num_threads(max(1, (os.cpu_count() or 1) // world))
-    out_dir = Path(out_dir or Path("runs") / cfg.name)
-    if rank == 0:
-        out_dir.mkdir(parents=True, exist_ok=True)
     torch.manual_seed(cfg.seed)
 
     model = BodyModel.load(num_betas=cfg.num_betas, kid=True, device=device)
@@ -296,15 +344,25 @@ def train(config: str | TrainConfig = "tiny", out_dir: str | Path | None = None,
     # (Adam's second moments of rarely-used weights decay into denormals, whose arithmetic is ~100x slower on x86)
     opt = torch.optim.Adam(net.parameters(), lr=cfg.lr_pre, fused=True)
     torch.set_flush_denormal(True)
-    start_epoch, t_used = 0, 0.0
+    start_epoch, t_used, val, rows = 0, 0.0, None, []
     last = out_dir / "last.pt"
+    log_path = out_dir / "log.csv"
     if resume and last.exists():
-        ck = torch.load(last, map_location=device, weights_only=True)
+        hint = "use --no-resume to start afresh"
+        ck = load_checked(last, need=("network", "optimizer", "epoch", "config"), hint=hint, map_location=device)
         if not same_config(ck["config"], cfg):
             raise ValueError(f"{last} was written by another config; use another --out or --no-resume")
-        net.load_state_dict(ck["network"])
-        opt.load_state_dict(ck["optimizer"])
-        start_epoch, t_used = ck["epoch"], ck.get("seconds", 0.0)
+        try:
+            net.load_state_dict(ck["network"])
+            opt.load_state_dict(ck["optimizer"])
+        except (RuntimeError, KeyError, ValueError, TypeError) as e:
+            raise CheckpointError(f"{last} does not fit this config's network / optimiser ({type(e).__name__}: "
+                                  f"{str(e).strip().splitlines()[0][:200]}); {hint}") from None
+        start_epoch, t_used, val = ck["epoch"], ck.get("seconds", 0.0), ck.get("metrics")
+        # the log as of the checkpoint: its own record, else log.csv's rows up to its epoch
+        rows = ck["log"] if "log" in ck else [r for r in read_csv(log_path) if int(r["epoch"]) <= start_epoch]
+        if rank == 0:
+            write_csv(log_path, rows)
     elif cfg.init_from:
         if not Path(cfg.init_from).is_file():
             raise FileNotFoundError(f"config {cfg.name!r} starts from {cfg.init_from}, which does not exist: train that "
@@ -312,9 +370,6 @@ def train(config: str | TrainConfig = "tiny", out_dir: str | Path | None = None,
         load_init(net, cfg.init_from)
     ddp = torch.nn.parallel.DistributedDataParallel(net) if world > 1 else net
     val_data = val_loader(cfg, rank, world, progress)
-    log_path = out_dir / "log.csv"
-    end_epoch = cfg.epochs if max_epochs is None else min(cfg.epochs, max_epochs)
-    val = None
     for epoch in range(start_epoch, end_epoch):
         data_s = 0.0
         if epoch == start_epoch:  # render (or find) the training set
@@ -370,11 +425,11 @@ def train(config: str | TrainConfig = "tiny", out_dir: str | Path | None = None,
                    **{f"val_{m}_{k}": val[m][k] for m in val if m != "pixels"
                       for k in ("mpjpe", "pa_mpjpe", "pve", "mrpe")},
                    **{f"val_px_{k}": val["pixels"][k] for k in ("median", "p90", "mirror", "depth_mm")}}
-            _append_csv(log_path, row)
+            rows = rows + [{k: (f"{v:.6g}" if isinstance(v, float) else v) for k, v in row.items()}]
             ck = {"network": net.state_dict(), "optimizer": opt.state_dict(), "epoch": epoch + 1,
-                  "config": _plain(asdict(cfg)), "seconds": t_used}
-            torch.save(ck, out_dir / "last.pt.tmp")
-            os.replace(out_dir / "last.pt.tmp", last)
+                  "config": _plain(asdict(cfg)), "seconds": t_used, "metrics": _plain(val), "log": rows}
+            atomic_save(ck, last)  # first the checkpoint, then the log (rewritten from its record on resume)
+            write_csv(log_path, rows)
             if verbose:
                 print(f"[{cfg.name}] epoch {epoch + 1}/{cfg.epochs} {phase}: loss {row.get('loss', float('nan')):.4f}, "
                       f"val MPJPE ARE {val['are']['mpjpe']:.1f} / PLIKS {val['known']['mpjpe']:.1f} mm, "
@@ -385,24 +440,9 @@ def train(config: str | TrainConfig = "tiny", out_dir: str | Path | None = None,
     if rank == 0:
         final = {"network": net.state_dict(), "config": _plain(asdict(cfg)), "epoch": end_epoch,
                  "metrics": _plain(val) if val is not None else {}, "seconds": t_used, "world_size": world}
-        torch.save(final, out_dir / "model.pt")
+        atomic_save(final, out_dir / "model.pt")
     if world > 1:
         dist.barrier()
         dist.destroy_process_group()
     return result
 
-
-def _append_csv(path: Path, row: dict) -> None:
-    """Append ``row`` to a CSV, rewriting the header if the columns changed (a phase adds PLIKS columns)."""
-    rows = []
-    if path.exists():
-        with open(path, newline="") as f:
-            rows = list(csv.DictReader(f))
-    rows.append({k: (f"{v:.6g}" if isinstance(v, float) else v) for k, v in row.items()})
-    cols = []
-    for r in rows:
-        cols += [k for k in r if k not in cols]
-    with open(path, "w", newline="") as f:
-        w = csv.DictWriter(f, fieldnames=cols)
-        w.writeheader()
-        w.writerows(rows)
