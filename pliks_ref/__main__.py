@@ -108,7 +108,8 @@ def main(argv: list[str] | None = None) -> int:
                    help="training recipe (pliks_ref.learn.recipes.CONFIGS)")
     t.add_argument("--out", default=None, help="output folder (default runs/<config>)")
     t.add_argument("--device", default="cpu", help="cpu | cuda")
-    t.add_argument("--no-resume", action="store_true", help="start afresh even if OUT/last.pt exists")
+    t.add_argument("--no-resume", action="store_true",
+                   help="start afresh even if OUT/last.pt exists (a finished run is left alone unless --force)")
     t.add_argument("--max-epochs", type=int, default=None, help="stop after this many epochs (schedule unchanged)")
     t.add_argument("--force", action="store_true",
                    help="train again from scratch even if OUT holds the finished run (left alone otherwise)")
