@@ -44,7 +44,8 @@ is the weaker prior that leaves limbs' translations to the images.
 where :math:`N^{img}_f` is the single-view structured normal matrix of frame f (:func:`pliks_ref.fast.normal_equations`;
 its :math:`\beta` rows/columns go to the border) and :math:`B_f` (frame f vs f-1) is block diagonal: per joint
 :math:`-\lambda_\theta G_f^\top G_{f-1}` on :math:`\omega` and :math:`-\lambda_t I_3` on :math:`t`.
-After Jacobi scaling, a block Cholesky along the chain (block Thomas) carries the border as extra columns:
+After Jacobi scaling, a block Cholesky along the chain (block Thomas, :mod:`pliks_ref.temporal_chain`) carries
+the border as extra columns:
 
 .. math::
     S_0 = A_0,\ \ S_f = A_f - B_f S_{f-1}^{-1} B_f^\top,\quad \hat C_0 = C_0,\ \ \hat C_f = C_f - B_f S_{f-1}^{-1}
@@ -73,11 +74,13 @@ from .fast import normal_equations
 from .lbs import blend_shapes, rigid_transforms, vertices_to_joints
 from .rotations import axis_angle_to_matrix, matrix_to_axis_angle, skew
 from .system import J, PliksResult, TemporalOptions, make_options, model_transl, positive, root_rest_joint
+from .temporal_chain import chain_solve
 
 __all__ = ["solve", "solve_naive", "rotation_rows", "smoothness_blocks", "chain_solve", "validate_inputs",
            "TemporalResult", "TemporalOptions"]
 
 NL = 6 * J  # frame-local unknowns [omega (72), t (72)]
+_WEIGHTS = ("lambda_pose", "lambda_transl", "w_beta", "w_pose")  # floats or 0-d tensors
 POSE_CHUNK = 32  # frames skinned at once (bounds the [N, chunk, 3, 4] skinning temporaries)
 
 
@@ -137,7 +140,7 @@ def smoothness_blocks(R: torch.Tensor, lambda_pose: float, lambda_transl: float,
         return diag, off, rhs.reshape(T, NL)
     G = rotation_rows(R)  # [T, 24, 9, 3]
     GtG = G.transpose(-1, -2) @ G  # [T, 24, 3, 3] (= 2 I)
-    lp, lt = float(lambda_pose), float(lambda_transl)
+    lp, lt = lambda_pose, lambda_transl  # floats or 0-d tensors
     d = -(R[1:] - R[:-1]).reshape(T - 1, J, 9)  # [T-1, 24, 9]
     eye = torch.eye(3, dtype=dt, device=dev)
     tmask = torch.ones(J, dtype=dt, device=dev) if transl_joints == "all" else torch.eye(J, dtype=dt, device=dev)[0]
@@ -160,116 +163,6 @@ def _blockdiag(blocks: torch.Tensor) -> torch.Tensor:
     ar = torch.arange(2 * J, device=blocks.device)
     out[..., ar, :, ar, :] = blocks.movedim(-3, 0) if lead else blocks  # advanced dims first: [48, ..., 3, 3]
     return out.reshape(*lead, NL, NL)
-
-
-def _bmv(Bk: torch.Tensor, v: torch.Tensor, transpose: bool = False) -> torch.Tensor:
-    """Block-diagonal ``Bk [k, 3, 3]`` (or its transpose) times ``v [3k]`` or ``[3k, c]``."""
-    M = Bk.transpose(-1, -2) if transpose else Bk
-    return (M @ v.reshape(Bk.shape[0], 3, -1)).reshape(v.shape)  # [k, 3, c] -> like v
-
-
-# ---------------------------------------------------------------- the chain solver
-def _factor(A, Bb, C, D):
-    r"""Block elimination of the bordered block-tridiagonal matrix (module docstring); returns the factors.
-
-    Per frame :math:`S_f = A_f - B_f S_{f-1}^{-1} B_f^\top` by Cholesky and its inverse (B is block diagonal, so
-    :math:`B S^{-1} B^\top` costs :math:`O(m^2)` given :math:`S^{-1}`; the inverse costs one :math:`m^3` per frame).
-
-    Args:
-        A: ``[T, m, m]``; Bb: ``[T-1, m/3, 3, 3]`` sub-diagonal blocks (``Bb[f-1]``: frame f rows, f-1 columns);
-        C: ``[T, m, nb]``; D: ``[nb, nb]``.
-
-    Returns:
-        ``(Sinv [T, m, m], Ch [T, m, nb] the carried border, LD [nb, nb] Cholesky of the Schur complement,
-        bad frames, info of LD)``.
-    """
-    T, m = A.shape[:2]
-    k = m // 3
-    Sinvs, Chs, bad = [], [C[0]], []
-    S = A[0]
-    for f in range(T):
-        if f:
-            Bk, Sp = Bb[f - 1], Sinvs[-1]
-            X = (Bk @ Sp.view(k, 3, m)).view(k, 3, k, 3)  # [k, 3, k, 3]: (B S^-1)
-            BSB = (X.permute(2, 0, 1, 3).reshape(k, m, 3) @ Bk.transpose(-1, -2))  # [l, (k a), d]
-            S = A[f] - BSB.permute(1, 0, 2).reshape(m, m)  # [(k a), (l d)]
-            Chs.append(C[f] - X.reshape(m, m) @ Chs[-1])
-        L, info = torch.linalg.cholesky_ex(S)
-        if int(info):
-            bad.append(f)
-        Sinvs.append(torch.cholesky_inverse(L))
-    Sinv, Ch = torch.stack(Sinvs), torch.stack(Chs)
-    Dh = D - torch.einsum("tmk,tml->kl", Ch, Sinv @ Ch)  # Schur complement on beta
-    LD, info = torch.linalg.cholesky_ex(Dh)
-    return Sinv, Ch, LD, bad, int(info)
-
-
-def _chain_apply(factors, Bb, r, rz):
-    """Solve with the factors of :func:`_factor`: ``r [T, m]`` frame right-hand sides, ``rz [nb]`` -> ``(y, z)``."""
-    Sinv, Ch, LD = factors[:3]
-    T = Sinv.shape[0]
-    rh = [r[0]]
-    for f in range(1, T):  # r^_f = r_f - B_f S_{f-1}^-1 r^_{f-1}
-        rh.append(r[f] - _bmv(Bb[f - 1], Sinv[f - 1] @ rh[-1]))
-    rh = torch.stack(rh)  # [T, m]
-    Sr = (Sinv @ rh[..., None])[..., 0]  # [T, m]: S_f^-1 r^_f
-    z = torch.cholesky_solve((rz - torch.einsum("tmk,tm->k", Ch, Sr))[:, None], LD)[:, 0]  # [nb]
-    u = rh - Ch @ z  # [T, m]
-    ys = [Sinv[-1] @ u[-1]]
-    for f in range(T - 2, -1, -1):  # y_f = S_f^-1 (u_f - B_{f+1}^T y_{f+1})
-        ys.append(Sinv[f] @ (u[f] - _bmv(Bb[f], ys[-1], transpose=True)))
-    return torch.stack(ys[::-1]), z
-
-
-def _chain_matvec(A, Bb, C, D, y, z):
-    """``N [y; z]`` of the bordered block-tridiagonal matrix: ``(N_yy y + C z [T, m], C^T y + D z [nb])``."""
-    out = (A @ y[..., None])[..., 0] + C @ z
-    if A.shape[0] > 1:
-        k = Bb.shape[1]
-        low = (Bb @ y[:-1].reshape(-1, k, 3, 1)).reshape(-1, 3 * k)  # [T-1, m]: B_f y_{f-1}
-        up = (Bb.transpose(-1, -2) @ y[1:].reshape(-1, k, 3, 1)).reshape(-1, 3 * k)  # B_{f+1}^T y_{f+1}
-        out = out + torch.cat([torch.zeros_like(low[:1]), low]) + torch.cat([up, torch.zeros_like(up[:1])])
-    return out, torch.einsum("tmk,tm->k", C, y) + D @ z
-
-
-def chain_solve(A, Bb, C, D, r, rz):
-    r"""Solve the bordered block-tridiagonal SPD system (module docstring) by block Thomas + Schur on the border.
-
-    Jacobi-scaled (:math:`d = \sqrt{\mathrm{diag}\,N}`), one step of iterative refinement.
-
-    Args:
-        A: ``[T, m, m]`` diagonal blocks; Bb: ``[T-1, m/3, 3, 3]`` the block-diagonal sub-diagonal blocks
-            (frame f rows, f-1 columns); C: ``[T, m, nb]`` border; D: ``[nb, nb]``; r: ``[T, m]``, rz: ``[nb]``.
-
-    Returns:
-        ``(y [T, m], z [nb])``.
-
-    Raises:
-        RankDeficientError: naming the frames whose pivot block is not positive definite.
-    """
-    T, m = A.shape[:2]
-    dy = torch.diagonal(A, dim1=-2, dim2=-1)  # [T, m]
-    dz = torch.diagonal(D)
-    if (dy <= 0).any() or (dz <= 0).any():
-        raise RankDeficientError((dy <= 0).any(-1).nonzero().flatten().tolist() or [0],
-                                 "an unknown has no equation (zero diagonal of the normal matrix)")
-    dy, dz = dy.sqrt(), dz.sqrt()
-    As = A / (dy[:, :, None] * dy[:, None, :])
-    dk = dy.view(T, m // 3, 3)  # [T, k, 3]
-    Bs = Bb / (dk[1:, :, :, None] * dk[:-1, :, None, :])
-    Cs = C / (dy[:, :, None] * dz)
-    Ds = D / (dz[:, None] * dz)
-    factors = _factor(As, Bs, Cs, Ds)
-    if factors[3] or factors[4]:
-        raise RankDeficientError(factors[3] or [0], None if factors[3] else "the shared-shape Schur complement is "
-                                 "singular (use w_beta > 0 for a shape space that holds rigid motions)")
-    y, z = _chain_apply(factors, Bs, r / dy, rz / dz)
-    ry, rzz = _chain_matvec(As, Bs, Cs, Ds, y, z)
-    y2, z2 = _chain_apply(factors, Bs, r / dy - ry, rz / dz - rzz)
-    y, z = (y + y2) / dy, (z + z2) / dz
-    if not (torch.isfinite(y).all() and torch.isfinite(z).all()):
-        raise RankDeficientError((~torch.isfinite(y)).any(-1).nonzero().flatten().tolist() or [0])
-    return y, z
 
 
 # ---------------------------------------------------------------- input checks
@@ -353,8 +246,8 @@ def _fast_step(model, uv, K, R, b_lin, w, *, vertex_ids, options: TemporalOption
     A = torch.cat([torch.cat([Nf[:, om, om], Nf[:, om, tt]], 2), torch.cat([Nf[:, tt, om], Nf[:, tt, tt]], 2)], 1)
     # A [T, 144, 144]: the (omega, t) rows and columns (slices: index_select on dim 2 was 10x slower)
     C = Nf[:, loc, bsl]  # [T, 144, nb]: the border
-    D = Nf[:, bsl, bsl].sum(0) + float(w_beta) * torch.eye(nb, dtype=uv.dtype, device=uv.device)
-    rz = rf[:, bsl].sum(0) + float(w_beta) * (bprior - b_lin)
+    D = Nf[:, bsl, bsl].sum(0) + w_beta * torch.eye(nb, dtype=uv.dtype, device=uv.device)
+    rz = rf[:, bsl].sum(0) + w_beta * (bprior - b_lin)
     diag, off, rs = smoothness_blocks(R, o.lambda_pose, o.lambda_transl, o.transl_joints)
     y, z = chain_solve(A + _blockdiag(diag), off, C, D, rf[:, loc] + rs, rz)
     return y[:, :3 * J].reshape(T, J, 3), z, y[:, 3 * J:].reshape(T, J, 3)
@@ -393,8 +286,8 @@ def _dense_system(model, uv, K, R, b_lin, w, *, vertex_ids, options: TemporalOpt
                 rows_A.append(Ar), rows_b.append(A1.new_zeros(3))
     if positive(w_beta):
         Ar = A1.new_zeros(nb, P)
-        Ar[:, NL * T:] = float(w_beta) ** 0.5 * torch.eye(nb, dtype=dt, device=dev)
-        rows_A.append(Ar), rows_b.append(float(w_beta) ** 0.5 * (bprior - b_lin))
+        Ar[:, NL * T:] = w_beta ** 0.5 * torch.eye(nb, dtype=dt, device=dev)
+        rows_A.append(Ar), rows_b.append(w_beta ** 0.5 * (bprior - b_lin))
     return torch.cat(rows_A), torch.cat(rows_b)
 
 
@@ -414,13 +307,13 @@ def _run(model, uv, K, R_init, w, betas_init, *, vertex_ids, options: TemporalOp
         K = K.expand(uv.shape[0], 3, 3)  # one camera for every frame
     validate_inputs(model, uv, K, R_init, w, betas_init, vertex_ids=vertex_ids, options=options)
     step = _fast_step if options.method == "structured" else _naive_step
-    dt, out_dtype, nb = options.solve_dtype, uv.dtype, model.num_betas
+    dt, out_dtype, nb = torch.float64, uv.dtype, model.num_betas  # float64 also for solve_dtype=float32 (solve's doc)
     uv_, K_, R = uv.to(dt), K.to(dt), R_init.to(dt)
     w_ = None if w is None else w.to(dt)
     beta0 = uv_.new_zeros(nb) if betas_init is None else betas_init.to(dt)
     bprior = uv_.new_zeros(nb) if options.beta_prior is None else options.beta_prior.to(dt)
-    o = replace(options, beta_prior=bprior, lambda_pose=float(options.lambda_pose),
-                lambda_transl=float(options.lambda_transl))
+    wt = lambda v: v.to(dt) if isinstance(v, torch.Tensor) else float(v)  # noqa: E731  (0-d tensors keep their grad)
+    o = replace(options, beta_prior=bprior, **{f: wt(getattr(options, f)) for f in _WEIGHTS})
     idx = slice(None) if vertex_ids is None else vertex_ids
     T = uv.shape[0]
     beta, residuals = beta0, []
@@ -432,7 +325,9 @@ def _run(model, uv, K, R_init, w, betas_init, *, vertex_ids, options: TemporalOp
             if e.cause is not None:
                 raise
             cause = rank_cause(model, w, e.batch, vertex_ids=vertex_ids, linear_model=o.linear_model, w_beta=o.w_beta)
-            raise RankDeficientError(e.batch, "(frames) " + (cause or "")) from None
+            raise RankDeficientError(e.batch, "(frames) " + (cause or "an unknown has no equation (zero diagonal of "
+                                                             "the normal matrix) or a frame's pivot is not positive "
+                                                             "definite")) from None
         R = axis_angle_to_matrix(omega) @ R  # exact rotation update
         beta = b_lin + dbeta
         verts, joints, transl, R_rel = _pose(model, R, beta, t[:, 0], dt)
@@ -476,9 +371,13 @@ def solve(model, uv: torch.Tensor, K: torch.Tensor, R_init: torch.Tensor, w: tor
         w: ``[T, n]`` confidences (default ones). betas_init, beta_prior: ``[nb]`` (default zeros).
         vertex_ids: optional ``[n]`` vertex indices of ``uv``'s vertices (default all N).
         options: a :class:`~pliks_ref.system.TemporalOptions`, instead of the keywords below.
-        lambda_pose, lambda_transl: smoothness weights :math:`\lambda_\theta, \lambda_t` (floats >= 0).
+        lambda_pose, lambda_transl: smoothness weights :math:`\lambda_\theta, \lambda_t` (floats >= 0 or 0-d
+            tensors, differentiable, as ``w_beta`` and ``w_pose``).
         w_beta: shape prior weight (once for the sequence); w_pose: per-frame stabilisation weight.
-        iters: passes (default 3); linearize, linear_model, solve_dtype, check_front: as ``pliks.solve``.
+        iters: passes (default 3); linearize, linear_model, check_front: as ``pliks.solve``.
+        solve_dtype: accepted for symmetry with ``pliks.solve``; the system is always assembled and solved in
+            float64 (in float32 the chain's Schur complement on the shared shape loses its digits), outputs in
+            ``uv``'s dtype.
         transl_joints: ``"all"`` (smooth every joint's free translation) or ``"root"`` (module docstring).
         method: ``"structured"`` (default) or a dense method (:func:`solve_naive`).
 

@@ -40,3 +40,54 @@ def test_multiview_default_path_keeps_option_gradients(toy64, arg):
 
     assert f(x)[0].requires_grad
     assert torch.autograd.gradcheck(f, (x,), eps=1e-6, atol=1e-6, rtol=1e-4)
+
+
+# ---------------------------------------------------------------- temporal
+def _seq(model, T, seed=0, angle=8.0, ids=None):
+    """T frames of one body drifting in pose and translation, one camera, exact pixels (of ``ids``)."""
+    s = make_scenes(model, 1, seed=seed)
+    g = torch.Generator().manual_seed(seed + 11)
+    sf = torch.linspace(0, 1, T, dtype=f64)[:, None, None]
+    pose = s.pose + sf * 0.15 * (torch.rand(1, 24, 3, generator=g, dtype=f64) - 0.5)
+    out = model(s.betas.expand(T, -1), pose, s.transl + sf[:, 0] * 0.05, pose_blendshapes=False)
+    K = s.K_crop[0]
+    v = out.verts if ids is None else out.verts[:, ids]
+    p = v @ K.T
+    R0 = random_rotations((T, 24), math.radians(angle), generator=g) @ out.T[..., :3, :3]
+    return p[..., :2] / p[..., 2:], K, R0, out.verts
+
+
+@pytest.mark.parametrize("which", ["toy", "open"])
+def test_temporal_float32_matches_float64(toy64, open_model64, which):
+    model = toy64 if which == "toy" else open_model64
+    ids = None if which == "toy" else torch.arange(0, model.num_verts, 40)
+    uv, K, R0, verts = _seq(model, 3, seed=2, ids=ids)
+    kw = dict(vertex_ids=ids, w_beta=10.0 if which == "toy" else 1e-6, lambda_pose=0.1, iters=3)
+    ref = tp.solve(model, uv, K, R0, **kw)
+    out = tp.solve(model, uv, K, R0, solve_dtype=torch.float32, **kw)
+    out32 = tp.solve(model, uv.float(), K.float(), R0.float(), solve_dtype=torch.float32, **kw)
+    assert (out.verts - ref.verts).abs().max() < 1e-9
+    assert out32.verts.dtype == torch.float32 and (out32.verts.double() - ref.verts).abs().max() < 1e-4  # metres
+
+
+@pytest.mark.parametrize("name", ["w_beta", "w_pose", "lambda_pose", "lambda_transl"])
+def test_temporal_zero_dim_tensor_weights_keep_their_gradient(toy64, name):
+    ids = torch.arange(0, toy64.num_verts, 6)
+    uv, K, R0, _ = _seq(toy64, 2, seed=3, ids=ids)
+    uv = uv + 0.5 * torch.randn(uv.shape, generator=torch.Generator().manual_seed(0), dtype=f64)
+    base = dict(w_beta=0.5, w_pose=0.2, lambda_pose=1.0, lambda_transl=1.0)
+    x = torch.tensor(base[name], dtype=f64, requires_grad=True)
+
+    def f(v):
+        out = tp.solve(toy64, uv, K, R0, vertex_ids=ids, iters=1, **dict(base, **{name: v}))
+        return out.beta[:3], out.transl
+
+    assert f(x)[0].requires_grad
+    # eps 1e-4: the fit's rounding noise (~1e-11) swamps central differences for smaller steps
+    assert torch.autograd.gradcheck(f, (x,), eps=1e-4, atol=1e-5, rtol=1e-3)
+
+
+def test_temporal_tiny_confidences_are_named_badly_scaled(toy64):
+    uv, K, R0, _ = _seq(toy64, 2, seed=4)
+    with pytest.raises(ValueError, match="badly scaled"):
+        tp.solve(toy64, uv, K, R0, w=torch.full(uv.shape[:2], 1e-200, dtype=f64), w_beta=0.1)
