@@ -10,6 +10,7 @@ import pytest
 import torch
 
 from pliks_ref.__main__ import main
+from pliks_ref.learn import train as train_mod
 from pliks_ref.learn.train import parse_overrides, train
 
 # about a second a run once the 8 + 8 crops are cached: 64 px, one step per epoch
@@ -18,8 +19,9 @@ SETS = [f"--set={k}={v}" for k, v in MICRO.items()]
 
 
 @pytest.fixture(autouse=True)
-def one_thread(cache):
+def one_thread(cache, monkeypatch):
     torch.set_num_threads(1)
+    monkeypatch.setattr(train_mod, "_workers", lambda world: 1)  # 16 crops: no worker processes to start
 
 
 def _epochs(out):
