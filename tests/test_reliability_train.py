@@ -231,3 +231,38 @@ def test_atomic_write_leaves_old_file_and_no_temporary(tmp_path, monkeypatch):
     with pytest.raises(OSError):
         runfiles.atomic_write_text(p, "new")
     assert p.read_text() == "old" and [q.name for q in tmp_path.iterdir()] == ["x.json"]
+
+
+def test_generate_and_train_refuse_a_folder_of_unrelated_files(tmp_path, monkeypatch, capsys):
+    """``generate`` and ``train`` pointed at a folder holding someone else's files: refused before any rendering,
+    every file still there, byte for byte (``train`` would otherwise write model.pt / log.csv into it)."""
+    import pliks_ref.learn.data as data
+    import pliks_ref.learn.data.dataset as dataset
+    from pliks_ref.learn.data import OutDirError, generate
+    from pliks_ref.learn.runfiles import RunFolderError
+
+    def no_render(*a, **k):
+        raise AssertionError("rendered into a folder of unrelated files")
+
+    folder = tmp_path / "thesis"
+    (folder / "sub").mkdir(parents=True)
+    files = {folder / "important.txt": b"do not lose me\n", folder / "sub" / "thesis.tex": b"\\section{}\n",
+             folder / "model.pt": b"another tool's model"}
+    for p, b in files.items():
+        p.write_bytes(b)
+    monkeypatch.setattr(dataset, "_render_into", no_render)
+    with pytest.raises(OutDirError, match="thesis"):
+        generate(out_dir=folder, n=2, size=32, progress=False)
+    monkeypatch.setattr(data, "generate", no_render)
+    with pytest.raises(RunFolderError, match="thesis"):
+        train("tiny", out_dir=folder, progress=False, verbose=False, n_train=16)
+    assert main(["train", "--out", str(folder), "--no-progress", "--n-train", "16"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "holds files a training run did not write" in err[0], err
+    assert {p: p.read_bytes() for p in files} == files
+    assert sorted(p.name for p in folder.rglob("*")) == ["important.txt", "model.pt", "sub", "thesis.tex"]
+    ours = tmp_path / "run"  # an empty folder, and a run's own folder, are fine
+    ours.mkdir()
+    train_mod.check_run_folder(ours)
+    (ours / "log.csv").write_text("epoch\n")
+    train_mod.check_run_folder(ours)

@@ -19,7 +19,7 @@ from pathlib import Path
 
 import torch
 
-__all__ = ["CheckpointError", "RunLockedError", "RunLock", "atomic_write_bytes", "atomic_write_text", "atomic_save",
+__all__ = ["CheckpointError", "RunLockedError", "RunFolderError", "check_run_folder", "RunLock", "atomic_write_bytes", "atomic_write_text", "atomic_save",
            "write_csv", "read_csv", "sha256_path", "sha256_of", "write_sha256", "verify_sha256", "load_checked",
            "check_finite"]
 
@@ -34,6 +34,34 @@ class CheckpointError(ValueError):
 
 class RunLockedError(RuntimeError):
     """The run folder is held by another process."""
+
+
+class RunFolderError(ValueError):
+    """The output folder holds files a training run did not write (it is never written into)."""
+
+
+#: What marks a folder as a training run's: the run lock, or a resumable / finished run's checkpoint and log.
+RUN_MARKERS = (".run.lock", "last.pt", "log.csv")
+
+
+def check_run_folder(folder) -> None:
+    """Refuse an output folder that is not a run's: it must be absent, empty, or carry a run's marker.
+
+    A run writes ``model.pt``, ``last.pt``, ``log.csv`` and ``.run.lock`` into its folder; pointing ``--out`` at a
+    folder of other files (a thesis, another tool's ``model.pt``) must not overwrite them.
+
+    Raises:
+        RunFolderError: ``folder`` is a file, or a non-empty folder with none of :data:`RUN_MARKERS`.
+    """
+    folder = Path(folder)
+    if not folder.exists() and not folder.is_symlink():
+        return
+    if not folder.is_dir():
+        raise RunFolderError(f"out_dir {folder} is not a folder; give a new or empty folder, or a run's folder")
+    entries = sorted(p.name for p in folder.iterdir())
+    if entries and not any(m in entries for m in RUN_MARKERS):
+        raise RunFolderError(f"out_dir {folder} holds files a training run did not write ({entries[:3]}"
+                             f"{' ...' if len(entries) > 3 else ''}); give a new or empty folder, or a run's folder")
 
 
 def atomic_write_bytes(path, data: bytes) -> None:

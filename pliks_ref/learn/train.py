@@ -55,7 +55,7 @@ import torch.distributed as dist
 from .losses import LOSS_WEIGHTS, body_losses, heatmap_loss, mesh_loss, weighted_sum
 from .pipeline import are_stage, pliks_stage, targets
 from .recipes import CONFIGS, TrainConfig, _plain, build, check_field, fill_defaults, parse_overrides, same_config
-from .runfiles import CheckpointError, RunLock, atomic_save, load_checked, read_csv, write_csv
+from .runfiles import CheckpointError, RunLock, atomic_save, check_run_folder, load_checked, read_csv, write_csv
 
 __all__ = ["TrainConfig", "CONFIGS", "build", "dataset_paths", "fill_defaults", "load_init", "network_state",
            "parse_overrides", "learning_rate", "regularisers", "same_config", "step_losses", "train", "train_loader",
@@ -277,6 +277,7 @@ def train(config: str | TrainConfig = "tiny", out_dir: str | Path | None = None,
         ValueError / TypeError: a config field or ``max_epochs`` out of range (before any work).
         CheckpointError: ``last.pt`` (on resume) or ``model.pt`` is damaged.
         RunLockedError: another process trains in ``out_dir``.
+        RunFolderError: ``out_dir`` holds files a run did not write (before any work).
     """
     cfg = CONFIGS[config] if isinstance(config, str) else config
     for k, v in overrides.items():
@@ -290,6 +291,7 @@ def train(config: str | TrainConfig = "tiny", out_dir: str | Path | None = None,
         raise ValueError(f"n_train ({cfg.n_train}) over {world} processes leaves fewer than batch_size "
                          f"({cfg.batch_size}) crops per process")
     out_dir = Path(out_dir or Path("runs") / cfg.name)
+    check_run_folder(out_dir)  # before any rendering: never write into a folder of someone else's files
     end_epoch = cfg.epochs if max_epochs is None else min(cfg.epochs, max_epochs)
     if rank == 0:
         out_dir.mkdir(parents=True, exist_ok=True)
