@@ -89,6 +89,16 @@ def _validate_arrays(d: dict[str, np.ndarray], src: str) -> None:
         i, j = np.unravel_index(int(np.argmin(w)), w.shape)
         raise smpl_io.ModelFileError(f"{src}: key 'weights' must be non-negative skinning weights, got "
                                      f"{w[i, j]:.3g} at vertex {i}, joint {j}")
+    if "mirror_index" in d:
+        mi = np.asarray(d["mirror_index"])
+        if (mi.shape != (N,) or not np.issubdtype(mi.dtype, np.integer) or mi.min() < 0 or mi.max() >= N
+                or not np.array_equal(mi[mi], np.arange(N))):
+            bad("mirror_index", f"[{N}] integer vertex indices in [0, {N}) forming an involution (m[m[i]] = i)")
+    if "joint_names" in d:
+        names = d["joint_names"]
+        if isinstance(names, (str, bytes)) or np.ndim(names) != 1 or len(names) != 24 or not all(
+                isinstance(n, (str, np.str_)) for n in names):
+            bad("joint_names", "[24] strings")
     parents = [int(p) if int(p) < 24 else -1 for p in kt[0]]
     if parents != list(PARENTS):
         raise smpl_io.ModelFileError(f"{src}: key 'kintree_table' row 0 must be SMPL's parents {list(PARENTS)}, "

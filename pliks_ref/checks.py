@@ -96,6 +96,9 @@ def check_vertex_ids(vertex_ids, num_verts: int) -> int:
     """
     if vertex_ids is None:
         return num_verts
+    if isinstance(vertex_ids, torch.Tensor) and vertex_ids.dtype == torch.bool:
+        raise ValueError(f"vertex_ids must hold vertex indices, got a boolean mask of length {vertex_ids.numel()}; "
+                         f"pass mask.nonzero().flatten()")
     if not isinstance(vertex_ids, torch.Tensor) or vertex_ids.dim() != 1 or vertex_ids.is_floating_point():
         raise ValueError("vertex_ids must be a 1-D integer tensor of vertex indices")
     if vertex_ids.numel() and (vertex_ids.min() < 0 or vertex_ids.max() >= num_verts):
@@ -173,8 +176,9 @@ def rank_cause(model, w, bad: list[int], vertex_ids=None, linear_model: str = "b
 
     1. **Zero weights on a joint**: joint :math:`k`'s 6 unknowns (:math:`\omega_k`, :math:`t_k`) need at least
        3 vertices with skinning weight :math:`W_{ik} > 0` *and* confidence :math:`w_i > 0`.
-    2. **Scaling**: the confidences are so small (or so spread) that :math:`w_i^2` underflows in the normal
-       equations: largest :math:`w < 10^{-100}`, or positive :math:`w` spanning more than 100 orders of magnitude.
+    2. **Scaling**: the confidences are so small, large or spread that :math:`w_i^2` under- or overflows in the
+       normal equations: largest :math:`w < 10^{-100}` or :math:`> 10^{100}`, or positive :math:`w` spanning more
+       than 100 orders of magnitude.
     3. **A shape space holding rigid motions** (only without a shape prior, ``w_beta = 0``): some combination of
        the shape directions moves every segment rigidly, which the joints' free rotations and translations absorb.
        Tested as the smallest singular value of the shape directions after projecting out, per segment (argmax
@@ -202,10 +206,11 @@ def rank_cause(model, w, bad: list[int], vertex_ids=None, linear_model: str = "b
                     f"skinning weight > 0 and confidence w > 0 ({[int(count[k]) for k in starved]}); their rotation "
                     f"and free translation are undetermined: give those vertices weight, or drop the joint's unknowns")
         pos = wb[wb > 0]
-        if pos.numel() and (float(pos.max()) < 1e-100 or float(pos.max() / pos.min()) > 1e100):
+        if pos.numel() and (float(pos.max()) < 1e-100 or float(pos.max()) > 1e100
+                            or float(pos.max() / pos.min()) > 1e100):
             return (f"the confidences w of batch element {b} are badly scaled (largest {float(pos.max()):.3g}, "
-                    f"smallest positive {float(pos.min()):.3g}): w^2 underflows in the normal equations; scale w to "
-                    f"about 1 (only its ratios matter)")
+                    f"smallest positive {float(pos.min()):.3g}): w^2 under- or overflows in the normal equations; "
+                    f"scale w to about 1 (only its ratios matter)")
     if not positive(w_beta):
         X = model.v_template[idx].double().cpu()  # [n, 3]
         S = model.shapedirs[idx].double().cpu()  # [n, 3, L]

@@ -38,7 +38,7 @@ body, ~9 ms per body and view (single-view ``pliks.solve``: ~5 ms per body).
 
 **Not supported**: the depth prior / depth constraint of single-view ``solve`` (``w_depth``,
 ``depth_prior``) is camera-specific and C >= 2 calibrated views fix the depth already: passing it
-raises ``ValueError``. The batch is not chunked (memory grows with ``B*C``).
+raises ``ValueError``. The batch is solved in chunks of ``VIEWS_CHUNK`` views (:mod:`pliks_ref.fast.views`).
 
 **Initialisation.** ``R_init`` is in the world frame. ARE on one view gives camera-frame rotations;
 :func:`world_rotations` turns them into world ones (:math:`R = R_c^\top R^{cam}`) and :func:`are_init`
@@ -135,10 +135,24 @@ def are_init(R_views: torch.Tensor, R_cam: torch.Tensor, weights: torch.Tensor |
 
     Returns:
         ``[B, 24, 3, 3]`` world rotations.
+
+    Raises:
+        ValueError: ``combine`` unknown, or ``weights`` not ``[B, C]`` / ``[B, C, 24]``, not finite, negative, or
+        all zero over the views for some body (and joint).
     """
     B, C = R_views.shape[:2]
     if combine not in ("best", "mean"):
         raise ValueError(f"combine must be 'best' or 'mean', got {combine!r}")
+    if weights is not None:
+        if not isinstance(weights, torch.Tensor) or tuple(weights.shape) not in ((B, C), (B, C, J)):
+            raise ValueError(f"weights must have shape [B, C] = [{B}, {C}] (per view) or [{B}, {C}, 24] (per view and "
+                             f"joint), got {list(getattr(weights, 'shape', [])) or type(weights).__name__}")
+        if not bool(torch.isfinite(weights).all()) or bool((weights < 0).any()):
+            raise ValueError("weights must be finite and >= 0")
+        dead = (weights.sum(1) <= 0).reshape(B, -1).any(-1).nonzero().flatten().tolist()
+        if dead:
+            raise ValueError(f"weights are all zero over the views for batch elements {dead}: no view to take the "
+                             f"rotations from")
     Rw = R_cam.transpose(-1, -2)[:, :, None] @ R_views  # [B, C, 24, 3, 3] world rotations per view
     a = torch.ones(B, C, dtype=Rw.dtype, device=Rw.device) if weights is None else weights.to(Rw.dtype)
     a = a[..., None].expand(B, C, J) if a.dim() == 2 else a  # [B, C, 24]
@@ -154,9 +168,17 @@ def are_init(R_views: torch.Tensor, R_cam: torch.Tensor, weights: torch.Tensor |
 
 # ---------------------------------------------------------------- input checks
 def _expand_rig(uv, K, R_cam, t_cam):
-    """One rig for the whole batch: ``K``/``R_cam`` ``[C, 3, 3]`` and ``t_cam`` ``[C, 3]`` -> with a batch dimension."""
+    """One rig for the whole batch: ``K``/``R_cam`` ``[C, 3, 3]`` and ``t_cam`` ``[C, 3]`` -> with a batch dimension.
+
+    Raises ``ValueError`` for such a rig when ``B == C > 1`` (it would read as well as one camera per body).
+    """
     if isinstance(uv, torch.Tensor) and uv.dim() == 4:
-        B = uv.shape[0]
+        B, C = uv.shape[:2]
+        for name, x, d in (("K", K, 3), ("R_cam", R_cam, 3), ("t_cam", t_cam, 2)):
+            if B == C > 1 and isinstance(x, torch.Tensor) and x.dim() == d:
+                raise ValueError(f"{name} of shape {list(x.shape)} is ambiguous for B = C = {B} (one rig [C, ...] or "
+                                 f"one camera per body [B, ...]): give it as [B, C{', 3' * (d - 1)}] (one rig for "
+                                 f"every body: {name}.expand({B}, *{name}.shape))")
         ex = lambda x, d: x.expand(B, *x.shape) if isinstance(x, torch.Tensor) and x.dim() == d else x  # noqa: E731
         K, R_cam, t_cam = ex(K, 3), ex(R_cam, 3), ex(t_cam, 2)
     return K, R_cam, t_cam
@@ -306,6 +328,7 @@ def solve(model, uv: torch.Tensor, K: torch.Tensor, R_cam: torch.Tensor, t_cam: 
         uv: ``[B, C, n, 2]`` pixels of the used vertices in each view's image.
         K: ``[B, C, 3, 3]`` intrinsics (or one rig ``[C, 3, 3]``); R_cam: ``[B, C, 3, 3]`` (or ``[C, 3, 3]``)
             world-to-camera rotations; t_cam: ``[B, C, 3]`` (or ``[C, 3]``) translations, :math:`X^c = R_c X + t_c`.
+            A rig without the batch dimension is refused (``ValueError``) when ``B == C > 1``: it is ambiguous.
         R_init: ``[B, 24, 3, 3]`` initial world rotations (:func:`are_init`).
         w: ``[B, C, n]`` confidences >= 0 per view and vertex (default ones; 0 = not seen in that view).
         vertex_ids: optional ``[n]`` vertex indices of ``uv``'s vertices (default all N).

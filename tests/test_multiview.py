@@ -104,9 +104,11 @@ def test_stereo_pair_and_one_rig_for_the_batch(toy64):
     assert (out.verts - s.verts).norm(dim=-1).max() < 1e-7
     K1, R1, t1 = K[:1].expand(2, -1, -1, -1), R[:1].expand(2, -1, -1, -1), t[:1].expand(2, -1, -1)
     uv0, _ = mv.project_views(s.verts, K1, R1, t1)
-    a = mv.solve(toy64, uv0, K[0], R[0], t[0], R0, iters=2)
     b = mv.solve(toy64, uv0, K1, R1, t1, R0, iters=2)
-    assert torch.equal(a.verts, b.verts)
+    with pytest.raises(ValueError, match="ambiguous"):  # B = C = 2: [2, 3, 3] could be a rig or one K per body
+        mv.solve(toy64, uv0, K[0], R[0], t[0], R0, iters=2)
+    a = mv.solve(toy64, uv0[:1], K[0], R[0], t[0], R0[:1], iters=2)  # B = 1 != C: the rig once
+    assert (a.verts - b.verts[:1]).abs().max() < 1e-12  # (another batch size: rounding may differ)
 
 
 # ---------------------------------------------------------------- 3. structured = dense

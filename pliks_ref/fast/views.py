@@ -25,14 +25,17 @@ from dataclasses import replace
 import torch
 
 from ..are import world_to_relative
+from ..checks import RankDeficientError
 from ..rotations import axis_angle_to_matrix, matrix_to_axis_angle
 from ..system import (J, MultiviewOptions, PliksResult, model_arrays, num_unknowns, one_torch_thread,
                       regulariser_rows, unpack)
 from .plan import _np, _plan
-from .solver import (_assemble, _factor_solve, _moments, _pose, _refine_moments, _refine_solve, _rhs_public, _tmaps,
-                     _use_fused, _xg, VB_BUDGET)
+from .solver import (_assemble, _cat, _cut, _factor_solve, _moments, _pose, _refine_moments, _refine_solve,
+                     _rhs_public, _tmaps, _use_fused, _xg, VB_BUDGET)
 
-__all__ = ["views_normal_equations", "solve_views_structured", "rotate_unknowns"]
+__all__ = ["views_normal_equations", "solve_views_structured", "rotate_unknowns", "VIEWS_CHUNK"]
+
+VIEWS_CHUNK = 1024  # solve_views_structured: views (bodies x C) per chunk of the batch (bounds the B*C systems)
 
 
 def rotate_unknowns(M: torch.Tensor, Rc: torch.Tensor, nb: int, transpose: bool) -> torch.Tensor:
@@ -187,10 +190,23 @@ def solve_views_structured(model, uv, K, R_cam, t_cam, R_init, w=None, betas_ini
         options: the :class:`~pliks_ref.system.MultiviewOptions` (None: the defaults); step: the dense pass or None.
 
     Returns:
-        :class:`~pliks_ref.system.PliksResult` in the world frame, in ``uv``'s dtype.
+        :class:`~pliks_ref.system.PliksResult` in the world frame, in ``uv``'s dtype; the batch is solved in chunks of
+        ``max(1, VIEWS_CHUNK // C)`` bodies (the same numbers as one solve up to rounding).
     """
     o = MultiviewOptions() if options is None else options
     B, C, n = uv.shape[:3]
+    bc = max(1, VIEWS_CHUNK // C)  # bodies per chunk
+    if B > bc:
+        parts = []
+        for s in range(0, B, bc):
+            sl = slice(s, s + bc)
+            try:
+                parts.append(solve_views_structured(model, uv[sl], K[sl], R_cam[sl], t_cam[sl], R_init[sl],
+                                                    w=_cut(w, sl), betas_init=_cut(betas_init, sl),
+                                                    vertex_ids=vertex_ids, options=o.rows(sl), step=step))
+            except RankDeficientError as e:  # name the batch elements of the whole batch
+                raise RankDeficientError([b + s for b in e.batch], e.cause) from None
+        return _cat(parts)
     dt, out_dtype, nb = o.solve_dtype, uv.dtype, model.num_betas
     uv_, K_, Rc, tc, R = uv.to(dt), K.to(dt), R_cam.to(dt), t_cam.to(dt), R_init.to(dt)
     w_ = None if w is None else w.to(dt)

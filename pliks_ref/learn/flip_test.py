@@ -45,12 +45,20 @@ def subset_mirror(vertex_ids: torch.Tensor, mirror_index: torch.Tensor) -> torch
     Returns:
         ``LongTensor [n]``: ``p`` with ``vertex_ids[p[j]] == mirror_index[vertex_ids[j]]``, or ``-1`` where the
         mirror vertex is not predicted.
+
+    Raises:
+        ValueError: non-1-D arguments, ``vertex_ids`` outside ``[0, N)``, or a ``mirror_index`` that is not an
+        involution of ``[0, N)``.
     """
     vertex_ids = torch.as_tensor(vertex_ids, dtype=torch.long)
     mirror_index = torch.as_tensor(mirror_index, dtype=torch.long)
     if vertex_ids.dim() != 1 or mirror_index.dim() != 1:
         raise ValueError(f"vertex_ids [n] and mirror_index [N] must be 1-D, got {list(vertex_ids.shape)} and "
                          f"{list(mirror_index.shape)}")
+    N = mirror_index.numel()
+    if N and (int(mirror_index.min()) < 0 or int(mirror_index.max()) >= N
+              or not torch.equal(mirror_index[mirror_index], torch.arange(N, device=mirror_index.device))):
+        raise ValueError(f"mirror_index must be an involution of [0, {N}) (m(m(i)) = i, every entry in [0, {N}))")
     if int(vertex_ids.max()) >= mirror_index.numel() or int(vertex_ids.min()) < 0:
         raise ValueError(f"vertex_ids must lie in [0, {mirror_index.numel()}) (the mirror map's N)")
     pos = torch.full((mirror_index.numel(),), -1, dtype=torch.long)
