@@ -1,4 +1,4 @@
-r"""The bordered block-tridiagonal solve of :mod:`pliks_ref.temporal`: block Thomas along the frames, Schur on the shape.
+r"""The bordered block-tridiagonal solve of :mod:`pliks_ref.temporal`: block Thomas in time, Schur on the shape.
 
 The normal matrix of T frames with one shared shape (derived in :mod:`pliks_ref.temporal`'s docstring) is
 
