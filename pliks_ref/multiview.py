@@ -298,10 +298,10 @@ def _checked(model, uv, K, R_cam, t_cam, R_init, w=None, betas_init=None, *, ver
     try:
         return solve_views_structured(model, uv, K, R_cam, t_cam, R_init, w, betas_init, vertex_ids=vertex_ids,
                                       options=o, step=None if o.method == "structured" else dense_step)
-    except RankDeficientError as e:  # name the cause from the confidences summed over the views
+    except RankDeficientError as e:  # name the cause from each vertex's largest confidence over the views
         if e.cause is not None:
             raise
-        cause = rank_cause(model, None if w is None else w.sum(1), e.batch, vertex_ids=vertex_ids,
+        cause = rank_cause(model, None if w is None else w.amax(1), e.batch, vertex_ids=vertex_ids,
                            linear_model=o.linear_model, w_beta=o.w_beta)
         raise RankDeficientError(e.batch, cause) from None
 
