@@ -52,8 +52,10 @@ the border as extra columns:
     \hat C_{f-1},\qquad \hat D = D - \textstyle\sum_f \hat C_f^\top S_f^{-1}\hat C_f
 
 (the same recursions on the right-hand side), :math:`\delta\beta = \hat D^{-1}\hat r_\beta`, then back
-substitution :math:`y_f = S_f^{-1}(\hat r_f - \hat C_f\,\delta\beta - B_{f+1}^\top y_{f+1})`. One step of iterative
-refinement with the normal-equation residual follows (as the single-view solver). Cost
+substitution :math:`y_f = S_f^{-1}(\hat r_f - \hat C_f\,\delta\beta - B_{f+1}^\top y_{f+1})`. Iterative
+refinement follows: one step with the assembled N, then one with the image rows' residual formed per vertex
+from the linear model (as the single-view solver; the assembled N's residual loses digits on nearly minimal
+frames, and the solution's derivatives with them). Cost
 :math:`O(T\,(144^3 + 144^2 n_\beta))`, memory :math:`O(T\,144^2)`: linear in T; the dense
 :math:`(144T + n_\beta)^2` matrix is never formed. :func:`solve_naive` builds the dense stacked system (small T).
 
@@ -73,8 +75,9 @@ from .checks import (RankDeficientError, check_confidences, check_pass_options, 
 from .fast import normal_equations
 from .lbs import blend_shapes, rigid_transforms, vertices_to_joints
 from .rotations import axis_angle_to_matrix, matrix_to_axis_angle, skew
-from .system import J, PliksResult, TemporalOptions, make_options, model_transl, positive, root_rest_joint
-from .temporal_chain import chain_solve
+from .system import (J, PliksResult, TemporalOptions, make_options, model_arrays, model_transl, positive,
+                     root_rest_joint)
+from .temporal_chain import chain_factor, chain_matvec, chain_solve
 
 __all__ = ["solve", "solve_naive", "rotation_rows", "smoothness_blocks", "chain_solve", "validate_inputs",
            "TemporalResult", "TemporalOptions"]
@@ -249,8 +252,48 @@ def _fast_step(model, uv, K, R, b_lin, w, *, vertex_ids, options: TemporalOption
     D = Nf[:, bsl, bsl].sum(0) + w_beta * torch.eye(nb, dtype=uv.dtype, device=uv.device)
     rz = rf[:, bsl].sum(0) + w_beta * (bprior - b_lin)
     diag, off, rs = smoothness_blocks(R, o.lambda_pose, o.lambda_transl, o.transl_joints)
-    y, z = chain_solve(A + _blockdiag(diag), off, C, D, rf[:, loc] + rs, rz)
+    Sd = _blockdiag(diag)
+    solve = chain_factor(A + Sd, off, C, D)
+    y, z = solve(rf[:, loc] + rs, rz)
+    # one more refinement step with the image rows' residual formed per vertex (the assembled N's cancels digits)
+    x = torch.cat([y[:, :3 * J], z.expand(T, nb), y[:, 3 * J:]], 1)  # [T, P] per frame, public order
+    img = _image_residual(model, uv, K, R, b_lin.expand(T, nb), w, x, vertex_ids=vertex_ids,
+                          linear_model=o.linear_model)  # [T, P]
+    img[:, :3 * J] = img[:, :3 * J] - o.w_pose * y[:, :3 * J]  # the pose rows sqrt(w_pose) omega = 0
+    sy = chain_matvec(Sd, off, torch.zeros_like(C), torch.zeros_like(D), y, z)[0]  # smoothness rows' N y
+    dy, dz = solve(img[:, loc] + rs - sy, img[:, bsl].sum(0) + w_beta * (bprior - b_lin - z))
+    y, z = y + dy, z + dz
     return y[:, :3 * J].reshape(T, J, 3), z, y[:, 3 * J:].reshape(T, J, 3)
+
+
+def _image_residual(model, uv, K, R, betas, w, x, *, vertex_ids, linear_model):
+    r"""The image rows' ``A^T (b - A x) [T, P]`` from the linear model's vertices, :math:`-\sum_i M_i^\top Q_i X_i(x)`.
+
+    Args: ``uv [T, n, 2]``, ``K [T, 3, 3]``, ``R [T, 24, 3, 3]``, ``betas [T, nb]`` (linearisation), ``w [T, n]`` or
+    None, ``x [T, P]`` per-frame solutions in the public order; vertex_ids, linear_model as ``pliks.build_system``.
+    :math:`-\nabla_x \tfrac12 \sum_{ir} (q_{ir}^\top X_i(x))^2` by autograd (kept in the graph when ``x`` needs a
+    gradient); :math:`q_{ir} = w_i (K_r - u_{ir} e_3)` as in :func:`pliks_ref.pliks.build_system`.
+    """
+    need = torch.is_grad_enabled() and x.requires_grad
+    e3 = torch.tensor([0.0, 0.0, 1.0], dtype=uv.dtype, device=uv.device)
+    q = K[:, None, :2, :] - uv[..., None] * e3  # [T, n, 2, 3]
+    if w is not None:
+        q = q * w[:, :, None, None]
+    tmpl, sd, W = model_arrays(model, vertex_ids, linear_model, uv.dtype)
+    T, nb, n = x.shape[0], sd.shape[-1], sd.shape[0]
+    xs = tmpl + blend_shapes(betas, sd)  # [T, n, 3] linearisation shape
+    eye = torch.eye(3, dtype=uv.dtype, device=uv.device)
+    with torch.enable_grad():
+        xv = x if need else x.detach().requires_grad_()
+        om, dbeta, t = xv[:, :3 * J].view(T, J, 3), xv[:, 3 * J:3 * J + nb], xv[:, 3 * J + nb:].view(T, J, 3)
+        # X_i = sum_j W_ij ((I + [omega_j]x) R_j x~_i + R_j B_i dbeta + t_j) (pliks.linear_model_verts), as GEMMs
+        Rl = (W @ ((eye + skew(om)) @ R).reshape(T, J, 9)).view(T, n, 3, 3)  # [T, n, 3, 3]
+        Rb = (W @ R.reshape(T, J, 9)).view(T, n, 3, 3)
+        Bd = (dbeta @ sd.reshape(n * 3, nb).T).view(T, n, 1, 3)  # [T, n, 1, 3]: B_i dbeta
+        X = (Rl * xs[:, :, None, :]).sum(-1) + (Rb * Bd).sum(-1) + W @ t  # [T, n, 3]
+        rho = (q * X[:, :, None, :]).sum(-1)  # [T, n, 2]
+        (g,) = torch.autograd.grad(0.5 * (rho ** 2).sum(), xv, create_graph=need)
+    return -g
 
 
 def _dense_system(model, uv, K, R, b_lin, w, *, vertex_ids, options: TemporalOptions):

@@ -16,7 +16,7 @@ import torch
 
 from .checks import RankDeficientError
 
-__all__ = ["chain_solve"]
+__all__ = ["chain_solve", "chain_factor", "chain_matvec"]
 
 
 def _bmv(Bk: torch.Tensor, v: torch.Tensor, transpose: bool = False) -> torch.Tensor:
@@ -78,7 +78,7 @@ def _chain_apply(factors, Bb, r, rz):
     return torch.stack(ys[::-1]), z
 
 
-def _chain_matvec(A, Bb, C, D, y, z):
+def chain_matvec(A, Bb, C, D, y, z):
     """``N [y; z]`` of the bordered block-tridiagonal matrix: ``(N_yy y + C z [T, m], C^T y + D z [nb])``."""
     out = (A @ y[..., None])[..., 0] + C @ z
     if A.shape[0] > 1:
@@ -106,10 +106,10 @@ def chain_solve(A, Bb, C, D, r, rz):
         RankDeficientError: naming the frames with a zero diagonal or a pivot block that is not positive definite
             (cause None: :func:`pliks_ref.temporal.solve` diagnoses it with :func:`pliks_ref.checks.rank_cause`).
     """
-    return _solver(A, Bb, C, D)(r, rz)
+    return chain_factor(A, Bb, C, D)(r, rz)
 
 
-def _solver(A, Bb, C, D):
+def chain_factor(A, Bb, C, D):
     """Jacobi-scale and factor :func:`chain_solve`'s matrix; returns ``solve(r, rz) -> (y, z)`` (one refinement step).
 
     Raises ``RankDeficientError`` (cause None: the caller diagnoses) for a zero diagonal or a failed pivot.
@@ -132,7 +132,7 @@ def _solver(A, Bb, C, D):
 
     def solve(r, rz):
         y, z = _chain_apply(factors, Bs, r / dy, rz / dz)
-        ry, rzz = _chain_matvec(As, Bs, Cs, Ds, y, z)
+        ry, rzz = chain_matvec(As, Bs, Cs, Ds, y, z)
         y2, z2 = _chain_apply(factors, Bs, r / dy - ry, rz / dz - rzz)
         y, z = (y + y2) / dy, (z + z2) / dz
         if not (torch.isfinite(y).all() and torch.isfinite(z).all()):

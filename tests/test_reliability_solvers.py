@@ -182,22 +182,23 @@ def test_subset_mirror_refuses_a_non_involution():
 
 
 @pytest.mark.parametrize("iters", [1, 2])
-def test_temporal_gradient_on_a_minimal_problem_equals_the_dense_reference(iters):
-    """72 vertices (3 per segment): the structured solve's Jacobian is the dense stacked solve's, and that one matches
-    central differences; the structured forward itself carries ~1e-9 of rounding (its refinement residual is formed
-    from the assembled N), which is what central differences of it see."""
+def test_temporal_gradcheck_on_a_minimal_problem(iters):
+    """72 vertices (3 per segment, 144 image rows per frame for its 144 unknowns): gradcheck at a tight step, and the
+    structured solve equals the dense stacked one (both need the refinement residual formed per vertex)."""
     from pliks_ref import BodyModel
     from pliks_ref.toy_model import toy_model_arrays
     m = BodyModel(toy_model_arrays(verts_per_joint=3), dtype=f64)
     uv, K, R0, _ = _seq(m, 2, seed=3)
     uv = uv + 0.3 * torch.randn(uv.shape, generator=torch.Generator().manual_seed(0), dtype=f64)
     kw = dict(iters=iters, w_beta=0.1, lambda_pose=0.5, lambda_transl=0.5)
-    fs = lambda u: tp.solve(m, u, K, R0, **kw).transl  # noqa: E731
-    fd = lambda u: tp.solve_naive(m, u, K, R0, **kw).transl  # noqa: E731
-    Js, Jd = (torch.autograd.functional.jacobian(f, uv) for f in (fs, fd))
-    assert (Js - Jd).abs().max() < 1e-7 * Jd.abs().max()
     with torch.no_grad():
-        for i in (0, 31, 70):
-            e = torch.zeros_like(uv)
-            e[1, i, 1] = 1e-6
-            assert ((fd(uv + e) - fd(uv - e)) / 2e-6 - Jd[:, :, 1, i, 1]).abs().max() < 1e-6
+        a, b = tp.solve(m, uv, K, R0, **kw), tp.solve_naive(m, uv, K, R0, **kw)
+    assert (a.verts - b.verts).abs().max() < 1e-11
+    sel = torch.zeros_like(uv, dtype=torch.bool)
+    sel[:, ::9] = True  # a few pixels as gradcheck's inputs (the rest fixed)
+    x = uv[sel].clone().requires_grad_(True)
+
+    def f(v):
+        return tp.solve(m, uv.masked_scatter(sel, v), K, R0, **kw).transl
+
+    assert torch.autograd.gradcheck(f, (x,), eps=1e-6, atol=1e-7, rtol=1e-5)
