@@ -11,6 +11,10 @@ call the same functions (the notebook with small ``n``).
 * :mod:`.baselines` – iterative 2D fits (Adam, L-BFGS) and smplfitter vs PLIKS.
 * :mod:`.temporal` – beyond the paper: temporal PLIKS on synthetic videos, jitter and accuracy vs λ.
 
+:mod:`.noise` (Table 2 with noisy input: i.i.d. pixel noise and the shipped network's residual fields, per solver
+preset) is in :data:`EXTRA`, not :data:`NAMES`: ``python -m pliks_ref.experiments noise`` (or ``table2 --noise``)
+runs it, ``all`` does not.
+
 :mod:`.multiview` (multi-view PLIKS: error vs number of views under pixel noise) is not in :data:`NAMES`: it
 prints its table from its own CLI, ``python -m pliks_ref.experiments.multiview --n N --seed S``.
 
@@ -18,12 +22,14 @@ Not experiments themselves: :mod:`.iterative_fit` (the SMPLify-style iterative f
 ``benchmarks/bench_solver.py`` compare PLIKS with) and :mod:`.common` (scenes, ARE init, errors, tables).
 """
 NAMES = ("table2", "regulariser", "focal", "constraints", "baselines", "temporal")
+#: experiments the CLI runs by name only (not part of ``all``)
+EXTRA = ("noise",)
 
 
 def get(name: str):
-    """The experiment module called ``name`` (one of :data:`NAMES`)."""
+    """The experiment module called ``name`` (one of :data:`NAMES` or :data:`EXTRA`)."""
     import importlib
 
-    if name not in NAMES:
-        raise ValueError(f"unknown experiment {name!r}; choose one of {', '.join(NAMES)} or 'all'")
+    if name not in NAMES + EXTRA:
+        raise ValueError(f"unknown experiment {name!r}; choose one of {', '.join(NAMES + EXTRA)} or 'all'")
     return importlib.import_module(f"{__name__}.{name}")
