@@ -6,8 +6,8 @@ The protocol is :mod:`.table2`'s ``paper`` variant (paper Sec. 4.1) with noise a
   (:func:`pliks_ref.camera.fixed_intrinsics`) at a root depth of 7 m; the ``ARE`` row is posed with the GT betas,
   ``ARE (template)`` (PLIKS's initialisation) with the template shape;
 * **PLIKS** gets the noisy crop pixels :math:`uv + e` and the true crop intrinsics :math:`\hat K`, starts from
-  ``ARE (template)`` and runs one pass per named solver preset (:data:`SOLVERS`); ``passes > 1`` adds rows of
-  further passes, each linearised at the last one.
+  ``ARE (template)`` and runs one solve per named solver preset (:data:`SOLVERS`), as the preset is;
+  ``passes > 1`` adds rows of the same solve with ``iters = passes`` (each pass linearised at the last one).
 
 Noise columns: i.i.d. Gaussian :math:`e_u, e_v \sim \mathcal N(0, \sigma^2)` crop pixels for each
 :math:`\sigma` in :data:`SIGMAS`, with :math:`e_d \sim \mathcal N(0, (5\,\mathrm{cm})^2)` (0 at :math:`\sigma = 0`);
@@ -185,39 +185,29 @@ def field_stats(e_uv: torch.Tensor, segments: torch.Tensor) -> dict[str, float]:
     return dict(rms_px=float(rms), seg_mean_rms_px=float(seg), iid_seg_mean_rms_px=float(iid), ratio=float(seg / iid))
 
 
-def _solve_rows(model, uv, K, R0, kw: dict, passes: int):
-    """``passes`` PLIKS solves from ``R0``, each from the last; a failing batch is re-solved scene by scene.
+def _fit(model, uv, K, R0, kw: dict):
+    """One PLIKS solve from ``R0``; a batch that raises is re-solved scene by scene (NaN joints where it fails).
 
     Args:
         model: body model. uv: ``[B, N, 2]`` crop pixels. K: ``[B, 3, 3]``. R0: ``[B, 24, 3, 3]`` initial rotations.
-        kw: :func:`pliks_ref.pliks.solve` keywords (``check_front=False`` unless given). passes: number of solves.
+        kw: :func:`pliks_ref.pliks.solve` keywords (``check_front=False`` unless given: a collapsed body is scored
+            too, whatever its vertices' depths).
 
     Returns:
-        ``[(dict(joints [B, 24, 3], R, betas), seconds)]`` per pass (NaN joints for a scene whose solve raised) and
-        the largest number of failed scenes of a pass.
+        ``joints [B, 24, 3]``, the number of failed scenes and the wall seconds.
     """
-    kw = {"check_front": False} | dict(kw)  # score a collapsed body too (its vertices may cross z = 0)
-    out, R, betas, failed = [], R0, None, 0
-    for _ in range(passes):
-        with Timer() as t:
-            try:
-                r = solve(model, uv, K, R, betas_init=betas, **kw)
-                res = dict(joints=r.joints, R=r.R_world, betas=r.betas)
-            except ValueError:
-                res = dict(joints=torch.full((uv.shape[0], 24, 3), float("nan"), dtype=uv.dtype),
-                           R=R.clone(), betas=torch.zeros(uv.shape[0], model.num_betas, dtype=uv.dtype))
-                bad = 0
-                for i in range(uv.shape[0]):
-                    try:
-                        ri = solve(model, uv[i:i + 1], K[i:i + 1], R[i:i + 1],
-                                   betas_init=None if betas is None else betas[i:i + 1], **kw)
-                        res["joints"][i], res["R"][i], res["betas"][i] = ri.joints[0], ri.R_world[0], ri.betas[0]
-                    except ValueError:
-                        bad += 1
-                failed = max(failed, bad)
-        out.append((res, t.s))
-        R, betas = res["R"], res["betas"]
-    return out, failed
+    kw = {"check_front": False} | dict(kw)
+    with Timer() as t:
+        try:
+            joints, failed = solve(model, uv, K, R0, **kw).joints, 0
+        except ValueError:
+            joints, failed = torch.full((uv.shape[0], 24, 3), float("nan"), dtype=uv.dtype), 0
+            for i in range(uv.shape[0]):
+                try:
+                    joints[i] = solve(model, uv[i:i + 1], K[i:i + 1], R0[i:i + 1], **kw).joints[0]
+                except ValueError:
+                    failed += 1
+    return joints, failed, t.s
 
 
 def _scores(joints, s) -> dict:
@@ -242,7 +232,8 @@ def run(n: int = 32, seed: int = 0, presets=PRESETS, sigmas=SIGMAS, network: boo
         n: scenes per set (the same scenes as :func:`.table2.run` with the same seed).
         seed: the scenes' seed; the noise draws use ``seed`` too (offset per set).
         presets: Table 2 sets. sigmas: i.i.d. pixel noise levels. network: add the network-like column.
-        passes: PLIKS passes (rows ``… 1 pass`` and, when > 1, ``… {passes} passes``).
+        passes: when > 1, each solver also runs with ``iters = passes`` (rows with ``passes`` = that number; the
+            rows with ``passes`` = 1 are the preset as it is).
         solvers: name -> :func:`pliks_ref.pliks.solve` keywords (default :func:`available_solvers`).
         pool_n: held-out crops rendered for the network-like fields (default ``n``).
 
@@ -286,13 +277,10 @@ def run(n: int = 32, seed: int = 0, presets=PRESETS, sigmas=SIGMAS, network: boo
             e = are_errors(model, R0, None, s.verts, s.joints)
             rows.append(dict(base, method="ARE (template)", mpjpe=e["mpjpe"], pa_mpjpe=_are_pa(model, R0, None, s)))
             for name, kw in solvers.items():
-                per_pass, failed = _solve_rows(model, s.uv + e_uv, s.K_crop, R0, kw, passes)
-                total = 0.0
-                for k, (res, sec) in enumerate(per_pass, 1):
-                    total += sec
-                    if k in (1, passes):
-                        rows.append(dict(base, method=name, passes=k, **_scores(res["joints"], s),
-                                         s_per_fit=total / n, failed=failed))
+                for k in sorted({1, passes}):  # 1: the preset as it is; passes > 1: iters = passes
+                    joints, failed, sec = _fit(model, s.uv + e_uv, s.K_crop, R0, kw if k == 1 else kw | {"iters": k})
+                    rows.append(dict(base, method=name, passes=k, **_scores(joints, s), s_per_fit=sec / n,
+                                     failed=failed))
     cols = ["set", "noise", "method", "passes", "mpjpe", "pa_mpjpe", "depth_ratio", "failed"]
     md = (f"Table 2 protocol under input noise, n = {n} scenes per set, seed {seed}, sets {list(presets)} "
           f"(narrow ~ 3DPW, agora ~ AGORA), all {model.num_verts} vertices, float64. noise: i.i.d. Gaussian σ on u, v "
