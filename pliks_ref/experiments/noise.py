@@ -38,7 +38,7 @@ from ..camera import fixed_intrinsics
 from ..metrics import mpjpe, pa_mpjpe
 from ..pliks import solve
 from ..synth import make_scenes
-from .common import Timer, are_errors, gt_uvd, lift_uvd, load_model, machine_note, markdown_table
+from .common import Timer, _fmt, are_errors, gt_uvd, lift_uvd, load_model, machine_note, markdown_table
 
 #: i.i.d. pixel noise levels (crop pixels, per coordinate)
 SIGMAS = (0.0, 0.5, 1.0, 2.0, 4.0)
@@ -292,6 +292,9 @@ def run(n: int = 32, seed: int = 0, presets=PRESETS, sigmas=SIGMAS, network: boo
           f"Machine: {machine_note()}.\n\n" + markdown_table(rows, cols))
     if net_stats:
         md += "\n\n" + _stats_table(net_stats)
+    labels = [_noise_label(x) for x in sigmas] + (["network"] if network else [])
+    md += "\n\n" + "\n\n".join(_summary_table(rows, preset, k, labels, net_stats.get(preset))
+                                 for preset in presets for k in sorted({1, passes}))
     return {"rows": rows, "network": net_stats, "markdown": md,
             "config": dict(n=n, seed=seed, presets=list(presets), sigmas=list(sigmas), network=network,
                            passes=passes, solvers={k: dict(v) for k, v in solvers.items()},
@@ -326,6 +329,26 @@ def _stats_table(stats: dict) -> str:
     return ("Residual fields (scenes' crop px, per coordinate): rms_px; seg_mean_rms_px = RMS of the per-segment "
             "mean residual; iid_expected_px = σ/sqrt(n_seg) for i.i.d. noise of that RMS; ratio = the two's "
             "quotient (1: uncorrelated).\n\n" + markdown_table(rows))
+
+
+def _summary_table(rows: list[dict], preset: str, passes: int, labels: list[str], net: dict | None) -> str:
+    """One set's rows as method x noise: MPJPE (mm) and, for PLIKS, the median root-depth ratio (markdown)."""
+    head = [f"σ = {c} px" if c != "network" else f"network (RMS {net['mesh']['rms_px']:.1f} px)" for c in labels]
+    methods = list(dict.fromkeys(r["method"] for r in rows if r["set"] == preset and r["passes"] in (0, passes)
+                                 and r["method"] != "zero-pose oracle" and not (passes > 1 and r["passes"] == 0)))
+    lines = [f"**{preset}**, PLIKS {passes} pass{'es' if passes > 1 else ''} (iters = {passes}): MPJPE mm / median "
+             f"Z_root / Z_root^gt", "", "| method | " + " | ".join(head) + " |", "|---|" + "---|" * len(labels)]
+    for m in methods:
+        cells = []
+        for c in labels:
+            r = next(x for x in rows if x["set"] == preset and x["method"] == m and x["noise"] == c
+                     and x["passes"] in (0, passes))
+            cells.append(_fmt(r["mpjpe"]) + ("" if r["passes"] == 0 else " / " + _fmt(r["depth_ratio"])))
+        lines.append(f"| {m} | " + " | ".join(cells) + " |")
+    o = next(x for x in rows if x["set"] == preset and x["method"] == "zero-pose oracle")
+    if passes > 1:
+        return "\n".join(lines)
+    return "\n".join(lines) + f"\n\nzero-pose oracle ({preset}): MPJPE {_fmt(o['mpjpe'])} mm, PA-MPJPE {_fmt(o['pa_mpjpe'])} mm"
 
 
 def get(result: dict, preset: str, noise, method: str, key: str = "mpjpe", passes: int | None = None) -> float:
