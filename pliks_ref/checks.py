@@ -88,6 +88,19 @@ def check_pass_options(iters, linearize: str, linear_model: str, method: str | N
         raise TypeError(f"solve_dtype must be torch.float32 or torch.float64, got {solve_dtype}")
 
 
+def check_objective(objective: str, weight_units: str, linearize: str,
+                    allowed: tuple = ("algebraic", "reprojection"), units: tuple = ("raw", "image")) -> None:
+    """Check ``objective`` and ``weight_units`` (within what the solver supports: ``allowed``, ``units``); the
+    reprojection objective linearises at the current model, so it needs ``linearize="current"``."""
+    if objective not in allowed:
+        raise ValueError(f"objective must be {' or '.join(map(repr, allowed))}, got {objective!r}")
+    if weight_units not in units:
+        raise ValueError(f"weight_units must be {' or '.join(map(repr, units))}, got {weight_units!r}")
+    if objective == "reprojection" and linearize != "current":
+        raise ValueError("objective='reprojection' linearises at the current model: it needs linearize='current' "
+                         f"(got {linearize!r}; linearize='template' goes with objective='algebraic', the paper)")
+
+
 def check_vertex_ids(vertex_ids, num_verts: int) -> int:
     """Check ``vertex_ids`` (None, or a 1-D integer tensor of distinct indices in ``[0, num_verts)``); returns ``n``.
 
@@ -145,6 +158,7 @@ def validate_inputs(model, uv, K, R_init, w=None, betas_init=None, *, vertex_ids
     check_pass_options(o.iters, o.linearize, o.linear_model, method=o.method, solve_dtype=o.solve_dtype)
     if o.depth_target not in ("joint", "t"):
         raise ValueError(f"depth_target must be 'joint' or 't', got {o.depth_target!r}")
+    check_objective(o.objective, o.weight_units, o.linearize)
     rows = 2 * n + (nb if positive(o.w_beta) else 0) + (3 * J if positive(o.w_pose) else 0) \
         + int(positive(o.w_depth)) + (3 * (J - 1) if positive(o.w_joint) else 0)
     if rows < num_unknowns(nb):

@@ -53,8 +53,8 @@ import torch
 
 from . import pliks
 from .camera import check_intrinsics
-from .checks import (RankDeficientError, check_confidences, check_pass_options, check_rotations, check_tensor,
-                     check_vertex_ids, check_weight, rank_cause)
+from .checks import (RankDeficientError, check_confidences, check_objective, check_pass_options, check_rotations,
+                     check_tensor, check_vertex_ids, check_weight, rank_cause)
 from .fast import rotate_unknowns, solve_views_structured, views_normal_equations
 from .system import (J, MultiviewOptions, PliksResult, SolveOptions, make_options, num_unknowns, positive,
                      regulariser_rows)
@@ -229,6 +229,7 @@ def validate_inputs(model, uv, K, R_cam, t_cam, R_init, w=None, betas_init=None,
     for name in ("w_beta", "w_pose"):
         check_weight(name, getattr(o, name), B)
     check_pass_options(o.iters, o.linearize, o.linear_model, method=o.method, solve_dtype=o.solve_dtype)
+    check_objective(o.objective, o.weight_units, o.linearize, allowed=("algebraic",), units=("raw",))
     rows = 2 * n * C + (nb if positive(o.w_beta) else 0) + (3 * J if positive(o.w_pose) else 0)
     if rows < num_unknowns(nb):
         raise ValueError(f"{n} vertices in {C} views give {rows} equations for {num_unknowns(nb)} unknowns; use more "
@@ -270,7 +271,8 @@ def build_system(model, uv, K, R_cam, t_cam, R_world, betas=None, w=None, vertex
         rows_A.append(rotate_unknowns(A1.transpose(1, 2), Rc, nb, True).transpose(1, 2))  # A' T_c
         rows_b.append(b1 - qt.reshape(B, 2 * n))
     Ar, br = regulariser_rows(model, R, bl, num_unknowns(nb),
-                              options=SolveOptions(w_beta=w_beta, beta_prior=beta_prior, w_pose=w_pose))
+                              options=SolveOptions(w_beta=w_beta, beta_prior=beta_prior, w_pose=w_pose, w_joint=0.0,
+                                                   weight_units="raw"))
     if Ar is not None:
         rows_A.append(Ar), rows_b.append(br)
     return torch.cat(rows_A, 1), torch.cat(rows_b, 1)

@@ -62,6 +62,7 @@ import torch
 from .are import world_to_relative
 from .fast import solve_structured
 from .lbs import blend_shapes, lbs
+from . import reprojection
 from .checks import RankDeficientError, rank_cause, singular_error, validate_inputs
 from .rotations import axis_angle_to_matrix, matrix_to_axis_angle, skew
 from .system import (J, PliksResult, SolveOptions, cast_inputs, few_threads, make_options, model_arrays, model_transl,
@@ -106,8 +107,9 @@ def build_system(model, uv: torch.Tensor, K: torch.Tensor, R_world: torch.Tensor
     Returns:
         ``(A [B, 2n + R, P], b [B, 2n + R])``, ``P = 144 + nb``.
     """
-    options = SolveOptions(linear_model=linear_model, w_beta=w_beta, beta_prior=beta_prior, w_pose=w_pose,
-                           depth_prior=depth_prior, w_depth=w_depth, depth_target=depth_target, w_joint=w_joint)
+    options = SolveOptions(objective="algebraic", weight_units="raw", linear_model=linear_model, w_beta=w_beta,
+                           beta_prior=beta_prior, w_pose=w_pose, depth_prior=depth_prior, w_depth=w_depth,
+                           depth_target=depth_target, w_joint=w_joint)
     return _build_system(model, uv, K, R_world, betas, w, vertex_ids=vertex_ids, options=options)
 
 
@@ -268,7 +270,7 @@ def pose_from_solution(model, R_world: torch.Tensor, betas: torch.Tensor, t0: to
 
 def solve(model, uv: torch.Tensor, K: torch.Tensor, R_init: torch.Tensor, w: torch.Tensor | None = None,
           betas_init: torch.Tensor | None = None, *, vertex_ids: torch.Tensor | None = None,
-          options: SolveOptions | None = None, **option_kw) -> PliksResult:
+          options: SolveOptions | None = None, preset: str | None = None, **option_kw) -> PliksResult:
     r"""PLIKS: pose, shape and translation from 2D vertices by (iterated) linear least squares (Eqs. 6-7).
 
     .. math::
@@ -307,6 +309,8 @@ def solve(model, uv: torch.Tensor, K: torch.Tensor, R_init: torch.Tensor, w: tor
         betas_init: ``[B, nb]`` initial shape :math:`\tilde\beta` (default zeros).
         vertex_ids: optional ``[n]`` indices of the vertices in ``uv`` (default all ``N``).
         options: a :class:`~pliks_ref.system.SolveOptions` instead of the keywords (giving both: ``TypeError``).
+        preset: a name of :data:`~pliks_ref.system.PRESETS` (``"robust"`` the default, ``"paper"``, ``"dlt"``) that
+            the keywords then override.
         **option_kw: its fields (defaults and shapes documented there): ``w_beta``, ``beta_prior``, ``w_pose``,
             ``depth_prior``, ``w_depth``, ``depth_target``, ``w_joint``, ``iters`` (1 = the paper), ``linearize``
             (above), ``linear_model``, ``method``, ``solve_dtype`` (default float64, even for float32 inputs: float32
@@ -315,7 +319,7 @@ def solve(model, uv: torch.Tensor, K: torch.Tensor, R_init: torch.Tensor, w: tor
     Returns:
         :class:`PliksResult` in the dtype of ``uv``.
     """
-    opts = make_options(SolveOptions, options, option_kw, "solve")
+    opts = make_options(SolveOptions, options, option_kw, "solve", preset)
     if isinstance(K, torch.Tensor) and K.shape == (3, 3) and isinstance(uv, torch.Tensor) and uv.dim() == 3:
         K = K.expand(uv.shape[0], 3, 3)  # one camera for the whole batch
     validate_inputs(model, uv, K, R_init, w, betas_init, vertex_ids=vertex_ids, options=opts)
@@ -345,9 +349,24 @@ def _solve_dense(model, uv, K, R_init, w, betas_init, *, vertex_ids, options: So
     idx = slice(None) if vertex_ids is None else vertex_ids
     wsum = None if w_ is None else w_.sum(-1)
     betas, residuals = beta0, []
+    Xv = None
+    if reprojection.needs_start(opts):  # the first pass's current model: R_init, betas_init, a rigid translation
+        t0 = reprojection.rigid_translation(model, uv_, K_, R, beta0, w_, vertex_ids)
+        Xv = reprojection.posed_vertices(model, R, beta0, t0, vertex_ids)
     for _ in range(opts.iters):
         b_lin = betas if opts.linearize == "current" else beta0
-        A, b = _build_system(model, uv_, K_, R, b_lin, w_, vertex_ids=vertex_ids, options=opts)
+        if Xv is not None:  # the weights in image units at the current depth
+            z_ref = Xv[..., 2].mean(-1)
+            o = reprojection.raw_weights(opts, w_, K_, z_ref, n)
+        else:
+            o = opts
+        if opts.objective == "reprojection":  # rows at the model's projection, the pixel residual in b
+            uv_hat, w_gn, _, z_ref = reprojection.gauss_newton_rows(Xv, uv_, K_, w_)
+            A, b = _build_system(model, uv_hat, K_, R, b_lin, w_gn, vertex_ids=vertex_ids, options=o)
+            e = (z_ref[:, None, None] * (uv_ - uv_hat)) * (1.0 if w_ is None else w_[..., None])  # [B, n, 2]
+            b = torch.cat([b[:, :2 * n] + e.reshape(B, 2 * n), b[:, 2 * n:]], 1)
+        else:
+            A, b = _build_system(model, uv_, K_, R, b_lin, w_, vertex_ids=vertex_ids, options=o)
         x = solve_least_squares(A, b, opts.method)  # [B, P]
         omega, dbeta, t = unpack(x, nb)
         R = axis_angle_to_matrix(omega) @ R  # exact rotation update

@@ -16,7 +16,8 @@ import torch
 
 from .rotations import skew
 
-__all__ = ["J", "PliksResult", "SolveOptions", "TemporalOptions", "MultiviewOptions", "make_options", "num_unknowns",
+__all__ = ["J", "PliksResult", "SolveOptions", "TemporalOptions", "MultiviewOptions", "PRESETS", "make_options",
+           "num_unknowns",
            "unpack", "model_arrays", "root_rest_joint", "model_transl", "positive", "joint_rows", "regulariser_rows",
            "cast_inputs", "one_torch_thread", "few_threads"]
 
@@ -57,10 +58,10 @@ PER_BODY = ("w_beta", "beta_prior", "w_pose", "depth_prior", "w_depth", "w_joint
 
 @dataclass(frozen=True, eq=False)
 class SolveOptions:
-    r"""The options of one PLIKS solve: regularisers, passes, linear model, method, dtype.
+    r"""The options of one PLIKS solve: objective, regularisers, passes, linear model, method, dtype.
 
-    The objective of :func:`pliks_ref.pliks.solve`: Eqs. 6-7 (appendix Eq. 2) plus the pose and depth constraints of
-    appendix Sec. 1.2 and 3.2 and the joint-consistency rows (not in the paper):
+    The algebraic objective of :func:`pliks_ref.pliks.solve` (``objective="algebraic"``): Eqs. 6-7 (appendix Eq. 2)
+    plus the pose and depth constraints of appendix Sec. 1.2 and 3.2 and the joint-consistency rows (not in the paper):
 
     .. math::
         \sum_i w_i^2 \|(\hat K_{0:2} - u_i e_3^\top) X_i\|^2 + \omega_\beta \|\beta - \beta_{prior}\|^2
@@ -71,8 +72,23 @@ class SolveOptions:
     once per solve (from ``solve``'s keywords or given as ``options=``) and passed down by name; frozen, the tensors
     it holds are not copied. Checked by the solver it is given to (:func:`pliks_ref.checks.validate_inputs`), which
     names the bad field.
+
+    The default is the *robust* solver, which departs from the paper in three measured ways (docs/results/noise.md):
+    ``objective="reprojection"`` (each pass a Gauss-Newton step on the pixel error, :mod:`pliks_ref.reprojection`:
+    the algebraic rows' :math:`u_i` inside :math:`A` make noisy pixels pull the body smaller and nearer),
+    ``w_joint = 1`` in ``weight_units="image"``. :data:`PRESETS` names the others: ``"paper"`` (the authors' solver)
+    and ``"dlt"`` (the algebraic solver with this package's linearisation at the current shape).
     """
 
+    objective: str = "reprojection"
+    r"""``"reprojection"``: every pass is a Gauss-Newton step on the reprojection error, its rows built at the
+    model's own projection :math:`\hat u_i` and the pixel residual :math:`u_i - \hat u_i` on the right-hand side, the
+    first pass started from a rigid translation fit at ``R_init`` (:mod:`pliks_ref.reprojection`); ``"algebraic"``:
+    the DLT rows of Eqs. 6-7 (the paper), unbiased only on exact pixels."""
+    weight_units: str = "image"
+    r"""``"image"``: the regulariser weights are per vertex in pixels, the same for a crop and a full image and any
+    number of vertices (:func:`pliks_ref.reprojection.raw_weights`); ``"raw"``: they multiply the rows as given
+    (the paper's convention, in units of the image rows, :math:`\text{px} \cdot \text{m}` summed over vertices)."""
     w_beta: float | torch.Tensor = 0.0
     r"""Shape prior weight :math:`\omega_\beta` >= 0, a float or ``[B]``: rows
     :math:`\sqrt{\omega_\beta}\,(\beta_{lin} + \delta\beta - \beta_{prior})` (Eq. 7's :math:`\omega_\beta\|\beta\|`)."""
@@ -89,9 +105,11 @@ class SolveOptions:
     depth_target: str = "joint"
     r"""What ``depth_prior`` constrains: ``"joint"`` the posed root joint's depth (compare with another fit's
     ``joints[:, 0, 2]``) or ``"t"`` the root's skinning translation :math:`t_{0,z}` (the appendix literally)."""
-    w_joint: float | torch.Tensor = 0.0
+    w_joint: float | torch.Tensor = 1.0
     r"""Joint-consistency weight :math:`\omega_J` >= 0, a float or ``[B]``: 69 rows :func:`joint_rows` tying the free
-    per-joint translations of Eq. 6 to the kinematic tree (not in the paper; 0 = the paper's free translations)."""
+    per-joint translations of Eq. 6 to the kinematic tree (not in the paper; 0 = the paper's free translations). In
+    ``"image"`` units, 1 = a gap of :math:`\delta` metres costs as much as :math:`f\delta/\bar Z` px on every
+    vertex."""
     iters: int = 1
     """Number of Gauss-Newton passes, an int >= 1 (1 = the paper)."""
     linearize: str = "current"
@@ -136,6 +154,12 @@ class TemporalOptions(SolveOptions):
     supported (rejected when set): the depth prior and the joint-consistency rows.
     """
 
+    objective: str = "algebraic"
+    """Only ``"algebraic"`` (the DLT rows)."""
+    weight_units: str = "raw"
+    """Only ``"raw"``."""
+    w_joint: float | torch.Tensor = 0.0
+    """Not supported: 0."""
     iters: int = 3
     """Number of passes, an int >= 1."""
     lambda_pose: float = 0.0
@@ -155,27 +179,49 @@ class MultiviewOptions(SolveOptions):
     (C >= 2 calibrated views fix the depth) and the joint-consistency rows.
     """
 
+    objective: str = "algebraic"
+    """Only ``"algebraic"`` (the DLT rows)."""
+    weight_units: str = "raw"
+    """Only ``"raw"``."""
+    w_joint: float | torch.Tensor = 0.0
+    """Not supported: 0."""
     iters: int = 3
     """Number of passes, an int >= 1."""
     fused: bool | None = None
     """None: the numba kernels when possible; False: pure torch (the differentiable path)."""
 
 
-def make_options(cls, options, option_kw: dict, where: str):
+#: Named solvers of :func:`pliks_ref.pliks.solve` (``preset=``; keywords given beside override their fields):
+#: ``"robust"`` the default; ``"paper"`` the authors' solver (algebraic rows, raw weights, free per-joint
+#: translations, every pass linearised at ``betas_init``: Eq. 6 and the official code; no regulariser unless
+#: given, as in Table 2); ``"dlt"`` the same rows linearised at the current shape (this package's algebraic solver,
+#: quadratic convergence on exact pixels).
+PRESETS = {"robust": SolveOptions(),
+           "paper": SolveOptions(objective="algebraic", weight_units="raw", w_joint=0.0, linearize="template"),
+           "dlt": SolveOptions(objective="algebraic", weight_units="raw", w_joint=0.0)}
+
+
+def make_options(cls, options, option_kw: dict, where: str, preset: str | None = None):
     """The options of a solver call: ``options`` as given, or ``cls(**option_kw)`` from the call's keywords.
 
     Args:
         cls: the options class (:class:`SolveOptions` or a subclass); options: an instance or None;
-        option_kw: the option keywords of the call; where: the function's name, for the messages.
+        option_kw: the option keywords of the call; where: the function's name, for the messages;
+        preset: a name of :data:`PRESETS` (``SolveOptions`` only) whose fields ``option_kw`` then override.
 
     Raises:
-        TypeError: an unknown keyword, ``options`` of another type, or both ``options`` and option keywords.
+        TypeError: an unknown keyword or preset, ``options`` of another type, or both ``options`` and option keywords.
     """
+    if preset is not None:
+        if cls is not SolveOptions or options is not None:
+            raise TypeError(f"{where}(): preset= goes with option keywords only (not with options=)")
+        if preset not in PRESETS:
+            raise TypeError(f"{where}(): preset must be one of {sorted(PRESETS)}, got {preset!r}")
     if options is None:
         unknown = sorted(set(option_kw) - {f.name for f in fields(cls)})
         if unknown:
             raise TypeError(f"{where}() got unexpected keyword argument(s) {unknown}")
-        return cls(**option_kw)
+        return cls(**option_kw) if preset is None else replace(PRESETS[preset], **option_kw)
     if type(options) is not cls:
         raise TypeError(f"{where}(): options must be a {cls.__name__}, got {type(options).__name__}")
     if option_kw:

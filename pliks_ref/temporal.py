@@ -70,8 +70,8 @@ import torch
 from . import pliks
 from .are import world_to_relative
 from .camera import check_intrinsics
-from .checks import (RankDeficientError, check_confidences, check_pass_options, check_rotations, check_tensor,
-                     check_vertex_ids, check_weight, rank_cause)
+from .checks import (RankDeficientError, check_confidences, check_objective, check_pass_options, check_rotations,
+                     check_tensor, check_vertex_ids, check_weight, rank_cause)
 from .fast import normal_equations
 from .lbs import blend_shapes, rigid_transforms, vertices_to_joints
 from .rotations import axis_angle_to_matrix, matrix_to_axis_angle, skew
@@ -203,6 +203,7 @@ def validate_inputs(model, uv, K, R_init, w=None, betas_init=None, *, vertex_ids
                              f"{list(x.shape)}")
         check_weight(name, x, T)
     check_pass_options(o.iters, o.linearize, o.linear_model, method=o.method, solve_dtype=o.solve_dtype)
+    check_objective(o.objective, o.weight_units, o.linearize, allowed=("algebraic",), units=("raw",))
     if o.transl_joints not in ("all", "root"):
         raise ValueError(f"transl_joints must be 'all' or 'root', got {o.transl_joints!r}")
     if 2 * n < NL:

@@ -4,10 +4,17 @@ differentiable, enforced when heavily weighted, and a bad weight named."""
 import pytest
 import torch
 
-from pliks_ref.pliks import build_system, num_unknowns, solve
+from pliks_ref.pliks import build_system, num_unknowns, solve as _solve
 from pliks_ref.system import J, joint_rows, unpack
 
 from test_pliks import _mm, _perturb, _subset, _toy, scene
+
+
+def solve(*args, **kw):
+    """The algebraic solver (``preset="dlt"``): these tests check the DLT rows of Eqs. 6-7 and their passes."""
+    if "options" not in kw:
+        kw.setdefault("preset", "dlt")
+    return _solve(*args, **kw)
 
 
 @pytest.fixture(scope="module")

@@ -54,7 +54,7 @@ def test_single_identity_view_equals_pliks_solve(toy64, linearize):
     w = torch.rand(2, len(ids), generator=g, dtype=f64) + 0.1
     kw = dict(w_beta=0.3, beta_prior=s.betas * 0.5, w_pose=torch.tensor([0.2, 0.05]), betas_init=s.betas * 0.7,
               iters=3, vertex_ids=ids, linearize=linearize)
-    ref = pliks.solve(toy64, s.uv[:, ids], s.K_crop, R0, w=w, **kw)
+    ref = pliks.solve(toy64, s.uv[:, ids], s.K_crop, R0, w=w, preset="dlt", **kw)
     eye, zero = torch.eye(3, dtype=f64).expand(2, 1, 3, 3), torch.zeros(2, 1, 3, dtype=f64)
     for fused in FUSED_ON:
         out = mv.solve(toy64, s.uv[:, None, ids], s.K_crop[:, None], eye, zero, R0, w=w[:, None], fused=fused, **kw)
@@ -73,7 +73,7 @@ def test_single_posed_view_is_pliks_solve_in_its_camera_frame(toy64):
     s, K, R, t, uv, R0 = _scene(toy64, 2, 1, seed=6)
     uv = uv + 0.5 * torch.randn(uv.shape, generator=torch.Generator().manual_seed(0), dtype=f64)  # inexact fit
     kw = dict(iters=3, w_beta=0.2, w_pose=0.01)
-    ref = pliks.solve(toy64, uv[:, 0], K[:, 0], R[:, 0, None] @ R0, **kw)
+    ref = pliks.solve(toy64, uv[:, 0], K[:, 0], R[:, 0, None] @ R0, preset="dlt", **kw)
     for fused in FUSED_ON:
         out = mv.solve(toy64, uv, K, R, t, R0, fused=fused, **kw)
         verts_c = torch.einsum("bij,bnj->bni", R[:, 0], out.verts) + t[:, 0, None]

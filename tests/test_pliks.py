@@ -9,10 +9,18 @@ from pliks_ref import BodyModel
 from pliks_ref.are import estimate_rotations
 from pliks_ref.camera import intrinsics_from_fov, project
 from pliks_ref.pliks_naive import build_system_naive
-from pliks_ref.pliks import (build_system, linear_model_verts, num_unknowns, pose_from_solution, solve,
+from pliks_ref.pliks import (build_system, linear_model_verts, num_unknowns, pose_from_solution, solve as _solve,
                              solve_least_squares, unpack)
 from pliks_ref.rotations import axis_angle_to_matrix, matrix_to_axis_angle, random_rotations, rotation_angle
 from pliks_ref.toy_model import toy_model_arrays
+
+
+def solve(*args, **kw):
+    """The algebraic solver (``preset="dlt"``): these tests check the DLT rows of Eqs. 6-7 and their passes."""
+    if "options" not in kw:
+        kw.setdefault("preset", "dlt")
+    return _solve(*args, **kw)
+
 
 DEG = math.pi / 180
 
@@ -405,6 +413,7 @@ def test_empty_batch_and_dtype_errors(method):
         with pytest.raises(TypeError, match="solve_dtype must be"):
             solve(model, torch.zeros(1, 6890, 2, **f64), torch.eye(3, **f64)[None], torch.eye(3, **f64).expand(1, 24, 3, 3),
                   solve_dtype=dt)
+
         with pytest.raises(TypeError, match="verts must be float32 or float64"):
             estimate_rotations(model, X.to(dt), torch.zeros(1, 10, **f64))
     with pytest.raises(TypeError, match="betas must be a torch.Tensor"):

@@ -228,8 +228,8 @@ def test_multiview_takes_its_options(toy64, scene):
     ref = mv.solve(*args, w=w[:, None], **kw)
     out = mv.solve(*args, w=w[:, None], options=MultiviewOptions(**kw))
     _equal(out, ref)
-    single = pliks.solve(toy64, s.uv, s.K_crop, R0, w=w, options=SolveOptions(w_beta=0.3, beta_prior=s.betas * 0.5,
-                                                                              w_pose=0.02, iters=2))
+    single = pliks.solve(toy64, s.uv, s.K_crop, R0, w=w, preset="dlt", w_beta=0.3, beta_prior=s.betas * 0.5,
+                         w_pose=0.02, iters=2)  # the algebraic single-view solver: one camera, the same problem
     assert (single.verts - out.verts).abs().max() < 1e-9
     naive = mv.solve_naive(*args, w=w[:, None], options=MultiviewOptions(**dict(kw, method="qr")))
     assert (naive.verts - ref.verts).abs().max() < 1e-8

@@ -7,7 +7,7 @@ import torch
 
 from pliks_ref import BodyModel
 from pliks_ref.fast import solver as st
-from pliks_ref.pliks import build_system, solve, solve_least_squares
+from pliks_ref.pliks import build_system, solve as _solve, solve_least_squares
 from pliks_ref.rotations import random_rotations
 from pliks_ref.synth import make_scenes
 from pliks_ref.toy_model import toy_model_arrays
@@ -223,6 +223,13 @@ def test_numba_cholesky_matches_torch(P):
     Pp = kn.padded(P)
     L, d, x, info = (torch.empty(B, Pp, Pp, dtype=f64), torch.empty(B, P, dtype=f64), torch.empty(B, P, dtype=f64),
                      torch.empty(B, dtype=torch.int64))
+
+
+def solve(*args, **kw):
+    """The algebraic solver (``preset="dlt"``): these tests check the DLT rows of Eqs. 6-7 and their passes."""
+    if "options" not in kw:
+        kw.setdefault("preset", "dlt")
+    return _solve(*args, **kw)
     N0 = N.clone()
     kn.chol_solve(N.numpy(), rhs.numpy(), L.numpy(), d.numpy(), x.numpy(), info.numpy())
     assert torch.equal(N, N0) and (info == 0).all()

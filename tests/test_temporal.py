@@ -43,7 +43,8 @@ def test_single_frame_equals_pliks_solve(toy64):
     uv = s.uv[:, ids] + 0.3 * torch.randn(1, len(ids), 2, generator=g, dtype=f64)  # inexact fit
     w = torch.rand(1, len(ids), generator=g, dtype=f64) + 0.1
     kw = dict(w=w, w_beta=0.3, w_pose=0.05, iters=3, vertex_ids=ids)
-    ref = pliks.solve(toy64, uv, s.K_crop, R0, betas_init=s.betas * 0.7, beta_prior=s.betas * 0.5, **kw)
+    ref = pliks.solve(toy64, uv, s.K_crop, R0, betas_init=s.betas * 0.7, beta_prior=s.betas * 0.5, preset="dlt",
+                      **kw)
     out = tp.solve(toy64, uv, s.K_crop[0], R0, betas_init=s.betas[0] * 0.7, beta_prior=s.betas[0] * 0.5, **kw)
     for f in ("pose", "R_world", "betas", "transl", "verts", "joints", "t", "residuals"):
         assert _rel(getattr(out, f), getattr(ref, f)) < 1e-8, f

@@ -48,8 +48,11 @@ SOLVER = "cholesky"
 
 
 def pliks_solve(*args, **kwargs):
-    """:func:`pliks_ref.pliks.solve` with ``method=SOLVER`` unless given."""
+    """:func:`pliks_ref.pliks.solve` with ``method=SOLVER`` and ``preset="dlt"`` (the algebraic rows, the paper's
+    experiments) unless given."""
     kwargs.setdefault("method", SOLVER)
+    if "options" not in kwargs:
+        kwargs.setdefault("preset", "dlt")
     return solve(*args, **kwargs)
 
 

@@ -51,6 +51,7 @@ from ..are import world_to_relative
 from ..lbs import blend_shapes, rigid_transforms, vertices_to_joints
 from ..rotations import axis_angle_to_matrix, matrix_to_axis_angle
 from ..checks import singular_error
+from ..reprojection import gauss_newton_rows, needs_start, raw_weights, rigid_translation
 from ..system import (J, PliksResult, SolveOptions, cast_inputs, few_threads, model_transl, one_torch_thread,
                       regulariser_rows, root_rest_joint, unpack)
 from .plan import _np, _plan
@@ -133,8 +134,9 @@ def _moments(plan, uv, K, R, beta, w, fused: bool, xg=None):
     return [torch.cat(p) for p in zip(*parts)]
 
 
-def _refine_moments(plan, uv, K, R, beta, w, x_sol, fused: bool, *, xg=None):
-    """``(U, u_beta)`` of the linear-model vertices :math:`X_i(x)` of a solution ``x [B, P]`` (``xg``: see _moments)."""
+def _refine_moments(plan, uv, K, R, beta, w, x_sol, fused: bool, *, xg=None, D=None):
+    """``(U, u_beta)`` of the linear-model vertices :math:`X_i(x)` of a solution ``x [B, P]`` (``xg``: see _moments),
+    each shifted by ``D [B, n, 3]`` when given (the reprojection objective's points, :mod:`pliks_ref.reprojection`)."""
     B, n = uv.shape[:2]
     nb = plan.sd.shape[-1]
     omega, dbeta, t = unpack(x_sol, nb)
@@ -142,9 +144,12 @@ def _refine_moments(plan, uv, K, R, beta, w, x_sol, fused: bool, *, xg=None):
         U, Y = torch.zeros(B, J, 3, 4, dtype=uv.dtype), torch.empty(B, 3, n, dtype=uv.dtype)
         w_ = torch.zeros(B, 0, dtype=uv.dtype) if w is None else w  # [B, 0]: all ones
         gr = plan.groups
+        Dg = torch.zeros(B, 0, 0, dtype=uv.dtype) if D is None else \
+            D[:, torch.from_numpy(gr[2])].transpose(1, 2).contiguous()  # [B, 3, n], group order
         xg = _xg(plan, beta) if xg is None else xg
         _kernels().refine(_np(xg), _np(_xg(plan, dbeta, template=False)), gr[2], gr[3], gr[4], gr[5],
-                          gr[10], gr[11], _np(uv), _np(w_), _np(K), _np(R), _np(omega), _np(t), U.numpy(), Y.numpy())
+                          gr[10], gr[11], _np(uv), _np(w_), _np(K), _np(R), _np(omega), _np(t), _np(Dg), U.numpy(),
+                          Y.numpy())
         return U, Y.view(B, 3 * n) @ plan.xg[1].T  # [B, 3, n] -> [B, 3 n]; u_beta [B, nb] = sum_i B_i^T y_i
     bc = max(1, VB_BUDGET // max(n, 1))
     parts = []
@@ -152,6 +157,8 @@ def _refine_moments(plan, uv, K, R, beta, w, x_sol, fused: bool, *, xg=None):
         sl = slice(s, s + bc)
         x, h, Q, Rb = _vertex_terms(plan, uv[sl], K[sl], R[sl], beta[sl], None if w is None else w[sl])
         X = _linear_verts(plan, x, Rb, R[sl], omega[sl], dbeta[sl], t[sl])
+        if D is not None:
+            X = X + D[sl].transpose(0, 1)  # [n, b, 3]
         parts.append(_rhs_moments_torch(plan, Q, h, Rb, X))
     return [torch.cat(p) for p in zip(*parts)]
 
@@ -212,8 +219,9 @@ def normal_equations(model, uv, K, R_world, betas=None, w=None, vertex_ids=None,
 
     ``fused``: None = the numba kernel when possible (module docstring), False = pure torch.
     """
-    options = SolveOptions(linear_model=linear_model, w_beta=w_beta, beta_prior=beta_prior, w_pose=w_pose,
-                           depth_prior=depth_prior, w_depth=w_depth, depth_target=depth_target, w_joint=w_joint)
+    options = SolveOptions(objective="algebraic", weight_units="raw", linear_model=linear_model, w_beta=w_beta,
+                           beta_prior=beta_prior, w_pose=w_pose, depth_prior=depth_prior, w_depth=w_depth,
+                           depth_target=depth_target, w_joint=w_joint)
     betas, K, R, plan, fz = _prepare(model, uv, K, R_world, betas, w, vertex_ids=vertex_ids,
                                      linear_model=linear_model, fused=fused)
     N, rhs, _, _ = _system(model, plan, uv, K, R, betas, w, options=options, fz=fz)
@@ -230,8 +238,9 @@ def solve_normal_equations(model, uv, K, R_world, betas=None, w=None, vertex_ids
     :math:`A^\top(b - A x) = -\sum_i M_i^\top Q_i X_i(x)` (the linear model's vertices at ``x``;
     no ``A`` either). Raises ``ValueError`` for rank-deficient systems (names the batch elements).
     """
-    options = SolveOptions(linear_model=linear_model, w_beta=w_beta, beta_prior=beta_prior, w_pose=w_pose,
-                           depth_prior=depth_prior, w_depth=w_depth, depth_target=depth_target, w_joint=w_joint)
+    options = SolveOptions(objective="algebraic", weight_units="raw", linear_model=linear_model, w_beta=w_beta,
+                           beta_prior=beta_prior, w_pose=w_pose, depth_prior=depth_prior, w_depth=w_depth,
+                           depth_target=depth_target, w_joint=w_joint)
     betas, K, R, plan, fz = _prepare(model, uv, K, R_world, betas, w, vertex_ids=vertex_ids,
                                      linear_model=linear_model, fused=fused)
     with one_torch_thread(fz):
@@ -248,10 +257,12 @@ def _prepare(model, uv, K, R_world, betas, w, *, vertex_ids, linear_model: str, 
     return betas, K, R, plan, (_use_fused(uv, K, R, betas, w) if fused is None else fused)
 
 
-def _system(model, plan, uv, K, R, betas, w, *, options: SolveOptions, fz: bool, xg=None):
+def _system(model, plan, uv, K, R, betas, w, *, options: SolveOptions, fz: bool, xg=None, rhs_image=None):
     """``(N = A^T A, rhs = A^T b, Ar, br)``: structured image rows plus the (dense, few) regulariser rows ``Ar, br``
-    of ``options`` (:class:`~pliks_ref.system.SolveOptions`); ``fz``: the numba kernels; ``xg``: :func:`_xg`."""
+    of ``options`` (:class:`~pliks_ref.system.SolveOptions`); ``fz``: the numba kernels; ``xg``: :func:`_xg`;
+    ``rhs_image [B, P]``: the image rows' ``A^T b`` when it is not the algebraic one (the reprojection objective)."""
     N, rhs = _assemble(plan, _moments(plan, uv, K, R, betas, w, fz, xg), R, fz)
+    rhs = rhs if rhs_image is None else rhs_image
     Ar, br = regulariser_rows(model, R, betas, rhs.shape[-1], options=options)  # pliks.build_system's rows, or None
     if Ar is not None:
         N = N + Ar.transpose(1, 2) @ Ar
@@ -311,13 +322,23 @@ def _refine_solve(x: torch.Tensor, L: torch.Tensor, d: torch.Tensor, r: torch.Te
     return x
 
 
-def _solve_ne(model, plan, uv, K, R, betas, w, *, options: SolveOptions, fz: bool):
-    """One pass's solution ``x [B, P]``: :func:`_system`, :func:`_factor_solve`, one step of :func:`_refine_solve`."""
+def _solve_ne(model, plan, uv, K, R, betas, w, *, options: SolveOptions, fz: bool, D=None):
+    """One pass's solution ``x [B, P]``: :func:`_system`, :func:`_factor_solve`, one step of :func:`_refine_solve`.
+
+    ``D [B, n, 3]`` (the reprojection objective, :func:`pliks_ref.reprojection.gauss_newton_rows`; ``uv``, ``w`` then
+    the model's projection and the Gauss-Newton weights): the image rows' right-hand side is that of the points
+    :math:`c_i + D_i`, computed like the refinement residual at :math:`x = 0`."""
     xg = _xg(plan, betas) if fz else None  # the shaped vertices, shared by the moments and the refinement
-    N, rhs, Ar, br = _system(model, plan, uv, K, R, betas, w, options=options, fz=fz, xg=xg)
+    T = _tmaps(R)
+    rhs_image = None
+    if D is not None:
+        x0 = R.new_zeros(R.shape[0], 6 * J + plan.sd.shape[-1])
+        U0, ub0 = _refine_moments(plan, uv, K, R, betas, w, x0, fz, xg=xg, D=D)
+        rhs_image = _rhs_public(T, U0, ub0)
+    N, rhs, Ar, br = _system(model, plan, uv, K, R, betas, w, options=options, fz=fz, xg=xg, rhs_image=rhs_image)
     x, L, d = _factor_solve(N, rhs, fz)
-    U, ub = _refine_moments(plan, uv, K, R, betas, w, x, fz, xg=xg)  # A^T (b - A x), image rows
-    r = _rhs_public(_tmaps(R), U, ub)
+    U, ub = _refine_moments(plan, uv, K, R, betas, w, x, fz, xg=xg, D=D)  # A^T (b - A x), image rows
+    r = _rhs_public(T, U, ub)
     return _refine_solve(x, L, d, r, fz, Ar, br)
 
 
@@ -455,14 +476,27 @@ def _solve_loop(model, uv, K, R, w, beta0, *, vertex_ids, options: SolveOptions,
     plan = _plan(model, vertex_ids, o.linear_model, dt)
     wsum = None if w is None else w.sum(-1)
     betas, residuals = beta0, []
+    n = uv.shape[1]
+    Xv = None
+    if needs_start(o):  # the first pass's current model: R_init, betas_init, a rigid translation
+        zero = torch.zeros(R.shape[0], 3, dtype=dt)
+        P = (_pose_residual(model, R, beta0, zero, vertex_ids, uv, w, K) if fz else _pose(model, R, beta0, zero, dt))[0]
+        t0 = rigid_translation(model, uv, K, R, beta0, w, vertex_ids, posed=P[:, idx])
+        Xv = P[:, idx] + t0[:, None]  # [B, n, 3]: the body posed with t_0 (a shift of the one at t_0 = 0)
     for _ in range(o.iters):
         b_lin = betas if o.linearize == "current" else beta0
-        x = _solve_ne(model, plan, uv, K, R, b_lin, w, options=o, fz=fz)
+        oo = o if Xv is None else raw_weights(o, w, K, Xv[..., 2].mean(-1), n)  # weights in image units
+        if o.objective == "reprojection":  # rows at the model's projection, the pixel residual on the right
+            uv_hat, w_gn, D, _ = gauss_newton_rows(Xv, uv, K, w)
+            x = _solve_ne(model, plan, uv_hat, K, R, b_lin, w_gn, options=oo, fz=fz, D=D)
+        else:
+            x = _solve_ne(model, plan, uv, K, R, b_lin, w, options=oo, fz=fz)
         omega, dbeta, t = unpack(x, nb)
         R = axis_angle_to_matrix(omega) @ R  # exact rotation update
         betas = b_lin + dbeta
         if fz:  # posing, residual and depth check in one kernel
             verts, joints, transl, rms, zmin = _pose_residual(model, R, betas, t[:, 0], vertex_ids, uv, w, K)
+            Xv = verts[:, idx]
         else:
             verts, joints, transl = _pose(model, R, betas, t[:, 0], dt)
             Xv = verts[:, idx]  # [B, n, 3]

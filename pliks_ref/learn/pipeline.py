@@ -272,8 +272,9 @@ def pliks_stage(model, uvd: torch.Tensor, w: torch.Tensor, betas: torch.Tensor, 
         raise ValueError(f"w_joint must be >= 0 (pixel units), got {w_joint}")
     # lam (f / Z)^2 = sum_i w_i^2 f^2 (f^2 = |det K_{0:2,0:2}|): a joint gap in pixels of its image
     wj = (w_joint * (w ** 2).sum(-1) * K[:, :2, :2].det().abs()).detach() if w_joint > 0 else 0.0  # [B]
-    res = solve(model, to_pixels(uvd[..., :2], size), K, R_init, w=w, betas_init=betas, w_beta=wb, beta_prior=betas,
-                w_pose=wp, vertex_ids=vertex_ids, method=method, iters=iters, check_front=False, w_joint=wj)
+    res = solve(model, to_pixels(uvd[..., :2], size), K, R_init, w=w, betas_init=betas, preset="dlt", w_beta=wb,
+                beta_prior=betas, w_pose=wp, vertex_ids=vertex_ids, method=method, iters=iters, check_front=False,
+                w_joint=wj)
     p = (K[:, None] @ res.joints[..., None])[..., 0]  # [B, 24, 3]
     j2d = to_normalised(p[..., :2] / p[..., 2:].clamp_min(1e-3), size)
     R_rel = world_to_relative(res.R_world, model.parents)

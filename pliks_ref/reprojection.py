@@ -1,0 +1,160 @@
+r"""The reprojection objective: each PLIKS pass as a Gauss-Newton step on the pixel error, not the algebraic one.
+
+**Why.** The algebraic rows of Eq. 6, :math:`w_i (\hat K_r - u_{ir} e_3)^\top X_i = 0`, hold the observed pixel
+:math:`u_i` *inside* :math:`A`. With i.i.d. pixel noise of variance :math:`\sigma^2` the expected normal matrix
+gains :math:`\sigma^2 \sum_i w_i^2\, m_i m_i^\top` per image row (:math:`m_i = M_i^\top e_3`, the depth part of
+vertex :math:`i`'s block), i.e. the objective gains :math:`2\sigma^2 \sum_i w_i^2 Z_i^2`: an errors-in-variables
+bias that rewards a body nearer the camera. Size and depth trade against each other along an almost flat valley
+of the data term (the free per-joint translations, the shape's scale), so one pixel of noise is enough to pull the
+unregularised body to a fraction of its depth (docs/results/noise.md).
+
+**The rows.** Linearise the true projection :math:`\pi` around the current posed model :math:`X_i^{cur}` (depth
+:math:`Z_i`, projection :math:`\hat u_i`): since :math:`(\hat K_r - \hat u_{ir} e_3)^\top X_i^{cur} = 0`,
+
+.. math::
+    \pi_r(X_i) \approx \hat u_{ir} + \frac{1}{Z_i} (\hat K_r - \hat u_{ir} e_3)^\top X_i,
+    \qquad\text{so}\qquad
+    w_i \frac{\bar Z}{Z_i} (\hat K_r - \hat u_{ir} e_3)^\top X_i(x) = w_i \bar Z\, (u_{ir} - \hat u_{ir})
+
+with :math:`X_i(x) = c_i + M_i x` the same linear model as Eq. 6 and :math:`\bar Z` the mean depth (so the rows
+keep the algebraic rows' units, px m, and a regulariser weight means the same under both objectives). These are
+the algebraic rows with the observation replaced by the model's own projection and the weight by
+:math:`w_i \bar Z / Z_i`; the noise now sits only in :math:`b`. The right-hand side is that of the algebraic rows
+for the shifted points :math:`c_i + D_i`, :math:`D_i = -Z_i [\hat K_{0:2,0:2}^{-1} (u_i - \hat u_i);\ 0]` (the pixel
+residual carried back to depth :math:`Z_i`): :func:`gauss_newton_rows` returns :math:`(\hat u, w', D)` and the
+solvers build the usual system from them (:mod:`pliks_ref.fast` without ever forming :math:`A`). The residual of
+the pixel error is zero at an exact fit, so on exact input the passes converge quadratically like the
+algebraic ones.
+
+**The start.** The first pass needs a current model, hence a translation: :func:`rigid_translation` fits the root
+translation of the body posed with ``R_init`` and ``betas_init`` (3 unknowns, the algebraic rows: with the shape
+fixed the size is fixed and the noise bias is negligible, :math:`\sim\sigma^2 / \overline{u^2}`).
+
+**Weights in image units** (``weight_units="image"``): :func:`raw_weights` scales each regulariser so that its
+weight is per vertex in pixels: a unit of :math:`\beta` or of :math:`\omega` costs as much as a squared reprojection
+error of ``w_beta`` (``w_pose``) px² on every vertex, a joint gap or a root-depth error of :math:`\delta` metres as much
+as :math:`f\delta/\bar Z` px on every vertex (times ``w_joint``, ``w_depth``).
+"""
+from __future__ import annotations
+
+from dataclasses import replace
+
+import torch
+
+from .lbs import blend_shapes, rigid_transforms, vertices_to_joints
+from .are import world_to_relative
+from .system import SolveOptions, model_transl, positive, root_rest_joint
+
+__all__ = ["rigid_translation", "posed_vertices", "gauss_newton_rows", "raw_weights", "needs_start"]
+
+
+def posed_vertices(model, R_world: torch.Tensor, betas: torch.Tensor, t0: torch.Tensor,
+                   vertex_ids: torch.Tensor | None = None) -> torch.Tensor:
+    r"""The used vertices ``[B, n, 3]`` of the model posed with world rotations, shape and root translation.
+
+    .. math::
+        X = \mathrm{LBS}(\bar x + \mathbf B\beta,\ R,\ \mathrm{transl}),\quad \mathrm{transl} = t_0 - (j_0 - R_0 j_0)
+
+    (no pose blend shapes: the model PLIKS fits). Args: ``R_world [B, 24, 3, 3]``, ``betas [B, nb]``, ``t0 [B, 3]``
+    the root's skinning translation, ``vertex_ids [n]`` or None (all).
+    """
+    dt = betas.dtype
+    j0, _ = root_rest_joint(model, betas)  # [B, 3]
+    transl = model_transl(R_world[:, 0], j0, t0)  # [B, 3]
+    v = model.v_template.to(dt) + blend_shapes(betas, model.shapedirs.to(dt))  # [B, N, 3]
+    joints, T = rigid_transforms(world_to_relative(R_world, model.parents),
+                                 vertices_to_joints(model.J_regressor.to(dt), v), model.parents, transl)
+    W = model.weights.to(dt)
+    if vertex_ids is not None:
+        v, W = v[:, vertex_ids], W[vertex_ids]
+    Tv = torch.einsum("nj,bjac->bnac", W, T[..., :3, :])  # [B, n, 3, 4] blended transforms
+    return (Tv[..., :3] @ v[..., None])[..., 0] + Tv[..., 3]
+
+
+def rigid_translation(model, uv: torch.Tensor, K: torch.Tensor, R_world: torch.Tensor, betas: torch.Tensor,
+                      w: torch.Tensor | None = None, vertex_ids: torch.Tensor | None = None,
+                      posed: torch.Tensor | None = None) -> torch.Tensor:
+    r"""The root translation ``t0 [B, 3]`` that best places the body posed with ``(R_world, betas)`` on ``uv``.
+
+    .. math::
+        \min_T \sum_i w_i^2 \|(\hat K_{0:2} - u_i e_3^\top)(P_i + T)\|^2
+        \;\Rightarrow\; \Big(\sum_i Q_i\Big) T = -\sum_i Q_i P_i,\quad Q_i = w_i^2 \sum_r q_{ir} q_{ir}^\top
+
+    (the algebraic rows of Eq. 6 with 3 unknowns; :math:`P_i` the body posed at :math:`t_0 = 0`). Differentiable.
+
+    Args:
+        model: body model; uv: ``[B, n, 2]``; K: ``[B, 3, 3]``; R_world: ``[B, 24, 3, 3]``; betas: ``[B, nb]``;
+        w: ``[B, n]`` or None; vertex_ids: ``[n]`` or None; posed: ``[B, n, 3]`` the used vertices posed at
+        :math:`t_0 = 0` when the caller has them (else :func:`posed_vertices`).
+
+    Returns:
+        ``t0 [B, 3]`` (the :func:`posed_vertices` argument).
+    """
+    P = posed_vertices(model, R_world, betas, torch.zeros_like(R_world[:, 0, 0]), vertex_ids) if posed is None \
+        else posed  # [B, n, 3]
+    e3 = torch.tensor([0.0, 0.0, 1.0], dtype=uv.dtype, device=uv.device)
+    q = K[:, None, :2, :] - uv[..., None] * e3  # [B, n, 2, 3]
+    if w is not None:
+        q = q * w[..., None, None]
+    Q = q.transpose(-1, -2) @ q  # [B, n, 3, 3]
+    return torch.linalg.solve(Q.sum(1), -(Q @ P[..., None]).sum(1))[..., 0]
+
+
+def gauss_newton_rows(X: torch.Tensor, uv: torch.Tensor, K: torch.Tensor, w: torch.Tensor | None = None):
+    r"""The inputs that turn the algebraic rows into a Gauss-Newton step on the pixel error (module docstring).
+
+    .. math::
+        \hat u_i = \pi(X_i),\quad w'_i = w_i \bar Z / Z_i,\quad
+        D_i = -Z_i [\hat K_{0:2,0:2}^{-1}(u_i - \hat u_i);\ 0],\quad \bar Z = \tfrac1n \textstyle\sum_i Z_i
+
+    Args:
+        X: ``[B, n, 3]`` the current posed vertices (camera frame, :math:`Z > 0`); uv: ``[B, n, 2]`` observed pixels;
+        K: ``[B, 3, 3]``; w: ``[B, n]`` or None.
+
+    Returns:
+        ``(uv_hat [B, n, 2], w_gn [B, n], D [B, n, 3], z_ref [B])``.
+    """
+    Z = X[..., 2]  # [B, n]
+    if (Z <= 0).any():
+        bad = (Z <= 0).any(-1).nonzero().flatten().tolist()
+        raise ValueError(f"the current body has vertices behind the camera (z <= 0) for batch elements {bad}: uv, K "
+                         f"and R_init are inconsistent (check K's pixel frame and R_init's convention)")
+    uv_hat = (K[:, None, :2] @ X[..., None])[..., 0] / Z[..., None]  # [B, n, 2]
+    z_ref = Z.mean(-1)  # [B]
+    w_gn = z_ref[:, None] / Z if w is None else w * z_ref[:, None] / Z
+    K2inv = torch.linalg.inv(K[:, :2, :2])  # [B, 2, 2]
+    dxy = -Z[..., None] * (K2inv[:, None] @ (uv - uv_hat)[..., None])[..., 0]  # [B, n, 2]
+    return uv_hat, w_gn, torch.cat([dxy, torch.zeros_like(dxy[..., :1])], -1), z_ref
+
+
+def needs_start(options: SolveOptions) -> bool:
+    """Whether the solve needs :func:`rigid_translation` before its first pass (the reprojection objective, or
+    image-unit weights, which need the depth)."""
+    o = options
+    return o.objective == "reprojection" or (
+        o.weight_units == "image" and any(positive(getattr(o, f)) for f in ("w_beta", "w_pose", "w_depth", "w_joint")))
+
+
+def raw_weights(options: SolveOptions, w: torch.Tensor | None, K: torch.Tensor, z_ref: torch.Tensor,
+                n: int) -> SolveOptions:
+    r"""``options`` with its weights in image units turned into the rows' raw weights (no-op for ``"raw"``).
+
+    .. math::
+        \omega^{raw}_{\beta,\theta} = \omega_{\beta,\theta}\, \bar Z^2 \textstyle\sum_i w_i^2,\qquad
+        \omega^{raw}_{J,t} = \omega_{J,t}\, f^2 \textstyle\sum_i w_i^2,\qquad f^2 = |\det \hat K_{0:2,0:2}|
+
+    (module docstring). Args: ``options``; ``w [B, n]`` or None (ones); ``K [B, 3, 3]``; ``z_ref [B]`` the mean depth
+    of the current model; ``n`` the number of used vertices. Returns the options with ``[B]`` weights and
+    ``weight_units="raw"``.
+    """
+    if options.weight_units == "raw":
+        return options
+    sw = z_ref.new_full(z_ref.shape, float(n)) if w is None else (w ** 2).sum(-1)  # [B]
+    f2 = K[:, :2, :2].det().abs()  # [B]
+    scale = {"w_beta": sw * z_ref ** 2, "w_pose": sw * z_ref ** 2, "w_joint": sw * f2, "w_depth": sw * f2}
+    out = {}
+    for f, s in scale.items():
+        v = getattr(options, f)
+        out[f] = torch.as_tensor(v, dtype=s.dtype, device=s.device) * s if positive(v) else v
+    return replace(options, weight_units="raw", **out)
+
