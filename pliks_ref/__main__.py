@@ -77,7 +77,7 @@ def _check_args(parser: argparse.ArgumentParser, args: argparse.Namespace) -> No
 
 
 def main(argv: list[str] | None = None) -> int:
-    from .learn.evaluate import INPUTS
+    from .learn.evaluate import INPUTS, SOLVERS
     from .learn.recipes import CONFIGS
 
     parser = argparse.ArgumentParser(prog="python -m pliks_ref", description=__doc__,
@@ -129,6 +129,9 @@ def main(argv: list[str] | None = None) -> int:
                    help="what ARE / PLIKS are fed: the network's outputs; oracle-w: confidences from the true pixel "
                         "errors; gt-uv: PLIKS from the true pixels (at the network's ARE rotations)")
     e.add_argument("--iters", type=int, default=1, help="PLIKS passes, each linearised at the last (1 = the paper)")
+    e.add_argument("--solver", default=None, choices=SOLVERS,
+                   help="PLIKS's solver: dlt, the algebraic rows; robust, solve's preset='robust' (a Gauss-Newton step "
+                        "on the pixel error per pass); default: the checkpoint's pinned choice (dlt without one)")
     a = sub.add_parser("ablation", help="eval on the wide and narrow held-out sets, every mode (paper Table 7 pattern)")
     a.add_argument("--ckpt", required=True)
     a.add_argument("--n", type=int, default=500)
@@ -188,7 +191,7 @@ def _run(parser: argparse.ArgumentParser, args: argparse.Namespace, argv: list[s
         from .learn.evaluate import format_table, run_eval
         res = run_eval(args.ckpt, args.set, args.n, args.seed, modes=tuple(args.modes.split(",")), w_beta=args.w_beta,
                        w_pose=args.w_pose, flip=_flip(args.flip_test), w_joint=args.w_joint, inputs=args.inputs,
-                       iters=args.iters)
+                       iters=args.iters, solver=args.solver)
         print(json.dumps(res, indent=2))
         if args.table:
             print(format_table(res))

@@ -137,3 +137,37 @@ def test_heatmap_loss_minimum_and_mask():
     assert float(worse) > float(base.detach())
     with pytest.raises(ValueError, match="logits must be"):
         heatmap_loss(perfect.detach(), coord[:, :2])
+
+
+def test_pliks_stage_solver_choice(kid_model, scene):
+    """``solver="dlt"`` is the default bit for bit; ``"robust"`` is solve's robust preset with unscaled weights."""
+    from pliks_ref.pliks import solve
+
+    sc, ids, gt, cam = scene
+    g = torch.Generator().manual_seed(1)
+    uvd = gt["uvd"].clone()
+    uvd[..., :2] += torch.randn(uvd[..., :2].shape, generator=g, dtype=uvd.dtype) * (2 * 2.0 / S)  # 2 px noise
+    w = torch.full((len(sc), ids.numel()), 0.8, dtype=uvd.dtype)
+    are = P.are_stage(kid_model, uvd, w, sc.betas, cam, S, ids)
+    kw = dict(w_beta=30.0, w_pose=3.0, w_joint=0.3)
+    args = (kid_model, uvd, w, sc.betas, cam, S, ids, are.R_world, sc.K_crop)
+    base = P.pliks_stage(*args, **kw)
+    dlt = P.pliks_stage(*args, **kw, solver="dlt")
+    for f in ("R_world", "betas", "transl", "verts", "joints", "joints2d"):
+        assert torch.equal(getattr(base, f), getattr(dlt, f)), f
+    rob = P.pliks_stage(*args, **kw, solver="robust")
+    assert (rob.joints - dlt.joints).abs().max() > 1e-3  # another solver, another answer
+    ref = solve(kid_model, P.to_pixels(uvd[..., :2], S), sc.K_crop, are.R_world, w=w, betas_init=sc.betas,
+                preset="robust", beta_prior=sc.betas, vertex_ids=ids, check_front=False, **kw)
+    assert torch.allclose(rob.joints, ref.joints, atol=1e-9)  # the weights go in unscaled (image units)
+    # w_joint = 0 means the robust preset's own joint rows (1.0), not none
+    r0 = P.pliks_stage(*args, w_beta=30.0, w_pose=3.0, w_joint=0.0, solver="robust")
+    r1 = P.pliks_stage(*args, w_beta=30.0, w_pose=3.0, w_joint=1.0, solver="robust")
+    assert torch.equal(r0.joints, r1.joints)
+    # on exact pixels the robust solver recovers the body too
+    are_gt = P.are_stage(kid_model, gt["uvd"], torch.ones_like(w), sc.betas, cam, S, ids)
+    pk = P.pliks_stage(kid_model, gt["uvd"], torch.ones_like(w), sc.betas, cam, S, ids, are_gt.R_world, sc.K_crop,
+                       w_beta=10.0, solver="robust")
+    assert mpjpe(pk.joints, gt["joints"]).mean() < 10.0
+    with pytest.raises(ValueError, match="solver"):
+        P.pliks_stage(*args, solver="gauss")

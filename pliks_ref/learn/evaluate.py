@@ -41,16 +41,19 @@ from ..metrics import mirror_confusion, mpjpe, mrpe, pa_mpjpe, pve
 from .flip_test import flip_test, subset_mirror
 from .pipeline import MODES, are_stage, pliks_stage, solver_intrinsics, targets, to_pixels
 
-__all__ = ["INPUTS", "predict", "evaluate", "zero_pose_oracle", "summarise", "load_checkpoint", "run_eval",
-           "run_ablation", "inference_params", "inference_flip", "inference_joint", "heldout_loader",
+__all__ = ["INPUTS", "SOLVERS", "predict", "evaluate", "zero_pose_oracle", "summarise", "load_checkpoint", "run_eval",
+           "run_ablation", "inference_params", "inference_flip", "inference_joint", "inference_solver", "heldout_loader",
            "sweep_regularisers", "format_table", "forward_tta", "solver_inputs"]
 
 #: What ARE and PLIKS are fed (module docstring): the network's outputs, or parts of them replaced by the ground truth.
 INPUTS = ("network", "oracle-w", "gt-uv")
+#: PLIKS's solver at inference (:func:`~pliks_ref.learn.pipeline.pliks_stage`): the algebraic rows, or the robust preset.
+SOLVERS = ("dlt", "robust")
 
 
 def predict(net, model, batch: dict, size: int, modes=MODES, w_beta: float = 10.0, w_pose: float = 0.0,
-            flip: bool = False, w_joint: float = 0.0, inputs: str = "network", iters: int = 1) -> dict:
+            flip: bool = False, w_joint: float = 0.0, inputs: str = "network", iters: int = 1,
+            solver: str = "dlt") -> dict:
     """Run the network and the requested pipeline stages on one batch (no grad).
 
     Args:
@@ -64,13 +67,16 @@ def predict(net, model, batch: dict, size: int, modes=MODES, w_beta: float = 10.
             0 = the paper's solver).
         inputs: what ARE and PLIKS are fed, one of :data:`INPUTS` (:func:`solver_inputs`; the module docstring).
         iters: PLIKS passes, each linearised at the last one's rotations (1 = the paper).
+        solver: PLIKS's solver, one of :data:`SOLVERS` (:func:`~pliks_ref.learn.pipeline.pliks_stage`).
 
     Returns:
         dict mode -> :class:`~pliks_ref.learn.pipeline.StageOutput`, plus ``"net"`` -> the network outputs.
     """
     if inputs not in INPUTS:
         raise ValueError(f"inputs must be one of {INPUTS}, got {inputs!r}")
-    args = (size, modes, w_beta, w_pose, w_joint, inputs, iters)
+    if solver not in SOLVERS:
+        raise ValueError(f"solver must be one of {SOLVERS}, got {solver!r}")
+    args = (size, modes, w_beta, w_pose, w_joint, inputs, iters, solver)
     with torch.no_grad():
         out = forward_tta(net, model, batch["image"], flip)
         ok = torch.stack([torch.isfinite(out[k]).flatten(1).all(1) for k in ("uvd", "w", "betas", "cam")]).all(0)  # [B]
@@ -128,7 +134,7 @@ def solver_inputs(out: dict, gt_uvd: torch.Tensor | None, size: int, inputs: str
 
 
 def _stages(ids, model, out: dict, batch: dict, size: int, modes, w_beta: float, w_pose: float,
-            w_joint: float = 0.0, inputs: str = "network", iters: int = 1) -> dict:
+            w_joint: float = 0.0, inputs: str = "network", iters: int = 1, solver: str = "dlt") -> dict:
     """ARE and the PLIKS modes of :func:`predict` from finite network outputs ``out``."""
     gt_uvd = None if inputs == "network" else \
         targets(model, batch["pose"], batch["betas"], batch["transl"], batch["K"], size, ids)["uvd"]
@@ -142,7 +148,7 @@ def _stages(ids, model, out: dict, batch: dict, size: int, modes, w_beta: float,
         K = solver_intrinsics(mode, batch["K"], size, batch.get("K_full"), batch.get("bbox_center"),
                               batch.get("bbox_size"), batch.get("rotation"))
         res[mode] = pliks_stage(model, p["uvd"], p["w"], out["betas"], out["cam"], size, ids, are.R_world,
-                                K, w_beta=w_beta, w_pose=w_pose, w_joint=w_joint, iters=iters)
+                                K, w_beta=w_beta, w_pose=w_pose, w_joint=w_joint, iters=iters, solver=solver)
     return res
 
 
@@ -182,11 +188,11 @@ def _nan_rows(stage, ok: torch.Tensor, model):
 
 def evaluate(net, model, loader, size: int, modes=MODES, w_beta: float = 10.0, max_batches: int | None = None,
              device="cpu", w_pose: float = 0.0, oracle: bool = True, flip: bool = False, w_joint: float = 0.0,
-             inputs: str = "network", iters: int = 1) -> dict:
+             inputs: str = "network", iters: int = 1, solver: str = "dlt") -> dict:
     """Per-sample errors over a data loader, summarised per mode (:func:`summarise`).
 
     Args:
-        net, model, size, modes, w_beta, w_pose, flip, w_joint, inputs, iters: as in :func:`predict`.
+        net, model, size, modes, w_beta, w_pose, flip, w_joint, inputs, iters, solver: as in :func:`predict`.
         loader: iterable of collated batches (images and ground truth).
         max_batches: stop after this many batches.
         oracle: add the ``oracle`` row (:func:`zero_pose_oracle`) and the ``pixels`` entry
@@ -208,7 +214,7 @@ def evaluate(net, model, loader, size: int, modes=MODES, w_beta: float = 10.0, m
             break
         batch = {k: (v.to(device) if isinstance(v, torch.Tensor) else v) for k, v in batch.items()}
         gt = targets(model, batch["pose"], batch["betas"], batch["transl"], batch["K"], size, net.vertex_ids)
-        res = predict(net, model, batch, size, modes, w_beta, w_pose, flip, w_joint, inputs, iters)
+        res = predict(net, model, batch, size, modes, w_beta, w_pose, flip, w_joint, inputs, iters, solver)
         if oracle:
             res["oracle"] = zero_pose_oracle(model, batch["pose"], batch["betas"], batch["transl"])
             uv = to_pixels(res["net"]["uvd"][..., :2], size)  # [B, n, 2] pixels
@@ -307,6 +313,11 @@ def inference_joint(ckpt: dict) -> float:
     return float((ckpt.get("inference") or {}).get("w_joint", 0.0))
 
 
+def inference_solver(ckpt: dict) -> str:
+    """PLIKS's solver (:data:`SOLVERS`) that the checkpoint's ``"inference"`` entry pinned; ``"dlt"`` without one."""
+    return str((ckpt.get("inference") or {}).get("solver", "dlt"))
+
+
 def heldout_loader(set_name: str, n: int, seed: int, size: int, batch_size: int = 32, progress: bool = False):
     """A DataLoader (in order) over ``n`` crops of a held-out preset: :func:`~pliks_ref.learn.data.generate` without
     crop jitter (rendered once, then read from the cache). Test sets take the test seeds, validation the config's."""
@@ -318,7 +329,8 @@ def heldout_loader(set_name: str, n: int, seed: int, size: int, batch_size: int 
 
 def run_eval(ckpt: str, set_name: str = "wide", n: int = 256, seed: int = 1000, modes=MODES, batch_size: int = 32,
              progress: bool = True, w_beta: float | None = None, w_pose: float | None = None,
-             flip: bool | None = None, w_joint: float | None = None, inputs: str = "network", iters: int = 1) -> dict:
+             flip: bool | None = None, w_joint: float | None = None, inputs: str = "network", iters: int = 1,
+             solver: str | None = None) -> dict:
     """The ``eval`` command: render/reuse the held-out set, evaluate every mode, return the JSON-able dict.
 
     ``w_beta`` / ``w_pose``: PLIKS regularisers at inference. Default: the checkpoint's
@@ -326,7 +338,7 @@ def run_eval(ckpt: str, set_name: str = "wide", n: int = 256, seed: int = 1000, 
     else the training config's ``w_beta`` and no pose regulariser. ``flip``: the flip test (:mod:`.flip_test`);
     ``w_joint``: PLIKS's joint-consistency weight (0 = the paper's solver); default for both: the checkpoint's
     ``"inference"`` choice (off without one). ``inputs``: :data:`INPUTS` (the module docstring); ``iters``: PLIKS
-    passes (1 = the paper).
+    passes (1 = the paper); ``solver``: :data:`SOLVERS` (default: :func:`inference_solver`, ``"dlt"`` unless pinned).
     """
     net, model, info = load_checkpoint(ckpt)
     cfg = info["config"]
@@ -337,10 +349,11 @@ def run_eval(ckpt: str, set_name: str = "wide", n: int = 256, seed: int = 1000, 
     wp = wp0 if w_pose is None else w_pose
     fl = inference_flip(info) if flip is None else bool(flip)
     wj = inference_joint(info) if w_joint is None else float(w_joint)
+    sv = inference_solver(info) if solver is None else solver
     res = evaluate(net, model, loader, size, modes, w_beta=wb, w_pose=wp, flip=fl, w_joint=wj, inputs=inputs,
-                   iters=iters)
+                   iters=iters, solver=sv)
     return {"ckpt": str(ckpt), "config": cfg["name"], "set": set_name, "n": n, "seed": seed, "w_beta": wb,
-            "w_pose": wp, "w_joint": wj, "flip": fl, "inputs": inputs, "iters": iters, "modes": res}
+            "w_pose": wp, "w_joint": wj, "flip": fl, "inputs": inputs, "iters": iters, "solver": sv, "modes": res}
 
 
 def format_table(result: dict) -> str:
@@ -363,7 +376,8 @@ def format_table(result: dict) -> str:
 
 def run_ablation(ckpt: str, n: int = 500, seed: int = 1000, sets=("wide", "narrow"), out: str | None = None,
                  command: str = "", progress: bool = True, w_beta: float | None = None,
-                 w_pose: float | None = None, flip: bool | None = None, w_joint: float | None = None) -> dict:
+                 w_pose: float | None = None, flip: bool | None = None, w_joint: float | None = None,
+                 solver: str | None = None) -> dict:
     """The Table 7 pattern: :func:`run_eval` on each held-out set, every mode; optionally written as JSON to ``out``.
 
     Returns:
@@ -374,7 +388,7 @@ def run_ablation(ckpt: str, n: int = 500, seed: int = 1000, sets=("wide", "narro
 
     res = {"command": command, "ckpt": str(ckpt), "n": n, "seed": seed,
            "sets": {s: run_eval(ckpt, s, n, seed, progress=progress, w_beta=w_beta, w_pose=w_pose, flip=flip,
-                                w_joint=w_joint) for s in sets}}
+                                w_joint=w_joint, solver=solver) for s in sets}}
     res["margin"] = {s: 1.0 - r["modes"]["known"]["mpjpe"] / r["modes"]["are"]["mpjpe"] for s, r in res["sets"].items()}
     if out is not None:
         from .runfiles import atomic_write_text

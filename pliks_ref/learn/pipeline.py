@@ -240,7 +240,8 @@ def are_stage(model, uvd: torch.Tensor, w: torch.Tensor, betas: torch.Tensor, ca
 
 def pliks_stage(model, uvd: torch.Tensor, w: torch.Tensor, betas: torch.Tensor, cam: torch.Tensor, size: int,
                 vertex_ids: torch.Tensor, R_init: torch.Tensor, K: torch.Tensor, w_beta: float = 0.1,
-                w_pose: float = 0.0, method: str = "structured", iters: int = 1, w_joint: float = 0.0) -> StageOutput:
+                w_pose: float = 0.0, method: str = "structured", iters: int = 1, w_joint: float = 0.0,
+                solver: str = "dlt") -> StageOutput:
     r"""PLIKS refinement (Eqs. 6-7) of the ARE rotations from the predicted pixels under the intrinsics ``K``.
 
     .. math::
@@ -261,20 +262,31 @@ def pliks_stage(model, uvd: torch.Tensor, w: torch.Tensor, betas: torch.Tensor, 
             error of :math:`f\delta/\hat Z` px (its size in the image) on every used vertex. 0 = the paper's solver.
         method: :func:`pliks_ref.pliks.solve` method.
         iters: Gauss-Newton passes (1 = the paper).
+        solver: ``"dlt"`` (default; training and the shipped numbers): the algebraic rows above, weights scaled by
+            ``regulariser_scale``; ``"robust"``: :func:`~pliks_ref.pliks.solve`'s ``preset="robust"`` (a Gauss-Newton
+            step on the pixel error per pass), given ``w_beta`` / ``w_pose`` / ``w_joint`` unscaled in its image units
+            (``w_joint = 0`` gives the preset's 1.0).
 
     Returns:
         :class:`StageOutput` (``joints2d`` = perspective projection with ``K``).
     """
-    lam = regulariser_scale(w, K, cam, size)  # [B]
-    wb = lam * w_beta
-    wp = lam * w_pose if w_pose > 0 else 0.0
+    if solver not in ("dlt", "robust"):
+        raise ValueError(f"solver must be 'dlt' or 'robust', got {solver!r}")
     if w_joint < 0:
         raise ValueError(f"w_joint must be >= 0 (pixel units), got {w_joint}")
-    # lam (f / Z)^2 = sum_i w_i^2 f^2 (f^2 = |det K_{0:2,0:2}|): a joint gap in pixels of its image
-    wj = (w_joint * (w ** 2).sum(-1) * K[:, :2, :2].det().abs()).detach() if w_joint > 0 else 0.0  # [B]
-    res = solve(model, to_pixels(uvd[..., :2], size), K, R_init, w=w, betas_init=betas, preset="dlt", w_beta=wb,
-                beta_prior=betas, w_pose=wp, vertex_ids=vertex_ids, method=method, iters=iters, check_front=False,
-                w_joint=wj)
+    uv = to_pixels(uvd[..., :2], size)
+    if solver == "robust":  # the preset scales its weights itself (pliks_ref.reprojection.raw_weights)
+        res = solve(model, uv, K, R_init, w=w, betas_init=betas, preset="robust", w_beta=w_beta, beta_prior=betas,
+                    w_pose=w_pose, w_joint=w_joint if w_joint > 0 else 1.0, vertex_ids=vertex_ids, method=method,
+                    iters=iters, check_front=False)
+    else:
+        lam = regulariser_scale(w, K, cam, size)  # [B]
+        wb = lam * w_beta
+        wp = lam * w_pose if w_pose > 0 else 0.0
+        # lam (f / Z)^2 = sum_i w_i^2 f^2 (f^2 = |det K_{0:2,0:2}|): a joint gap in pixels of its image
+        wj = (w_joint * (w ** 2).sum(-1) * K[:, :2, :2].det().abs()).detach() if w_joint > 0 else 0.0  # [B]
+        res = solve(model, uv, K, R_init, w=w, betas_init=betas, preset="dlt", w_beta=wb, beta_prior=betas,
+                    w_pose=wp, vertex_ids=vertex_ids, method=method, iters=iters, check_front=False, w_joint=wj)
     p = (K[:, None] @ res.joints[..., None])[..., 0]  # [B, 24, 3]
     j2d = to_normalised(p[..., :2] / p[..., 2:].clamp_min(1e-3), size)
     R_rel = world_to_relative(res.R_world, model.parents)
