@@ -377,10 +377,11 @@ def plot(result: dict, axes=None):
             c = f"C{i}"
             mpj = [get(result, preset, x, m, passes=None if m.startswith("ARE") else 1) for x in sig]
             style = "--" if m.startswith("ARE") else "-"
-            ax_m.semilogy(sig, mpj, "o" + style, color=c, label=m)
+            lw = 4.5 if m == "PLIKS paper" else 1.5  # drawn under dlt, which it equals on pass 1
+            ax_m.semilogy(sig, mpj, "o" + style, color=c, label=m, lw=lw, alpha=0.5 if lw > 2 else 1.0)
             if not m.startswith("ARE"):
                 ax_d.plot(sig, [get(result, preset, x, m, "depth_ratio", passes=1) for x in sig], "o-", color=c,
-                          label=m)
+                          label=m, lw=lw, alpha=0.5 if lw > 2 else 1.0)
             if net is not None:
                 x = net["mesh"]["rms_px"]
                 ax_m.semilogy([x], [get(result, preset, "network", m, passes=None if m.startswith("ARE") else 1)],
@@ -397,9 +398,9 @@ def plot(result: dict, axes=None):
             ax.set_xlabel("σ (crop px; ★ = network residuals at their RMS)")
             ax.set_title(f"{preset} set, 1 PLIKS pass")
             ax.grid(True, which="both", alpha=0.3)
-    axes[0][1].legend(fontsize=7)
-    axes[0][0].legend(fontsize=7)
-    fig.tight_layout()
+    handles, labels = axes[0][1].get_legend_handles_labels()
+    fig.legend(handles, labels, loc="lower center", ncol=4, fontsize=8, frameon=False)
+    fig.tight_layout(rect=(0, 0.07, 1, 1))
     return fig
 
 
