@@ -6,7 +6,9 @@ model in float64, seeded ``make_scenes`` bodies ("agora" preset, crop intrinsics
 
 * ``solve`` fits/s: the whole :func:`pliks_ref.solve` call (validation, assembly, factorisation,
   refinement, rotation update, posing the full 6,890-vertex mesh, residuals), best of the repeats;
-* ``system`` fits/s: assembly + solve only (dense: ``build_system`` + ``solve_least_squares``;
+* rows ``lstsq``, ``cholesky``, ``structured`` run ``solve``'s default (the robust preset: the reprojection
+  objective); ``structured, dlt`` the algebraic rows of Eqs. 6-7 (``preset="dlt"``), side by side in the same run;
+* ``system`` fits/s: assembly + solve only (the algebraic system) (dense: ``build_system`` + ``solve_least_squares``;
   structured: ``pliks_ref.fast.solve_normal_equations``), one pass (1-pass rows only);
 * peak MB: the growth of the process's peak RSS (``VmHWM``) over its RSS before the timed calls (CPU), or
   ``torch.cuda.max_memory_allocated`` (GPU).
@@ -39,8 +41,9 @@ import time
 
 import torch
 
-METHODS = {"lstsq": ("lstsq", None), "cholesky": ("cholesky", None), "structured": ("structured", None),
-           "structured (pure torch)": ("structured", False)}
+#: row name -> (solve's method, fused: None = when possible / False = pure torch, preset: None = solve's default)
+METHODS = {"lstsq": ("lstsq", None, None), "cholesky": ("cholesky", None, None), "structured": ("structured", None, None),
+           "structured (pure torch)": ("structured", False, None), "structured, dlt": ("structured", None, "dlt")}
 # context rows (not PLIKS; full mesh, 1 "pass" only): an iterative 2D fit with a fixed budget, and smplfitter
 CONTEXT = {"iterative L-BFGS, 100 it (2D)": ("lbfgs", 100), "smplfitter, 1 it (3D, float32)": ("smplfitter", 1)}
 CONTEXT_BATCHES = {"lbfgs": (1,), "smplfitter": (1, 64)}
@@ -81,7 +84,8 @@ def child(cfg: dict) -> dict:
         return _context_child(cfg)
     torch.set_grad_enabled(False)
     dev = torch.device(cfg["device"])
-    method, fused = METHODS[cfg["method"]]
+    method, fused, preset = METHODS[cfg["method"]]
+    pre = {} if preset is None else {"preset": preset}
     if fused is False:
         st.FUSED = False
     model = BodyModel.load(dtype=torch.float64, device=dev)
@@ -92,7 +96,7 @@ def child(cfg: dict) -> dict:
     ids = None if ids is None else ids.to(dev)
 
     def run_solve():
-        return solve(model, uv, K, R, iters=cfg["passes"], method=method, vertex_ids=ids)
+        return solve(model, uv, K, R, iters=cfg["passes"], method=method, vertex_ids=ids, **pre)
 
     def run_system():
         if method == "structured":
@@ -101,7 +105,7 @@ def child(cfg: dict) -> dict:
         return solve_least_squares(A, b, method)
 
     sync = torch.cuda.synchronize if dev.type == "cuda" else (lambda: None)
-    solve(model, uv[:1], K[:1], R[:1], method=method, vertex_ids=ids)  # warm-up: JIT, caches
+    solve(model, uv[:1], K[:1], R[:1], method=method, vertex_ids=ids, **pre)  # warm-up: JIT, caches
     sync()
     if dev.type == "cuda":
         torch.cuda.reset_peak_memory_stats()
@@ -244,8 +248,8 @@ def _fmt(r, key):
 
 
 def _table(rows, methods) -> str:
-    head = ("| device | n | passes | batch | method | solve fits/s | × lstsq | × cholesky | system fits/s | "
-            "peak MB | load |")
+    head = ("| device | n | passes | batch | method | solve fits/s | × lstsq | × cholesky | × structured, dlt | "
+            "system fits/s | peak MB | load |")
     out = [head, "|" + "---|" * (head.count("|") - 1)]
     for dev, n, passes, B, res in rows:
         for m in methods:
@@ -258,7 +262,7 @@ def _table(rows, methods) -> str:
             load = "-" if r is None else f"{r['load']:.1f}"
             name = m if r is not None else m + " (not run: A > %g GB)" % DENSE_LIMIT_GB
             out.append(f"| {dev} | {n} | {passes} | {B} | {name} | {_fmt(r, 'solve')} | {ratio('lstsq')} | "
-                       f"{ratio('cholesky')} | {_fmt(r, 'system')} | {peak} | {load} |")
+                       f"{ratio('cholesky')} | {ratio('structured, dlt')} | {_fmt(r, 'system')} | {peak} | {load} |")
     return "\n".join(out)
 
 

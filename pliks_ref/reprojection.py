@@ -92,12 +92,26 @@ def rigid_translation(model, uv: torch.Tensor, K: torch.Tensor, R_world: torch.T
     """
     P = posed_vertices(model, R_world, betas, torch.zeros_like(R_world[:, 0, 0]), vertex_ids) if posed is None \
         else posed  # [B, n, 3]
-    e3 = torch.tensor([0.0, 0.0, 1.0], dtype=uv.dtype, device=uv.device)
-    q = K[:, None, :2, :] - uv[..., None] * e3  # [B, n, 2, 3]
-    if w is not None:
-        q = q * w[..., None, None]
-    Q = q.transpose(-1, -2) @ q  # [B, n, 3, 3]
-    return torch.linalg.solve(Q.sum(1), -(Q @ P[..., None]).sum(1))[..., 0]
+    # With q_r = k_r - u_r e_3 (k_r = K's row r): sum_i w^2 q q^T and sum_i w^2 q q^T P from a few weighted moments
+    # of (1, u_r, u_r^2) and P (no per-vertex 3 x 3 matrices).
+    w2 = torch.ones_like(uv[..., 0]) if w is None else w ** 2  # [B, n]
+    m = torch.stack([w2, w2 * uv[..., 0], w2 * uv[..., 1], w2 * uv[..., 0] ** 2, w2 * uv[..., 1] ** 2], -1)  # [B,n,5]
+    s = m.sum(1)  # [B, 5]: sums of w^2 (1, u, v, u^2, v^2)
+    sp = torch.einsum("bnk,bnc->bkc", m, P)  # [B, 5, 3]: the same moments times P_i
+    k = K[:, :2, :]  # [B, 2, 3]
+    e3 = torch.zeros_like(k[:, 0])
+    e3[:, 2] = 1.0
+    A = torch.zeros_like(K)
+    rhs = torch.zeros_like(K[:, 0])
+    for r in range(2):  # q q^T = k k^T - u (k e3^T + e3 k^T) + u^2 e3 e3^T
+        kr = k[:, r]  # [B, 3]
+        kk, ke = kr[:, :, None] * kr[:, None, :], kr[:, :, None] * e3[:, None, :]
+        A = A + s[:, :1, None] * kk - s[:, 1 + r, None, None] * (ke + ke.transpose(1, 2)) \
+            + s[:, 3 + r, None, None] * (e3[:, :, None] * e3[:, None, :])
+        kP, kuP = (sp[:, 0] * kr).sum(-1), (sp[:, 1 + r] * kr).sum(-1)  # [B]: sum w^2 k.P, sum w^2 u k.P
+        zu, zuu = sp[:, 1 + r, 2], sp[:, 3 + r, 2]  # [B]: sum w^2 u Z, sum w^2 u^2 Z
+        rhs = rhs + kr * (kP - zu)[:, None] + e3 * (zuu - kuP)[:, None]
+    return torch.linalg.solve(A, -rhs)
 
 
 def gauss_newton_rows(X: torch.Tensor, uv: torch.Tensor, K: torch.Tensor, w: torch.Tensor | None = None):
@@ -119,12 +133,12 @@ def gauss_newton_rows(X: torch.Tensor, uv: torch.Tensor, K: torch.Tensor, w: tor
         bad = (Z <= 0).any(-1).nonzero().flatten().tolist()
         raise ValueError(f"the current body has vertices behind the camera (z <= 0) for batch elements {bad}: uv, K "
                          f"and R_init are inconsistent (check K's pixel frame and R_init's convention)")
-    uv_hat = (K[:, None, :2] @ X[..., None])[..., 0] / Z[..., None]  # [B, n, 2]
+    uv_hat = torch.einsum("brc,bnc->bnr", K[:, :2], X) / Z[..., None]  # [B, n, 2]
     z_ref = Z.mean(-1)  # [B]
     w_gn = z_ref[:, None] / Z if w is None else w * z_ref[:, None] / Z
-    K2inv = torch.linalg.inv(K[:, :2, :2])  # [B, 2, 2]
-    dxy = -Z[..., None] * (K2inv[:, None] @ (uv - uv_hat)[..., None])[..., 0]  # [B, n, 2]
-    return uv_hat, w_gn, torch.cat([dxy, torch.zeros_like(dxy[..., :1])], -1), z_ref
+    D = torch.zeros_like(X)
+    D[..., :2] = torch.einsum("brc,bnc->bnr", torch.linalg.inv(K[:, :2, :2]), uv - uv_hat) * -Z[..., None]
+    return uv_hat, w_gn, D, z_ref
 
 
 def needs_start(options: SolveOptions) -> bool:

@@ -2,7 +2,7 @@
 
 Part 1 poses and shapes the model and writes ``outputs/demo_body_model.png``. Part 2 generates
 AGORA-like scenes (wide FOV, off-centre people), gives ARE the back-projected 2D vertices at a
-fixed root depth (the paper's Table 2 protocol, no network yet), runs PLIKS for three passes
+fixed root depth (the paper's Table 2 protocol, no network yet), runs PLIKS for four passes
 from ARE's rotations, prints the errors per pass and writes ``outputs/demo_pliks.png``. Part 3 is
 :mod:`pliks_ref.demo.network`; :func:`pliks_ref.demo.run` runs all three.
 """
@@ -81,7 +81,7 @@ def pliks_figure(model: BodyModel, out: Path, n: int = 4, seed: int = 0) -> tupl
     R0 = estimate_rotations(m64, X, s.betas)
     rows = [("ARE (7 m, GT betas)", None)]
     results = []
-    for iters in (1, 2, 3):
+    for iters in (1, 2, 3, 4):
         results.append(solve(m64, s.uv, s.K_crop, R0, iters=iters))
         rows.append((f"PLIKS, {iters} pass{'es' if iters > 1 else ''}", results[-1]))
     are_out = m64(betas=s.betas, pose=_relative(R0, m64.parents), pose_blendshapes=False)

@@ -397,15 +397,15 @@ def pose_residual(Jt, Jsd, parents, vptr, vj, vw, Rw, beta, t0, ids, uv, w, K, v
 
 
 @njit(parallel=True, cache=True, fastmath=FM, nogil=True)
-def refine(xg, sdbg, order, gptr, gjptr, gj, woff, Wf, uv, w, K, R, omega, t, Dg, U, Y):  # pragma: no cover
+def refine(xg, sdbg, order, gptr, gjptr, gj, woff, Wf, uv, w, K, R, omega, t, D, U, Y):  # pragma: no cover
     r"""``U [B,24,3,4]`` and ``Y [B,3,n]`` (:math:`y_i = \tilde R_{b,i}^\top Q_i X_i` in group order; ``u_beta =
     sum_i B_i^T y_i`` is then one GEMM, ``solver._refine_moments``) of the linear-model vertices :math:`X_i(x)`:
     the refinement residual.
 
     Same vertex layout as :func:`moments` (joint-set groups, SIMD over a tile's vertices; ``xg [B, 3, n]`` the
-    linearisation shape, ``sdbg [B, 3, n]`` :math:`\mathbf B_i\,\delta\beta`, both in group order). ``Dg [B, 3, n]``
-    (group order), or ``[B, 0, 0]`` for none, is added to every :math:`X_i`: the shifted points of the reprojection
-    objective's right-hand side (:mod:`pliks_ref.reprojection`).
+    linearisation shape, ``sdbg [B, 3, n]`` :math:`\mathbf B_i\,\delta\beta`, both in group order). ``D [B, n, 3]``
+    (input order, like ``uv``), or ``[B, 0, 3]`` for none, is added to every :math:`X_i`: the shifted points of the
+    reprojection objective's right-hand side (:mod:`pliks_ref.reprojection`).
     """
     B, G = uv.shape[0], gptr.shape[0] - 1
     T_ = TILE
@@ -452,10 +452,12 @@ def refine(xg, sdbg, order, gptr, gjptr, gj, woff, Wf, uv, w, K, R, omega, t, Dg
                     for i in range(m):
                         X[a, i] += Rb[3 * a, i] * sdb[0, i] + Rb[3 * a + 1, i] * sdb[1, i] \
                             + Rb[3 * a + 2, i] * sdb[2, i]
-                if Dg.shape[1]:
-                    for a in range(3):
-                        for i in range(m):
-                            X[a, i] += Dg[b, a, t0 + i]
+                if D.shape[1]:
+                    for i in range(m):
+                        vi = order[t0 + i]
+                        X[0, i] += D[b, vi, 0]
+                        X[1, i] += D[b, vi, 1]
+                        X[2, i] += D[b, vi, 2]
                 for i in range(m):
                     r0 = q[0, 0, i] * X[0, i] + q[0, 1, i] * X[1, i] + q[0, 2, i] * X[2, i]
                     r1 = q[1, 0, i] * X[0, i] + q[1, 1, i] * X[1, i] + q[1, 2, i] * X[2, i]

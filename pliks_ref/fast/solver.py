@@ -144,11 +144,10 @@ def _refine_moments(plan, uv, K, R, beta, w, x_sol, fused: bool, *, xg=None, D=N
         U, Y = torch.zeros(B, J, 3, 4, dtype=uv.dtype), torch.empty(B, 3, n, dtype=uv.dtype)
         w_ = torch.zeros(B, 0, dtype=uv.dtype) if w is None else w  # [B, 0]: all ones
         gr = plan.groups
-        Dg = torch.zeros(B, 0, 0, dtype=uv.dtype) if D is None else \
-            D[:, torch.from_numpy(gr[2])].transpose(1, 2).contiguous()  # [B, 3, n], group order
+        D_ = torch.zeros(B, 0, 3, dtype=uv.dtype) if D is None else D  # [B, 0, 3]: none
         xg = _xg(plan, beta) if xg is None else xg
         _kernels().refine(_np(xg), _np(_xg(plan, dbeta, template=False)), gr[2], gr[3], gr[4], gr[5],
-                          gr[10], gr[11], _np(uv), _np(w_), _np(K), _np(R), _np(omega), _np(t), _np(Dg), U.numpy(),
+                          gr[10], gr[11], _np(uv), _np(w_), _np(K), _np(R), _np(omega), _np(t), _np(D_), U.numpy(),
                           Y.numpy())
         return U, Y.view(B, 3 * n) @ plan.xg[1].T  # [B, 3, n] -> [B, 3 n]; u_beta [B, nb] = sum_i B_i^T y_i
     bc = max(1, VB_BUDGET // max(n, 1))
