@@ -352,7 +352,15 @@ def _summary_table(rows: list[dict], preset: str, passes: int, labels: list[str]
 
 
 def get(result: dict, preset: str, noise, method: str, key: str = "mpjpe", passes: int | None = None) -> float:
-    """One number of a :func:`run` result (``passes`` default: the row's first)."""
+    """One number of a :func:`run` result.
+
+    Args:
+        result: :func:`run`'s dict. preset: the set. noise: a sigma (float), ``"network"`` or ``"–"`` (the oracle row).
+        method: the row's method. key: the column. passes: the row's ``passes`` (default: the first matching row).
+
+    Returns:
+        the number (float).
+    """
     label = _noise_label(noise)
     for r in result["rows"]:
         if r["set"] == preset and r["noise"] == label and r["method"] == method and \
@@ -362,7 +370,14 @@ def get(result: dict, preset: str, noise, method: str, key: str = "mpjpe", passe
 
 
 def plot(result: dict, axes=None):
-    """Root-depth ratio (left) and MPJPE (right) vs σ per set, one line per method (ARE dashed), network markers."""
+    """Root-depth ratio (left) and MPJPE (right) vs σ per set, one line per method (ARE dashed), network markers.
+
+    Args:
+        result: :func:`run`'s dict (or the recorded JSON). axes: optional ``[len(presets), 2]`` axes.
+
+    Returns:
+        the matplotlib figure.
+    """
     import matplotlib.pyplot as plt
 
     presets = result["config"]["presets"]
