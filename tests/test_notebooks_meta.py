@@ -83,10 +83,33 @@ def test_solutions_are_executed_fresh_and_belong_to_a_chapter():
     assert not problems, "\n".join(problems)
 
 
+APPENDIX = sorted((ROOT / "notebooks" / "appendix").glob("*.ipynb"))
+
+
+def test_the_default_run_covers_chapters_solutions_and_appendix():
+    """``tools/execute_notebooks.py`` without arguments (``make notebooks``, ``--check``) runs every notebook."""
+    assert execute_notebooks.default_notebooks() == NOTEBOOKS + SOLUTIONS + APPENDIX
+
+
+def test_appendix_notebooks_are_named_indexed_executed_and_fresh():
+    """notebooks/appendix/A<N>_snake_case.ipynb: numbered without gaps, indexed, asserted, executed and fresh."""
+    index = (ROOT / "notebooks" / "README.md").read_text()
+    for nb in APPENDIX:
+        assert re.match(r"^A\d_[a-z0-9_]+\.ipynb$", nb.name), f"{nb.name}: name must be A<digit>_snake_case.ipynb"
+        assert f"(appendix/{nb.name})" in index, f"{nb.name} is not listed in notebooks/README.md"
+        code = "\n".join("".join(c["source"]) for c in json.loads(nb.read_text())["cells"] if c["cell_type"] == "code")
+        assert "assert" in code, f"{nb.name}: notebooks must assert their claims"
+    assert [nb.name[:2] for nb in APPENDIX] == [f"A{i}" for i in range(1, len(APPENDIX) + 1)]
+    linked = set(re.findall(r"\]\(appendix/(A\d_[a-z0-9_]+\.ipynb)\)", index))
+    assert linked == {nb.name for nb in APPENDIX}, f"index vs disk: {sorted(linked ^ {nb.name for nb in APPENDIX})}"
+    problems = execute_notebooks.check_all(APPENDIX)
+    assert not problems, "\n".join(problems)
+
+
 def test_code_cells_are_short():
-    """A reader meets code cells of at most 25 lines (chapters and solutions)."""
+    """A reader meets code cells of at most 25 lines (chapters, solutions and appendix)."""
     long = {}
-    for nb in NOTEBOOKS + SOLUTIONS:
+    for nb in NOTEBOOKS + SOLUTIONS + APPENDIX:
         for k, cell in enumerate(json.loads(nb.read_text())["cells"]):
             n = len("".join(cell["source"]).strip().splitlines())
             if cell["cell_type"] == "code" and n > 25:

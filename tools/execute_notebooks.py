@@ -17,11 +17,12 @@ The notebook's metadata records ``pliks_ref.source_sha256``, a hash of its cell 
 code, raw): :func:`check_notebook` (``--check``, and ``tests/test_notebooks_meta.py``) reports a notebook whose
 sources changed after its outputs were written as stale. Finally the README figure of each notebook — the first
 PNG of the cell tagged ``readme-figure``, else the notebook's first PNG — is written to
-``docs/figures/nb_NN.png``.
+``docs/figures/nb_NN.png`` (chapters only: not for ``notebooks/solutions/`` nor ``notebooks/appendix/``).
 
 Usage::
 
-    python tools/execute_notebooks.py                      # every notebook (what `make notebooks` runs)
+    python tools/execute_notebooks.py                      # every notebook: chapters, solutions, appendix
+                                                           # (what `make notebooks` runs)
     python tools/execute_notebooks.py notebooks/03_*.ipynb # some
     python tools/execute_notebooks.py --timeout 900        # seconds per cell (default 600)
     python tools/execute_notebooks.py --check              # no execution: outputs present, fresh, within budget
@@ -46,6 +47,8 @@ ROOT = Path(__file__).resolve().parent.parent
 NOTEBOOKS = ROOT / "notebooks"
 FIGURES = ROOT / "docs" / "figures"
 SOLUTIONS = "solutions"  # notebooks/solutions/*.ipynb: executed like the others, but no README figure
+APPENDIX = "appendix"    # notebooks/appendix/A<N>_*.ipynb: the same, no README figure either
+NO_FIGURE = (SOLUTIONS, APPENDIX)
 INLINE = "module://matplotlib_inline.backend_inline"
 KERNELSPEC = {"display_name": "Python 3", "language": "python", "name": "python3"}
 README_TAG = "readme-figure"
@@ -53,6 +56,12 @@ MAX_NOTEBOOK_BYTES = 1_500_000   # per notebook
 MAX_TOTAL_BYTES = 8_000_000      # all notebooks together
 VOLATILE_CELL_META = ("execution", "ExecuteTime", "collapsed", "scrolled", "jupyter")
 PLOTTING = re.compile(r"\bplt\.|\.imshow\(|draw_mesh\(|\.savefig\(|plot_\w+\(")
+
+
+def default_notebooks() -> list[Path]:
+    """Every committed notebook: the chapters, then ``solutions/``, then ``appendix/`` (each sorted by name)."""
+    return (sorted(NOTEBOOKS.glob("*.ipynb")) + sorted((NOTEBOOKS / SOLUTIONS).glob("*.ipynb"))
+            + sorted((NOTEBOOKS / APPENDIX).glob("*.ipynb")))
 
 
 def source_sha256(nb: dict) -> str:
@@ -145,7 +154,7 @@ def check_all(paths: list[Path]) -> list[str]:
     if total > MAX_TOTAL_BYTES:
         problems.append(f"notebooks: {total / 1e6:.2f} MB in all > {MAX_TOTAL_BYTES / 1e6:.0f} MB budget")
     for path in paths:
-        if path.parent.name == SOLUTIONS:
+        if path.parent.name in NO_FIGURE:
             continue
         nb = json.loads(path.read_text(encoding="utf-8"))
         png = readme_png(nb)
@@ -211,7 +220,7 @@ def write(path: Path, nb: dict) -> None:
 
 
 def write_figure(path: Path, nb: dict) -> Path | None:
-    png = readme_png(nb) if path.parent.name != SOLUTIONS else None
+    png = readme_png(nb) if path.parent.name not in NO_FIGURE else None
     if png is None:
         return None
     FIGURES.mkdir(parents=True, exist_ok=True)
@@ -223,13 +232,13 @@ def write_figure(path: Path, nb: dict) -> Path | None:
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("notebooks", nargs="*",
-                    help="notebooks to run (default: notebooks/*.ipynb, then notebooks/solutions/*.ipynb)")
+                    help="notebooks to run (default: notebooks/*.ipynb, then notebooks/solutions/*.ipynb, "
+                         "then notebooks/appendix/*.ipynb)")
     ap.add_argument("--check", action="store_true", help="no execution: check outputs, freshness and sizes")
     ap.add_argument("--timeout", type=int, default=600, help="seconds per cell (default 600)")
     ap.add_argument("--dpi", type=int, default=72, help="figure resolution of the inline PNGs (default 72)")
     args = ap.parse_args(argv)
-    paths = [Path(p).resolve() for p in args.notebooks] or (sorted(NOTEBOOKS.glob("*.ipynb"))
-                                                             + sorted((NOTEBOOKS / SOLUTIONS).glob("*.ipynb")))
+    paths = [Path(p).resolve() for p in args.notebooks] or default_notebooks()
     if args.check:
         problems = check_all(paths)
         print("\n".join(problems) if problems else f"{len(paths)} notebooks: executed, fresh, within budget")
