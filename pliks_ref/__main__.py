@@ -7,7 +7,8 @@
 * ``train --config tiny|small_base|small|full``: end-to-end training (:mod:`pliks_ref.learn.train`; under
   ``torchrun --nproc_per_node=K`` it runs DistributedDataParallel);
 * ``eval --ckpt PATH --set narrow|wide --n N --seed S``: JSON metrics of every ablation mode
-  (:mod:`pliks_ref.learn.evaluate`; ``--inputs oracle-w|gt-uv`` feeds ARE / PLIKS partly from the ground truth);
+  (:mod:`pliks_ref.learn.evaluate`; ``--inputs oracle-w|gt-uv`` feeds ARE / PLIKS partly from the ground truth,
+  ``--solver dlt|robust`` picks PLIKS's solver);
   ``ablation --ckpt PATH --n N --seed S --out F.json``: both sets.
 
 An error in what the user gave (an option, a file, a folder in use) prints one line ``error: ...`` and exits 2;

@@ -30,6 +30,10 @@ truth, to show where the error comes from (the ``pixels`` entry always describes
 * ``gt-uv``: ARE as with ``network`` (its rotations and the network's betas are PLIKS's linearisation point), and
   PLIKS solving from the *ground-truth* pixels :math:`u, v` of the network's vertices, with the network's depths and
   confidences (what PLIKS could give if only the pixels were exact).
+
+``--solver`` (:data:`SOLVERS`) picks PLIKS's solver: ``dlt``, the algebraic rows the network was trained with, or
+``robust``, :func:`pliks_ref.pliks.solve`'s default preset (a Gauss-Newton step on the pixel error per pass); default:
+the checkpoint's pinned choice (:func:`inference_solver`, ``dlt`` without one).
 """
 from __future__ import annotations
 
