@@ -45,7 +45,8 @@ from .lbs import blend_shapes, rigid_transforms, vertices_to_joints
 from .are import world_to_relative
 from .system import SolveOptions, model_transl, positive, root_rest_joint
 
-__all__ = ["rigid_translation", "posed_vertices", "gauss_newton_rows", "raw_weights", "needs_start"]
+__all__ = ["rigid_translation", "rigid_moments", "rigid_solve", "posed_vertices", "gauss_newton_rows", "raw_weights",
+           "needs_start"]
 
 
 def posed_vertices(model, R_world: torch.Tensor, betas: torch.Tensor, t0: torch.Tensor,
@@ -92,18 +93,27 @@ def rigid_translation(model, uv: torch.Tensor, K: torch.Tensor, R_world: torch.T
     """
     P = posed_vertices(model, R_world, betas, torch.zeros_like(R_world[:, 0, 0]), vertex_ids) if posed is None \
         else posed  # [B, n, 3]
-    # With q_r = k_r - u_r e_3 (k_r = K's row r): sum_i w^2 q q^T and sum_i w^2 q q^T P from a few weighted moments
-    # of (1, u_r, u_r^2) and P (no per-vertex 3 x 3 matrices).
+    return rigid_solve(K, *rigid_moments(P, uv, w))
+
+
+def rigid_moments(P: torch.Tensor, uv: torch.Tensor, w: torch.Tensor | None = None):
+    r"""The weighted moments :func:`rigid_translation` needs: ``s [B, 5]`` :math:`= \sum_i w_i^2 (1, u, v, u^2, v^2)`
+    and ``sp [B, 5, 3]`` the same times :math:`P_i` (``P [B, n, 3]``, ``uv [B, n, 2]``, ``w [B, n]`` or None)."""
     w2 = torch.ones_like(uv[..., 0]) if w is None else w ** 2  # [B, n]
     m = torch.stack([w2, w2 * uv[..., 0], w2 * uv[..., 1], w2 * uv[..., 0] ** 2, w2 * uv[..., 1] ** 2], -1)  # [B,n,5]
-    s = m.sum(1)  # [B, 5]: sums of w^2 (1, u, v, u^2, v^2)
-    sp = torch.einsum("bnk,bnc->bkc", m, P)  # [B, 5, 3]: the same moments times P_i
+    return m.sum(1), torch.einsum("bnk,bnc->bkc", m, P)
+
+
+def rigid_solve(K: torch.Tensor, s: torch.Tensor, sp: torch.Tensor) -> torch.Tensor:
+    r"""``t0 [B, 3]`` from :func:`rigid_moments`: with :math:`q_r = k_r - u_r e_3` (:math:`k_r` = row r of ``K``),
+    :math:`q q^\top = k k^\top - u (k e_3^\top + e_3 k^\top) + u^2 e_3 e_3^\top`, so both sums of
+    :func:`rigid_translation` are linear in the moments (no per-vertex 3 x 3 matrices)."""
     k = K[:, :2, :]  # [B, 2, 3]
     e3 = torch.zeros_like(k[:, 0])
     e3[:, 2] = 1.0
     A = torch.zeros_like(K)
     rhs = torch.zeros_like(K[:, 0])
-    for r in range(2):  # q q^T = k k^T - u (k e3^T + e3 k^T) + u^2 e3 e3^T
+    for r in range(2):
         kr = k[:, r]  # [B, 3]
         kk, ke = kr[:, :, None] * kr[:, None, :], kr[:, :, None] * e3[:, None, :]
         A = A + s[:, :1, None] * kk - s[:, 1 + r, None, None] * (ke + ke.transpose(1, 2)) \

@@ -18,7 +18,8 @@ from .rotations import skew
 
 __all__ = ["J", "PliksResult", "SolveOptions", "TemporalOptions", "MultiviewOptions", "PRESETS", "make_options",
            "num_unknowns",
-           "unpack", "model_arrays", "root_rest_joint", "model_transl", "positive", "joint_rows", "regulariser_rows",
+           "unpack", "model_arrays", "root_rest_joint", "model_transl", "positive", "joint_blocks", "joint_rows",
+           "joint_normal", "blocks_residual", "regulariser_rows",
            "cast_inputs", "one_torch_thread", "few_threads"]
 
 J = 24
@@ -288,8 +289,8 @@ def positive(weight) -> bool:
     return bool((t > 0).any())
 
 
-def joint_rows(model, R: torch.Tensor, bl: torch.Tensor, P: int) -> tuple[torch.Tensor, torch.Tensor]:
-    r"""The kinematic-consistency rows ``(A_k [B, 3 (J-1), P], b_k [B, 3 (J-1)])``: child and parent agree on the joint.
+def joint_blocks(model, R: torch.Tensor, bl: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    r"""The kinematic-consistency rows as compact blocks: child and parent agree on the joint (:func:`joint_rows`).
 
     Skinning poses segment :math:`j` rigidly, :math:`x \mapsto R_j x + t_j`, and a child rotates about its joint,
     so the child's and the parent's transforms map the rest joint :math:`j_c(\beta)` to the same point:
@@ -302,14 +303,16 @@ def joint_rows(model, R: torch.Tensor, bl: torch.Tensor, P: int) -> tuple[torch.
         -[\tilde R_c \tilde j_c]_\times \omega_c + [\tilde R_p \tilde j_c]_\times \omega_p
         + (\tilde R_c - \tilde R_p) J_c \mathbf B\, \delta\beta + t_c - t_p = -(\tilde R_c - \tilde R_p)\,\tilde j_c
 
-    (metres; exact at any true skinned pose). Not in the paper: an optional constraint (``w_joint``).
+    (metres; exact at any true skinned pose). Not in the paper: an optional constraint (``w_joint``). Each child's
+    3 rows touch only :math:`k = 12 + n_\beta` unknowns (its and its parent's :math:`\omega, t`, and :math:`\delta\beta`).
 
     Args:
         model: body model (``J_regressor [24, N]``, ``v_template``, ``shapedirs``, ``parents``).
-        R: ``[B, 24, 3, 3]`` linearisation world rotations. bl: ``[B, nb]`` linearisation shape. P: unknowns.
+        R: ``[B, 24, 3, 3]`` linearisation world rotations. bl: ``[B, nb]`` linearisation shape.
 
     Returns:
-        ``A_k [B, 69, P]``, ``b_k [B, 69]`` in ``bl``'s dtype, children in order 1..23.
+        ``cols [23, k]`` (the unknowns, public order), ``A [B, 23, 3, k]``, ``b [B, 23, 3]`` in ``bl``'s dtype,
+        children in order 1..23.
     """
     dtype, device = bl.dtype, bl.device
     B, nb = bl.shape
@@ -321,18 +324,64 @@ def joint_rows(model, R: torch.Tensor, bl: torch.Tensor, P: int) -> tuple[torch.
     Rc, Rp = R[:, child].to(dtype), R[:, par].to(dtype)  # [B, 23, 3, 3]
     jc = jrest[:, child]  # [B, 23, 3]
     pc, pp = (Rc @ jc[..., None])[..., 0], (Rp @ jc[..., None])[..., 0]  # [B, 23, 3]: the joint by child / parent
-    Ak = torch.zeros(B, J - 1, 3, P, dtype=dtype, device=device)
-    eye = torch.eye(3, dtype=dtype, device=device)
-    k = torch.arange(J - 1, device=device)[:, None]  # [23, 1]
-    ax = torch.arange(3, device=device)  # [3]
-    Ak[:, k, :, 3 * child[:, None] + ax] = -skew(pc).permute(1, 3, 0, 2)  # indexed dims first: [23, 3, B, 3]
-    Ak[:, k, :, 3 * par[:, None] + ax] += skew(pp).permute(1, 3, 0, 2)
-    Ak[..., 3 * J:3 * J + nb] = (Rc - Rp) @ jB[child]  # [B, 23, 3, nb]
-    t0 = 3 * J + nb
-    Ak[:, k, :, t0 + 3 * child[:, None] + ax] = eye.expand(B, J - 1, 3, 3).permute(1, 3, 0, 2)
-    Ak[:, k, :, t0 + 3 * par[:, None] + ax] -= eye.expand(B, J - 1, 3, 3).permute(1, 3, 0, 2)
-    bk = -(pc - pp)  # [B, 23, 3]
-    return Ak.reshape(B, 3 * (J - 1), P), bk.reshape(B, 3 * (J - 1))
+    eye = torch.eye(3, dtype=dtype, device=device).expand(B, J - 1, 3, 3)
+    A = torch.cat([-skew(pc), skew(pp), (Rc - Rp) @ jB[child], eye, -eye], -1)  # [B, 23, 3, 12 + nb]
+    ax, t0 = torch.arange(3, device=device), 3 * J + nb
+    cols = torch.cat([3 * child[:, None] + ax, 3 * par[:, None] + ax, (3 * J + torch.arange(nb, device=device)).expand(
+        J - 1, nb), t0 + 3 * child[:, None] + ax, t0 + 3 * par[:, None] + ax], 1)  # [23, 12 + nb]
+    return cols, A, -(pc - pp)
+
+
+def joint_rows(model, R: torch.Tensor, bl: torch.Tensor, P: int) -> tuple[torch.Tensor, torch.Tensor]:
+    r"""The kinematic-consistency rows ``(A_k [B, 3 (J-1), P], b_k [B, 3 (J-1)])``: :func:`joint_blocks` written out.
+
+    Args:
+        model: body model. R: ``[B, 24, 3, 3]`` linearisation world rotations. bl: ``[B, nb]`` linearisation shape.
+        P: unknowns.
+
+    Returns:
+        ``A_k [B, 69, P]``, ``b_k [B, 69]`` in ``bl``'s dtype, children in order 1..23.
+    """
+    cols, A, b = joint_blocks(model, R, bl)
+    B = bl.shape[0]
+    Ak = A.new_zeros(B, J - 1, 3, P)
+    Ak[:, torch.arange(J - 1, device=A.device)[:, None], :, cols] = A.permute(1, 3, 0, 2)  # indexed dims first
+    return Ak.reshape(B, 3 * (J - 1), P), b.reshape(B, 3 * (J - 1))
+
+
+def joint_normal(model, R: torch.Tensor, bl: torch.Tensor, w_joint, N: torch.Tensor, rhs: torch.Tensor) -> tuple:
+    r"""Add the joint rows' share to the normal equations ``N [B, P, P]``, ``rhs [B, P]``, from :func:`joint_blocks`.
+
+    .. math::
+        N \mathrel{+}= \omega_J \sum_c A_c^\top A_c,\qquad \mathrm{rhs} \mathrel{+}= \omega_J \sum_c A_c^\top b_c
+
+    scattered to the blocks' columns (no ``[B, 69, P]`` matrix; in place when no gradient is recorded). Args:
+    ``R [B, 24, 3, 3]``, ``bl [B, nb]``, ``w_joint`` (float or ``[B]``), ``N``, ``rhs``. Returns ``(N, rhs, blocks)``,
+    ``blocks = (cols, sqrt(w) A, sqrt(w) b)`` for :func:`blocks_residual`.
+    """
+    cols, A, b = joint_blocks(model, R, bl)
+    B, P, k = bl.shape[0], N.shape[-1], cols.shape[1]
+    sw = torch.as_tensor(w_joint, dtype=A.dtype, device=A.device).sqrt().reshape(-1, 1, 1).expand(B, 1, 1)
+    A, b = A * sw[..., None], b * sw
+    At = A.reshape(B * (J - 1), 3, k).transpose(1, 2)  # [B 23, k, 3]
+    G = (At @ At.transpose(1, 2)).reshape(B, -1)  # [B, 23 k k]
+    g = (At @ b.reshape(B * (J - 1), 3, 1)).reshape(B, -1)  # [B, 23 k]
+    flat = (cols[:, :, None] * P + cols[:, None, :]).flatten()  # [23 k k]
+    grad = torch.is_grad_enabled() and any(t.requires_grad for t in (N, rhs, G))
+    if grad:
+        N = N.reshape(B, P * P).index_add(1, flat, G).view(B, P, P)
+        rhs = rhs.index_add(1, cols.flatten(), g)
+    else:
+        N.view(B, P * P).index_add_(1, flat, G)
+        rhs.index_add_(1, cols.flatten(), g)
+    return N, rhs, (cols, A, b)
+
+
+def blocks_residual(blocks, x: torch.Tensor) -> torch.Tensor:
+    """``A^T (b - A x) [B, P]`` of :func:`joint_normal`'s weighted blocks at a solution ``x [B, P]``."""
+    cols, A, b = blocks
+    e = b - torch.einsum("bgrk,bgk->bgr", A, x[:, cols])  # [B, 23, 3]
+    return torch.zeros_like(x).index_add_(1, cols.flatten(), torch.einsum("bgrk,bgr->bgk", A, e).reshape(x.shape[0], -1))
 
 
 def regulariser_rows(model, R: torch.Tensor, bl: torch.Tensor, P: int,

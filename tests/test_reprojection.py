@@ -157,3 +157,18 @@ def test_presets(toy):
     with pytest.raises(ValueError, match="weight_units must be"):
         solve(toy, s["uv"], s["K"], R, weight_units="pixels")
     assert math.isfinite(float(a.residuals[0, -1]))
+
+
+@pytest.mark.skipif(not HAS_NUMBA, reason="numba not installed")
+def test_fused_start_and_rows_equal_torch(toy):
+    from pliks_ref.fast.reproj import gauss_newton_inputs, start_vertices
+
+    s = scene(toy, 3, seed=7)
+    g = torch.Generator().manual_seed(8)
+    uv = s["uv"] + torch.randn(s["uv"].shape, generator=g, dtype=f64)
+    X = s["out"].verts + 0.01 * torch.randn(s["out"].verts.shape, generator=g, dtype=f64)
+    for w in (None, torch.rand(3, toy.num_verts, generator=g, dtype=f64) + 0.1):
+        torch.testing.assert_close(start_vertices(X, uv, s["K"], w, True), start_vertices(X, uv, s["K"], w, False),
+                                   atol=1e-12, rtol=0)
+        for a, b in zip(gauss_newton_inputs(X, uv, s["K"], w, True), gauss_newton_inputs(X, uv, s["K"], w, False)):
+            torch.testing.assert_close(a, b, atol=1e-10, rtol=1e-12)

@@ -102,7 +102,7 @@ def assemble(S, V, BB, U, UB, R, pj, pl, u3, u4, N, rhs):  # pragma: no cover
 
 
 @njit(parallel=True, cache=True, fastmath=FM, nogil=True)
-def moments(xg, sdT, order, gptr, gjptr, gj, gpptr, gpid, gpa, gpb, woff, Wf, uv, w, K, R,
+def moments(xg, sdT, order, gptr, gjptr, gj, gpptr, gpid, gpa, gpb, woff, Wf, uv, w, K, R, D,
             S, VU, BB, UB):  # pragma: no cover
     r"""Moments ``S [B,np,60]``, ``VU [B,24,4,3nb+3]`` (V, then U), ``BB [B,nb,nb]``, ``UB [B,nb]`` (zeroed on entry).
 
@@ -118,7 +118,8 @@ def moments(xg, sdT, order, gptr, gjptr, gj, gpptr, gpid, gpa, gpb, woff, Wf, uv
     ``[BB, UB] += Ab Ab^T`` with ``Ab = [a; b] [nb+1, 2m]`` in 4 x 4 blocks, ``VU_j += (W_j h) gq^T``
     (``[4, m] x [m, 3nb+3]``) in 4 x 3 blocks and ``S4_jl += (W_j W_l Mo) Hu^T`` (``[4, m] x [m, 10]``,
     ``Mo`` the 4 monomials of ``Q``, ``Hu`` the 10 of ``h h^T``) in 4 x 5 blocks: each loaded lane
-    feeds 3-5 multiply-adds instead of one.
+    feeds 3-5 multiply-adds instead of one. ``D [B, n, 3]`` (input order), or ``[B, 0, 3]`` for none, is added to
+    every :math:`c_i` of the right-hand side (``U``, ``UB``): the reprojection objective's shifted points.
     """
     B, nb, G = uv.shape[0], sdT.shape[1], gptr.shape[0] - 1
     m3 = 3 * nb + 3
@@ -156,6 +157,12 @@ def moments(xg, sdT, order, gptr, gjptr, gj, gpptr, gpid, gpa, gpb, woff, Wf, uv
                 for a in range(3):
                     for i in range(m):
                         c[a, i] = Rb[3 * a, i] * x[0, i] + Rb[3 * a + 1, i] * x[1, i] + Rb[3 * a + 2, i] * x[2, i]
+                if D.shape[1]:
+                    for i in range(m):
+                        vi = order[t0 + i]
+                        c[0, i] += D[b, vi, 0]
+                        c[1, i] += D[b, vi, 1]
+                        c[2, i] += D[b, vi, 2]
                 for r in range(2):
                     for d in range(3):
                         for i in range(m):

@@ -42,7 +42,7 @@ from __future__ import annotations
 import os
 import threading
 from concurrent.futures import ThreadPoolExecutor
-from dataclasses import fields
+from dataclasses import fields, replace
 
 import numpy as np
 import torch
@@ -51,10 +51,11 @@ from ..are import world_to_relative
 from ..lbs import blend_shapes, rigid_transforms, vertices_to_joints
 from ..rotations import axis_angle_to_matrix, matrix_to_axis_angle
 from ..checks import singular_error
-from ..reprojection import gauss_newton_rows, needs_start, raw_weights, rigid_translation
-from ..system import (J, PliksResult, SolveOptions, cast_inputs, few_threads, model_transl, one_torch_thread,
-                      regulariser_rows, root_rest_joint, unpack)
+from ..reprojection import needs_start, raw_weights
+from ..system import (J, PliksResult, SolveOptions, blocks_residual, cast_inputs, few_threads, joint_normal,
+                      model_transl, one_torch_thread, positive, regulariser_rows, root_rest_joint, unpack)
 from .plan import _np, _plan
+from .reproj import gauss_newton_inputs, start_vertices
 from .torch_moments import _linear_verts, _moments_torch, _rhs_moments_torch, _spmm, _vertex_terms
 
 __all__ = ["normal_equations", "solve_normal_equations", "solve_structured", "FUSED"]
@@ -114,8 +115,9 @@ def _xg(plan, beta, template: bool = True):
     return out.view(B, 3, n)  # [B, 3 n] -> [B, 3, n]
 
 
-def _moments(plan, uv, K, R, beta, w, fused: bool, xg=None):
-    """Moments (see :func:`_moments_torch`), fused or in batch chunks of pure torch (``xg``: ``_xg(plan, beta)``)."""
+def _moments(plan, uv, K, R, beta, w, fused: bool, xg=None, D=None):
+    """Moments (see :func:`_moments_torch`), fused or in batch chunks of pure torch (``xg``: ``_xg(plan, beta)``;
+    ``D [B, n, 3]``: the right-hand side's shifted points, the reprojection objective)."""
     B, n = uv.shape[:2]
     nb = plan.sd.shape[-1]
     if fused:
@@ -124,13 +126,15 @@ def _moments(plan, uv, K, R, beta, w, fused: bool, xg=None):
         w_ = torch.zeros(B, 0, dtype=uv.dtype) if w is None else w  # [B, 0]: all ones
         gr = plan.groups
         xg = _xg(plan, beta) if xg is None else xg
-        _kernels().moments(_np(xg), *gr[1:], _np(uv), _np(w_), _np(K), _np(R), *(o.numpy() for o in out))
+        D_ = torch.zeros(B, 0, 3, dtype=uv.dtype) if D is None else D  # [B, 0, 3]: none
+        _kernels().moments(_np(xg), *gr[1:], _np(uv), _np(w_), _np(K), _np(R), _np(D_), *(o.numpy() for o in out))
         V = VU[..., :3 * nb].reshape(B, J, 4, 3, nb).transpose(2, 3).contiguous()  # [B, 24, 3, 4, nb]
         U = VU[..., 3 * nb:].transpose(2, 3).contiguous()  # [B, 24, 3, 4]
         return S, V, BB, U, ub
     bc = max(1, VB_BUDGET // max(n, 1))
     parts = [_moments_torch(plan, uv[s:s + bc], K[s:s + bc], R[s:s + bc], beta[s:s + bc],
-                            None if w is None else w[s:s + bc]) for s in range(0, B, bc)]
+                            None if w is None else w[s:s + bc], None if D is None else D[s:s + bc])
+             for s in range(0, B, bc)]
     return [torch.cat(p) for p in zip(*parts)]
 
 
@@ -256,16 +260,20 @@ def _prepare(model, uv, K, R_world, betas, w, *, vertex_ids, linear_model: str, 
     return betas, K, R, plan, (_use_fused(uv, K, R, betas, w) if fused is None else fused)
 
 
-def _system(model, plan, uv, K, R, betas, w, *, options: SolveOptions, fz: bool, xg=None, rhs_image=None):
+def _system(model, plan, uv, K, R, betas, w, *, options: SolveOptions, fz: bool, xg=None, D=None):
     """``(N = A^T A, rhs = A^T b, Ar, br)``: structured image rows plus the (dense, few) regulariser rows ``Ar, br``
     of ``options`` (:class:`~pliks_ref.system.SolveOptions`); ``fz``: the numba kernels; ``xg``: :func:`_xg`;
-    ``rhs_image [B, P]``: the image rows' ``A^T b`` when it is not the algebraic one (the reprojection objective)."""
-    N, rhs = _assemble(plan, _moments(plan, uv, K, R, betas, w, fz, xg), R, fz)
-    rhs = rhs if rhs_image is None else rhs_image
-    Ar, br = regulariser_rows(model, R, betas, rhs.shape[-1], options=options)  # pliks.build_system's rows, or None
+    ``D [B, n, 3]``: the right-hand side's shifted points (the reprojection objective, :func:`_solve_ne`)."""
+    N, rhs = _assemble(plan, _moments(plan, uv, K, R, betas, w, fz, xg, D), R, fz)
+    joint = positive(options.w_joint)  # the joint rows as compact blocks (system.joint_normal), the rest dense
+    Ar, br = regulariser_rows(model, R, betas, rhs.shape[-1], options=replace(options, w_joint=0.0) if joint
+                              else options)  # pliks.build_system's rows, or None
     if Ar is not None:
         N = N + Ar.transpose(1, 2) @ Ar
         rhs = rhs + (Ar.transpose(1, 2) @ br[..., None])[..., 0]
+    if joint:
+        N, rhs, blocks = joint_normal(model, R, betas, options.w_joint, N, rhs)
+        Ar = (Ar, br, blocks)  # what _refine_solve needs of the regulariser rows
     return N, rhs, Ar, br
 
 
@@ -309,6 +317,9 @@ def _refine_solve(x: torch.Tensor, L: torch.Tensor, d: torch.Tensor, r: torch.Te
     ``r [B, P]`` is the image rows' ``A^T (b - A x)``; the dense regulariser rows ``Ar [B, R, P]``, ``br [B, R]`` (or
     None) add theirs here.
     """
+    if isinstance(Ar, tuple):  # (dense rows or None, their b, the joint blocks): _system with joint rows
+        Ar, br, blocks = Ar
+        r = r + blocks_residual(blocks, x)
     if Ar is not None:
         r = r + (Ar.transpose(1, 2) @ (br - (Ar @ x[..., None])[..., 0])[..., None])[..., 0]
     if fz:
@@ -326,18 +337,12 @@ def _solve_ne(model, plan, uv, K, R, betas, w, *, options: SolveOptions, fz: boo
 
     ``D [B, n, 3]`` (the reprojection objective, :func:`pliks_ref.reprojection.gauss_newton_rows`; ``uv``, ``w`` then
     the model's projection and the Gauss-Newton weights): the image rows' right-hand side is that of the points
-    :math:`c_i + D_i`, computed like the refinement residual at :math:`x = 0`."""
+    :math:`c_i + D_i`, in the same moments (and the refinement residual that of :math:`X_i(x) + D_i`)."""
     xg = _xg(plan, betas) if fz else None  # the shaped vertices, shared by the moments and the refinement
-    T = _tmaps(R)
-    rhs_image = None
-    if D is not None:
-        x0 = R.new_zeros(R.shape[0], 6 * J + plan.sd.shape[-1])
-        U0, ub0 = _refine_moments(plan, uv, K, R, betas, w, x0, fz, xg=xg, D=D)
-        rhs_image = _rhs_public(T, U0, ub0)
-    N, rhs, Ar, br = _system(model, plan, uv, K, R, betas, w, options=options, fz=fz, xg=xg, rhs_image=rhs_image)
+    N, rhs, Ar, br = _system(model, plan, uv, K, R, betas, w, options=options, fz=fz, xg=xg, D=D)
     x, L, d = _factor_solve(N, rhs, fz)
     U, ub = _refine_moments(plan, uv, K, R, betas, w, x, fz, xg=xg, D=D)  # A^T (b - A x), image rows
-    r = _rhs_public(T, U, ub)
+    r = _rhs_public(_tmaps(R), U, ub)
     return _refine_solve(x, L, d, r, fz, Ar, br)
 
 
@@ -480,13 +485,12 @@ def _solve_loop(model, uv, K, R, w, beta0, *, vertex_ids, options: SolveOptions,
     if needs_start(o):  # the first pass's current model: R_init, betas_init, a rigid translation
         zero = torch.zeros(R.shape[0], 3, dtype=dt)
         P = (_pose_residual(model, R, beta0, zero, vertex_ids, uv, w, K) if fz else _pose(model, R, beta0, zero, dt))[0]
-        t0 = rigid_translation(model, uv, K, R, beta0, w, vertex_ids, posed=P[:, idx])
-        Xv = P[:, idx] + t0[:, None]  # [B, n, 3]: the body posed with t_0 (a shift of the one at t_0 = 0)
+        Xv = start_vertices(P[:, idx], uv, K, w, fz)  # [B, n, 3]: shifted by the rigid translation fit
     for _ in range(o.iters):
         b_lin = betas if o.linearize == "current" else beta0
         oo = o if Xv is None else raw_weights(o, w, K, Xv[..., 2].mean(-1), n)  # weights in image units
         if o.objective == "reprojection":  # rows at the model's projection, the pixel residual on the right
-            uv_hat, w_gn, D, _ = gauss_newton_rows(Xv, uv, K, w)
+            uv_hat, w_gn, D, _ = gauss_newton_inputs(Xv, uv, K, w, fz)
             x = _solve_ne(model, plan, uv_hat, K, R, b_lin, w_gn, options=oo, fz=fz, D=D)
         else:
             x = _solve_ne(model, plan, uv, K, R, b_lin, w, options=oo, fz=fz)

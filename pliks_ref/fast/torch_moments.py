@@ -40,10 +40,13 @@ def _rhs_moments_torch(plan, Q, h, Rb, X):
     return U.transpose(0, 1), ub
 
 
-def _moments_torch(plan, uv, K, R, beta, w):
-    """Pure-torch moments ``(S [B,np,60], V [B,24,3,4,nb], BB [B,nb,nb], U [B,24,3,4], ub [B,nb])`` (module doc)."""
+def _moments_torch(plan, uv, K, R, beta, w, D=None):
+    """Pure-torch moments ``(S [B,np,60], V [B,24,3,4,nb], BB [B,nb,nb], U [B,24,3,4], ub [B,nb])`` (module doc);
+    ``D [B, n, 3]``: shifts of the right-hand side's points :math:`c_i` (the reprojection objective)."""
     x, h, Q, Rb = _vertex_terms(plan, uv, K, R, beta, w)
     c = (Rb @ x[..., None])[..., 0]  # [n, B, 3]
+    if D is not None:
+        c = c + D.transpose(0, 1)
     G = torch.einsum("nbcd,ndl->nbcl", Rb, plan.sd)  # [n, B, 3, nb]
     QG = Q @ G  # [n, B, 3, nb]
     F = Q[..., _U3[0], _U3[1]][..., :, None] * (h[..., _U4[0]] * h[..., _U4[1]])[..., None, :]  # [n, B, 6, 10]
