@@ -264,7 +264,7 @@ def _system(model, plan, uv, K, R, betas, w, *, options: SolveOptions, fz: bool,
     """``(N = A^T A, rhs = A^T b, Ar, br)``: structured image rows plus the (dense, few) regulariser rows ``Ar, br``
     of ``options`` (:class:`~pliks_ref.system.SolveOptions`); ``fz``: the numba kernels; ``xg``: :func:`_xg`;
     ``D [B, n, 3]``: the right-hand side's shifted points (the reprojection objective, :func:`_solve_ne`)."""
-    N, rhs = _assemble(plan, _moments(plan, uv, K, R, betas, w, fz, xg, D), R, fz)
+    N, rhs = _assemble(plan, _moments(plan, uv, K, R, betas, w, fz, xg=xg, D=D), R, fz)
     joint = positive(options.w_joint)  # the joint rows as compact blocks (system.joint_normal), the rest dense
     Ar, br = regulariser_rows(model, R, betas, rhs.shape[-1], options=replace(options, w_joint=0.0) if joint
                               else options)  # pliks.build_system's rows, or None
