@@ -9,6 +9,7 @@ The unknowns: :math:`x = [\omega_{0..23}\ (72),\ \delta\beta\ (n_\beta),\ t_{0..
 """
 from __future__ import annotations
 
+import weakref
 from contextlib import contextmanager
 from dataclasses import dataclass, fields, replace
 
@@ -256,13 +257,31 @@ def model_arrays(model, vertex_ids, linear_model: str, dtype):
     return tmpl, sd, W
 
 
+_REGRESSED: "weakref.WeakKeyDictionary" = weakref.WeakKeyDictionary()
+
+
+def regressed_joints(model, dtype, device) -> tuple[torch.Tensor, torch.Tensor]:
+    r"""The rest joints' template and shape parts, :math:`\mathcal J \bar x` ``[24, 3]`` and :math:`\mathcal J \mathbf B`
+    ``[24, 3, nb]`` (the regressor applied to the template and the shape directions), cached per model, dtype and
+    device; keyed on the arrays' storage and in-place version (an edited model gets new entries), and never cached
+    when one of them requires grad."""
+    arrays = (model.J_regressor, model.v_template, model.shapedirs)
+    key = (dtype, str(device)) + tuple((t.data_ptr(), t._version, tuple(t.shape)) for t in arrays)
+    cache = _REGRESSED.setdefault(model, {})
+    if key not in cache:
+        Jr = model.J_regressor.to(dtype=dtype, device=device)  # [24, N]
+        out = (Jr @ model.v_template.to(dtype=dtype, device=device),
+               torch.einsum("jn,ncl->jcl", Jr, model.shapedirs.to(dtype=dtype, device=device)))
+        if any(t.requires_grad for t in arrays):
+            return out
+        cache[key] = out
+    return cache[key]
+
+
 def root_rest_joint(model, betas: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
     """Rest root joint ``j0 = J_0 (x_bar + B beta)`` ``[B, 3]`` and its shape Jacobian ``J_0 B`` ``[3, nb]``."""
-    dtype = betas.dtype
-    Jr0 = model.J_regressor[0].to(dtype)  # [N]
-    j0_tmpl = Jr0 @ model.v_template.to(dtype)  # [3]
-    j0_B = torch.einsum("n,ncl->cl", Jr0, model.shapedirs.to(dtype))  # [3, nb]
-    return j0_tmpl + betas @ j0_B.T, j0_B
+    j_tmpl, jB = regressed_joints(model, betas.dtype, betas.device)
+    return j_tmpl[0] + betas @ jB[0].T, jB[0]
 
 
 def model_transl(R0: torch.Tensor, j0: torch.Tensor, t0: torch.Tensor) -> torch.Tensor:
@@ -316,9 +335,8 @@ def joint_blocks(model, R: torch.Tensor, bl: torch.Tensor) -> tuple[torch.Tensor
     """
     dtype, device = bl.dtype, bl.device
     B, nb = bl.shape
-    Jr = model.J_regressor.to(dtype)  # [24, N]
-    jB = torch.einsum("jn,ncl->jcl", Jr, model.shapedirs.to(dtype))  # [24, 3, nb]
-    jrest = (Jr @ model.v_template.to(dtype)) + torch.einsum("jcl,bl->bjc", jB, bl)  # [B, 24, 3] rest joints
+    j_tmpl, jB = regressed_joints(model, dtype, device)  # [24, 3], [24, 3, nb]
+    jrest = j_tmpl + torch.einsum("jcl,bl->bjc", jB, bl)  # [B, 24, 3] rest joints
     child = torch.arange(1, J, device=device)  # [23]
     par = torch.as_tensor(list(model.parents), device=device)[child]  # [23]
     Rc, Rp = R[:, child].to(dtype), R[:, par].to(dtype)  # [B, 23, 3, 3]

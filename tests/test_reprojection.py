@@ -170,5 +170,8 @@ def test_fused_start_and_rows_equal_torch(toy):
     for w in (None, torch.rand(3, toy.num_verts, generator=g, dtype=f64) + 0.1):
         torch.testing.assert_close(start_vertices(X, uv, s["K"], w, True), start_vertices(X, uv, s["K"], w, False),
                                    atol=1e-12, rtol=0)
-        for a, b in zip(gauss_newton_inputs(X, uv, s["K"], w, True), gauss_newton_inputs(X, uv, s["K"], w, False)):
+        order = torch.randperm(toy.num_verts, generator=g).numpy()  # a group order
+        fz, tr = gauss_newton_inputs(X, uv, s["K"], w, True, order), gauss_newton_inputs(X, uv, s["K"], w, False)
+        tr = (tr[0], tr[1], tr[2][:, order].transpose(1, 2), tr[3])  # D in group order, [B, 3, n]
+        for a, b in zip(fz, tr):
             torch.testing.assert_close(a, b, atol=1e-10, rtol=1e-12)

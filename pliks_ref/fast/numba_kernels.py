@@ -118,8 +118,8 @@ def moments(xg, sdT, order, gptr, gjptr, gj, gpptr, gpid, gpa, gpb, woff, Wf, uv
     ``[BB, UB] += Ab Ab^T`` with ``Ab = [a; b] [nb+1, 2m]`` in 4 x 4 blocks, ``VU_j += (W_j h) gq^T``
     (``[4, m] x [m, 3nb+3]``) in 4 x 3 blocks and ``S4_jl += (W_j W_l Mo) Hu^T`` (``[4, m] x [m, 10]``,
     ``Mo`` the 4 monomials of ``Q``, ``Hu`` the 10 of ``h h^T``) in 4 x 5 blocks: each loaded lane
-    feeds 3-5 multiply-adds instead of one. ``D [B, n, 3]`` (input order), or ``[B, 0, 3]`` for none, is added to
-    every :math:`c_i` of the right-hand side (``U``, ``UB``): the reprojection objective's shifted points.
+    feeds 3-5 multiply-adds instead of one. ``D [B, 3, n]`` (group order, like ``xg``), or ``[B, 0, 0]`` for none, is
+    added to every :math:`c_i` of the right-hand side (``U``, ``UB``): the reprojection objective's shifted points.
     """
     B, nb, G = uv.shape[0], sdT.shape[1], gptr.shape[0] - 1
     m3 = 3 * nb + 3
@@ -158,11 +158,9 @@ def moments(xg, sdT, order, gptr, gjptr, gj, gpptr, gpid, gpa, gpb, woff, Wf, uv
                     for i in range(m):
                         c[a, i] = Rb[3 * a, i] * x[0, i] + Rb[3 * a + 1, i] * x[1, i] + Rb[3 * a + 2, i] * x[2, i]
                 if D.shape[1]:
-                    for i in range(m):
-                        vi = order[t0 + i]
-                        c[0, i] += D[b, vi, 0]
-                        c[1, i] += D[b, vi, 1]
-                        c[2, i] += D[b, vi, 2]
+                    for a in range(3):
+                        for i in range(m):
+                            c[a, i] += D[b, a, t0 + i]
                 for r in range(2):
                     for d in range(3):
                         for i in range(m):
@@ -410,8 +408,8 @@ def refine(xg, sdbg, order, gptr, gjptr, gj, woff, Wf, uv, w, K, R, omega, t, D,
     the refinement residual.
 
     Same vertex layout as :func:`moments` (joint-set groups, SIMD over a tile's vertices; ``xg [B, 3, n]`` the
-    linearisation shape, ``sdbg [B, 3, n]`` :math:`\mathbf B_i\,\delta\beta`, both in group order). ``D [B, n, 3]``
-    (input order, like ``uv``), or ``[B, 0, 3]`` for none, is added to every :math:`X_i`: the shifted points of the
+    linearisation shape, ``sdbg [B, 3, n]`` :math:`\mathbf B_i\,\delta\beta`, both in group order). ``D [B, 3, n]``
+    (group order too), or ``[B, 0, 0]`` for none, is added to every :math:`X_i`: the shifted points of the
     reprojection objective's right-hand side (:mod:`pliks_ref.reprojection`).
     """
     B, G = uv.shape[0], gptr.shape[0] - 1
@@ -460,11 +458,9 @@ def refine(xg, sdbg, order, gptr, gjptr, gj, woff, Wf, uv, w, K, R, omega, t, D,
                         X[a, i] += Rb[3 * a, i] * sdb[0, i] + Rb[3 * a + 1, i] * sdb[1, i] \
                             + Rb[3 * a + 2, i] * sdb[2, i]
                 if D.shape[1]:
-                    for i in range(m):
-                        vi = order[t0 + i]
-                        X[0, i] += D[b, vi, 0]
-                        X[1, i] += D[b, vi, 1]
-                        X[2, i] += D[b, vi, 2]
+                    for a in range(3):
+                        for i in range(m):
+                            X[a, i] += D[b, a, t0 + i]
                 for i in range(m):
                     r0 = q[0, 0, i] * X[0, i] + q[0, 1, i] * X[1, i] + q[0, 2, i] * X[2, i]
                     r1 = q[1, 0, i] * X[0, i] + q[1, 1, i] * X[1, i] + q[1, 2, i] * X[2, i]

@@ -3,7 +3,9 @@
 :func:`start_vertices` and :func:`gauss_newton_inputs` are :mod:`pliks_ref.reprojection`'s
 :func:`~pliks_ref.reprojection.rigid_translation` and :func:`~pliks_ref.reprojection.gauss_newton_rows` with the
 per-vertex loops in :mod:`pliks_ref.fast.gn_kernels` when ``fused`` (the torch functions are the reference and the
-autograd / CUDA path; the same numbers, ``tests/test_reprojection.py``).
+autograd / CUDA path; the same numbers, ``tests/test_reprojection.py``). The fused path hands ``D`` on in the kernels'
+group order, ``[B, 3, n]``; the torch path as ``[B, n, 3]``. :func:`add_joint_rows` is
+:func:`pliks_ref.system.joint_normal` with the scatter of the blocks into the normal equations in numba.
 """
 from __future__ import annotations
 
@@ -11,8 +13,9 @@ import numpy as np
 import torch
 
 from ..reprojection import gauss_newton_rows, rigid_moments, rigid_solve
+from ..system import joint_blocks, joint_normal
 
-__all__ = ["start_vertices", "gauss_newton_inputs"]
+__all__ = ["start_vertices", "gauss_newton_inputs", "add_joint_rows"]
 
 
 def _np(t: torch.Tensor) -> np.ndarray:
@@ -30,16 +33,17 @@ def start_vertices(P: torch.Tensor, uv: torch.Tensor, K: torch.Tensor, w: torch.
     if fused:
         from . import gn_kernels
 
-        B = P.shape[0]
-        s, sp = torch.empty(B, 5, dtype=P.dtype), torch.empty(B, 5, 3, dtype=P.dtype)
-        gn_kernels.rigid_moments(_np(P), _np(uv), _np(_w(w, B, P.dtype)), s.numpy(), sp.numpy())
+        t = torch.empty(P.shape[0], 3, dtype=P.dtype)
+        gn_kernels.rigid_fit(_np(P), _np(uv), _np(K), _np(_w(w, P.shape[0], P.dtype)), t.numpy())
     else:
-        s, sp = rigid_moments(P, uv, w)
-    return P + rigid_solve(K, s, sp)[:, None]
+        t = rigid_solve(K, *rigid_moments(P, uv, w))
+    return P + t[:, None]
 
 
-def gauss_newton_inputs(X: torch.Tensor, uv: torch.Tensor, K: torch.Tensor, w: torch.Tensor | None, fused: bool):
-    """:func:`pliks_ref.reprojection.gauss_newton_rows` ``(uv_hat, w_gn, D, z_ref)`` (fused: numba ``gn_rows``)."""
+def gauss_newton_inputs(X: torch.Tensor, uv: torch.Tensor, K: torch.Tensor, w: torch.Tensor | None, fused: bool,
+                        order: np.ndarray | None = None):
+    """:func:`pliks_ref.reprojection.gauss_newton_rows` ``(uv_hat, w_gn, D, z_ref)``; fused (numba ``gn_rows``), ``D``
+    comes as ``[B, 3, n]`` in the kernels' group order ``order`` (the plan's), as the fused moments read it."""
     if not fused:
         return gauss_newton_rows(X, uv, K, w)
     from . import gn_kernels
@@ -48,7 +52,23 @@ def gauss_newton_inputs(X: torch.Tensor, uv: torch.Tensor, K: torch.Tensor, w: t
         return gauss_newton_rows(X, uv, K, w)  # raises, naming the batch elements
     B, n = X.shape[:2]
     uvh, wg = torch.empty(B, n, 2, dtype=X.dtype), torch.empty(B, n, dtype=X.dtype)
-    D, zref = torch.empty(B, n, 3, dtype=X.dtype), torch.empty(B, dtype=X.dtype)
-    gn_kernels.gn_rows(_np(X), _np(uv), _np(K), _np(torch.linalg.inv(K[:, :2, :2])), _np(_w(w, B, X.dtype)),
+    D, zref = torch.empty(B, 3, n, dtype=X.dtype), torch.empty(B, dtype=X.dtype)
+    gn_kernels.gn_rows(_np(X), _np(uv), _np(K), _np(torch.linalg.inv(K[:, :2, :2])), _np(_w(w, B, X.dtype)), order,
                        uvh.numpy(), wg.numpy(), D.numpy(), zref.numpy())
     return uvh, wg, D, zref
+
+
+def add_joint_rows(model, R: torch.Tensor, bl: torch.Tensor, w_joint, N: torch.Tensor, rhs: torch.Tensor,
+                   fused: bool) -> tuple:
+    """:func:`pliks_ref.system.joint_normal` ``(N, rhs, blocks)``; fused: the blocks' products scattered in numba
+    (``add_blocks``), in place."""
+    if not fused:
+        return joint_normal(model, R, bl, w_joint, N, rhs)
+    from . import gn_kernels
+
+    cols, A, b = joint_blocks(model, R, bl)
+    sw = torch.as_tensor(w_joint, dtype=A.dtype).sqrt().reshape(-1, 1, 1).expand(bl.shape[0], 1, 1)
+    A, b = (A * sw[..., None]).contiguous(), (b * sw).contiguous()
+    N, rhs = N.contiguous(), rhs.contiguous()
+    gn_kernels.add_blocks(cols.numpy(), A.numpy(), b.numpy(), N.numpy(), rhs.numpy())
+    return N, rhs, (cols, A, b)

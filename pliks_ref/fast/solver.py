@@ -52,10 +52,10 @@ from ..lbs import blend_shapes, rigid_transforms, vertices_to_joints
 from ..rotations import axis_angle_to_matrix, matrix_to_axis_angle
 from ..checks import singular_error
 from ..reprojection import needs_start, raw_weights
-from ..system import (J, PliksResult, SolveOptions, blocks_residual, cast_inputs, few_threads, joint_normal,
-                      model_transl, one_torch_thread, positive, regulariser_rows, root_rest_joint, unpack)
+from ..system import (J, PliksResult, SolveOptions, blocks_residual, cast_inputs, few_threads, model_transl,
+                      one_torch_thread, positive, regulariser_rows, root_rest_joint, unpack)
 from .plan import _np, _plan
-from .reproj import gauss_newton_inputs, start_vertices
+from .reproj import add_joint_rows, gauss_newton_inputs, start_vertices
 from .torch_moments import _linear_verts, _moments_torch, _rhs_moments_torch, _spmm, _vertex_terms
 
 __all__ = ["normal_equations", "solve_normal_equations", "solve_structured", "FUSED"]
@@ -117,7 +117,8 @@ def _xg(plan, beta, template: bool = True):
 
 def _moments(plan, uv, K, R, beta, w, fused: bool, xg=None, D=None):
     """Moments (see :func:`_moments_torch`), fused or in batch chunks of pure torch (``xg``: ``_xg(plan, beta)``;
-    ``D [B, n, 3]``: the right-hand side's shifted points, the reprojection objective)."""
+    ``D``: the right-hand side's shifted points of the reprojection objective, ``[B, 3, n]`` group order when fused,
+    else ``[B, n, 3]``)."""
     B, n = uv.shape[:2]
     nb = plan.sd.shape[-1]
     if fused:
@@ -126,7 +127,7 @@ def _moments(plan, uv, K, R, beta, w, fused: bool, xg=None, D=None):
         w_ = torch.zeros(B, 0, dtype=uv.dtype) if w is None else w  # [B, 0]: all ones
         gr = plan.groups
         xg = _xg(plan, beta) if xg is None else xg
-        D_ = torch.zeros(B, 0, 3, dtype=uv.dtype) if D is None else D  # [B, 0, 3]: none
+        D_ = torch.zeros(B, 0, 0, dtype=uv.dtype) if D is None else D  # [B, 3, n] group order; [B, 0, 0]: none
         _kernels().moments(_np(xg), *gr[1:], _np(uv), _np(w_), _np(K), _np(R), _np(D_), *(o.numpy() for o in out))
         V = VU[..., :3 * nb].reshape(B, J, 4, 3, nb).transpose(2, 3).contiguous()  # [B, 24, 3, 4, nb]
         U = VU[..., 3 * nb:].transpose(2, 3).contiguous()  # [B, 24, 3, 4]
@@ -140,7 +141,8 @@ def _moments(plan, uv, K, R, beta, w, fused: bool, xg=None, D=None):
 
 def _refine_moments(plan, uv, K, R, beta, w, x_sol, fused: bool, *, xg=None, D=None):
     """``(U, u_beta)`` of the linear-model vertices :math:`X_i(x)` of a solution ``x [B, P]`` (``xg``: see _moments),
-    each shifted by ``D [B, n, 3]`` when given (the reprojection objective's points, :mod:`pliks_ref.reprojection`)."""
+    each shifted by ``D`` when given (the reprojection objective's points, :mod:`pliks_ref.reprojection`; layout as in
+    :func:`_moments`)."""
     B, n = uv.shape[:2]
     nb = plan.sd.shape[-1]
     omega, dbeta, t = unpack(x_sol, nb)
@@ -148,7 +150,7 @@ def _refine_moments(plan, uv, K, R, beta, w, x_sol, fused: bool, *, xg=None, D=N
         U, Y = torch.zeros(B, J, 3, 4, dtype=uv.dtype), torch.empty(B, 3, n, dtype=uv.dtype)
         w_ = torch.zeros(B, 0, dtype=uv.dtype) if w is None else w  # [B, 0]: all ones
         gr = plan.groups
-        D_ = torch.zeros(B, 0, 3, dtype=uv.dtype) if D is None else D  # [B, 0, 3]: none
+        D_ = torch.zeros(B, 0, 0, dtype=uv.dtype) if D is None else D  # [B, 3, n] group order; [B, 0, 0]: none
         xg = _xg(plan, beta) if xg is None else xg
         _kernels().refine(_np(xg), _np(_xg(plan, dbeta, template=False)), gr[2], gr[3], gr[4], gr[5],
                           gr[10], gr[11], _np(uv), _np(w_), _np(K), _np(R), _np(omega), _np(t), _np(D_), U.numpy(),
@@ -263,7 +265,7 @@ def _prepare(model, uv, K, R_world, betas, w, *, vertex_ids, linear_model: str, 
 def _system(model, plan, uv, K, R, betas, w, *, options: SolveOptions, fz: bool, xg=None, D=None):
     """``(N = A^T A, rhs = A^T b, Ar, br)``: structured image rows plus the (dense, few) regulariser rows ``Ar, br``
     of ``options`` (:class:`~pliks_ref.system.SolveOptions`); ``fz``: the numba kernels; ``xg``: :func:`_xg`;
-    ``D [B, n, 3]``: the right-hand side's shifted points (the reprojection objective, :func:`_solve_ne`)."""
+    ``D``: the right-hand side's shifted points (the reprojection objective, :func:`_solve_ne`)."""
     N, rhs = _assemble(plan, _moments(plan, uv, K, R, betas, w, fz, xg=xg, D=D), R, fz)
     joint = positive(options.w_joint)  # the joint rows as compact blocks (system.joint_normal), the rest dense
     Ar, br = regulariser_rows(model, R, betas, rhs.shape[-1], options=replace(options, w_joint=0.0) if joint
@@ -272,7 +274,7 @@ def _system(model, plan, uv, K, R, betas, w, *, options: SolveOptions, fz: bool,
         N = N + Ar.transpose(1, 2) @ Ar
         rhs = rhs + (Ar.transpose(1, 2) @ br[..., None])[..., 0]
     if joint:
-        N, rhs, blocks = joint_normal(model, R, betas, options.w_joint, N, rhs)
+        N, rhs, blocks = add_joint_rows(model, R, betas, options.w_joint, N, rhs, fz)
         Ar = (Ar, br, blocks)  # what _refine_solve needs of the regulariser rows
     return N, rhs, Ar, br
 
@@ -335,7 +337,7 @@ def _refine_solve(x: torch.Tensor, L: torch.Tensor, d: torch.Tensor, r: torch.Te
 def _solve_ne(model, plan, uv, K, R, betas, w, *, options: SolveOptions, fz: bool, D=None):
     """One pass's solution ``x [B, P]``: :func:`_system`, :func:`_factor_solve`, one step of :func:`_refine_solve`.
 
-    ``D [B, n, 3]`` (the reprojection objective, :func:`pliks_ref.reprojection.gauss_newton_rows`; ``uv``, ``w`` then
+    ``D`` (the reprojection objective, :func:`pliks_ref.fast.reproj.gauss_newton_inputs`; ``uv``, ``w`` then
     the model's projection and the Gauss-Newton weights): the image rows' right-hand side is that of the points
     :math:`c_i + D_i`, in the same moments (and the refinement residual that of :math:`X_i(x) + D_i`)."""
     xg = _xg(plan, betas) if fz else None  # the shaped vertices, shared by the moments and the refinement
@@ -490,7 +492,7 @@ def _solve_loop(model, uv, K, R, w, beta0, *, vertex_ids, options: SolveOptions,
         b_lin = betas if o.linearize == "current" else beta0
         oo = o if Xv is None else raw_weights(o, w, K, Xv[..., 2].mean(-1), n)  # weights in image units
         if o.objective == "reprojection":  # rows at the model's projection, the pixel residual on the right
-            uv_hat, w_gn, D, _ = gauss_newton_inputs(Xv, uv, K, w, fz)
+            uv_hat, w_gn, D, _ = gauss_newton_inputs(Xv, uv, K, w, fz, plan.groups[2])
             x = _solve_ne(model, plan, uv_hat, K, R, b_lin, w_gn, options=oo, fz=fz, D=D)
         else:
             x = _solve_ne(model, plan, uv, K, R, b_lin, w, options=oo, fz=fz)
