@@ -314,11 +314,8 @@ def _factor_solve(N: torch.Tensor, rhs: torch.Tensor, fz: bool):
 
 def _refine_solve(x: torch.Tensor, L: torch.Tensor, d: torch.Tensor, r: torch.Tensor, fz: bool,
                   Ar: torch.Tensor | None = None, br: torch.Tensor | None = None) -> torch.Tensor:
-    """One step of iterative refinement, ``x + N^-1 r`` with :func:`_factor_solve`'s factor.
-
-    ``r [B, P]`` is the image rows' ``A^T (b - A x)``; the dense regulariser rows ``Ar [B, R, P]``, ``br [B, R]`` (or
-    None) add theirs here.
-    """
+    """One step of iterative refinement, ``x + N^-1 r`` with :func:`_factor_solve`'s factor. ``r [B, P]``: the image
+    rows' ``A^T (b - A x)``; the regulariser rows add theirs (dense ``Ar [B, R, P]``, ``br [B, R]``, or None)."""
     if isinstance(Ar, tuple):  # (dense rows or None, their b, the joint blocks): _system with joint rows
         Ar, br, blocks = Ar
         r = r + blocks_residual(blocks, x)
