@@ -23,7 +23,15 @@ Each vertex gives two DLT rows (Eq. 7), linear in the unknowns
 also covers rotated crops). A row's residual is :math:`w_i Z_i (\hat u_i - u_i)`: depth times
 the reprojection error in pixels.
 
-Optional regularisation rows (all off by default; the least-squares objective gains
+These are the rows of ``objective="algebraic"`` (``preset="paper"`` / ``"dlt"``). With noisy pixels they are biased:
+:math:`u_i` sits inside :math:`A`, so the noise adds :math:`2\sigma^2 \sum_i w_i^2 Z_i^2` to the objective and the
+body comes out smaller and nearer. The default, ``objective="reprojection"``, builds the same rows at the model's own
+projection :math:`\hat u_i` with weights :math:`w_i \bar Z / Z_i` and puts the pixel residual
+:math:`u_i - \hat u_i` on the right-hand side: a Gauss-Newton step on the reprojection error per pass, with the
+joint-consistency rows on (``w_joint = 1``, image units) and the first pass started from a rigid translation fit
+(:mod:`pliks_ref.reprojection`; docs/departures.md, docs/results/noise.md).
+
+Optional regularisation rows (off in the paper's preset; the least-squares objective gains
 :math:`\omega\,\|\cdot\|^2`, i.e. **rows are** :math:`\sqrt{\omega}\,(\cdot)`; to mimic code
 that appends rows :math:`\omega(\cdot)`, pass :math:`\omega^2`):
 
@@ -38,8 +46,9 @@ that appends rows :math:`\omega(\cdot)`, pass :math:`\omega^2`):
   translations of Eq. 6 tied to the kinematic tree, so that a segment's pixels also inform its neighbours.
 
 Scale of the weights: the image rows are in metres x pixels (:math:`w Z` times a pixel error) and
-there are 2n of them, so a regulariser's strength depends on n, the depth and the focal length
-of :math:`\hat K` (a crop's K has a much smaller f than the full image's).
+there are 2n of them, so a raw regulariser weight's strength depends on n, the depth and the focal length
+of :math:`\hat K` (a crop's K has a much smaller f than the full image's); ``weight_units="image"`` (the default)
+rescales the weights so that they do not (:func:`pliks_ref.reprojection.raw_weights`).
 
 Singular systems: every joint needs weighted vertices (its :math:`\omega_j, t_j` have no other
 equation), and the shape space must not contain rigid motions of the segments (true for SMPL; the
@@ -277,6 +286,17 @@ def solve(model, uv: torch.Tensor, K: torch.Tensor, R_init: torch.Tensor, w: tor
         \min_{\omega, \delta\beta, t}\ \sum_i w_i^2 \big\|(\hat K_{0:2} - u_i e_3^\top) X_i(\omega, \delta\beta, t)\big\|^2
         + \omega_\beta \|\beta - \beta_{prior}\|^2 + \omega_\theta \|\omega\|^2 + \omega_t (z_{root} - z_{prior})^2
         + \omega_J \sum_c \|R_c j_c + t_c - R_{p(c)} j_c - t_{p(c)}\|^2
+
+    (the algebraic objective, ``preset="paper"`` / ``"dlt"``). The default (``preset="robust"``) minimises the
+    reprojection error instead, one Gauss-Newton step per pass,
+
+    .. math::
+        \sum_i w_i^2 \bar Z^2 \big\|\hat u_i + \tfrac{1}{Z_i}(\hat K_{0:2} - \hat u_i e_3^\top) X_i - u_i\big\|^2
+        + \ldots
+
+    (:math:`\hat u_i, Z_i` the projection and depth of the current model; :mod:`pliks_ref.reprojection`), with the
+    joint rows on; the first pass starts from a rigid translation fit at ``R_init``. It does not pull noisy input
+    towards the camera; on exact pixels it needs one pass more than the algebraic rows to reach round-off.
 
     Each pass builds :func:`build_system` around the current estimate, solves it, and updates
     :math:`\tilde R_j \leftarrow \mathrm{Rodrigues}(\omega_j)\tilde R_j` (the exact rotation, not
