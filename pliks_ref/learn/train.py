@@ -323,7 +323,7 @@ def _finished(out_dir: Path, cfg: TrainConfig, end_epoch: int, verbose: bool) ->
 def _train(cfg: TrainConfig, out_dir: Path, device: str, resume: bool, progress: bool, end_epoch: int, verbose: bool,
            rank: int, world: int, local: int) -> dict:
     """:func:`train`'s work, once the config is checked and (rank 0) the folder locked."""
-    from tqdm.auto import tqdm
+    from tqdm.std import tqdm  # the plain-text bar: tqdm.auto warns in a kernel without ipywidgets
 
     from ..body_model import BodyModel
     from .data import flip_batch
