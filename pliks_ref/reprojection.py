@@ -41,7 +41,7 @@ from dataclasses import replace
 
 import torch
 
-from .lbs import blend_shapes, rigid_transforms, vertices_to_joints
+from .lbs import lbs
 from .are import world_to_relative
 from .system import SolveOptions, model_transl, positive, root_rest_joint
 
@@ -62,14 +62,9 @@ def posed_vertices(model, R_world: torch.Tensor, betas: torch.Tensor, t0: torch.
     dt = betas.dtype
     j0, _ = root_rest_joint(model, betas)  # [B, 3]
     transl = model_transl(R_world[:, 0], j0, t0)  # [B, 3]
-    v = model.v_template.to(dt) + blend_shapes(betas, model.shapedirs.to(dt))  # [B, N, 3]
-    joints, T = rigid_transforms(world_to_relative(R_world, model.parents),
-                                 vertices_to_joints(model.J_regressor.to(dt), v), model.parents, transl)
-    W = model.weights.to(dt)
-    if vertex_ids is not None:
-        v, W = v[:, vertex_ids], W[vertex_ids]
-    Tv = torch.einsum("nj,bjac->bnac", W, T[..., :3, :])  # [B, n, 3, 4] blended transforms
-    return (Tv[..., :3] @ v[..., None])[..., 0] + Tv[..., 3]
+    out = lbs(betas, world_to_relative(R_world, model.parents), model.v_template.to(dt), model.shapedirs.to(dt), None,
+              model.J_regressor.to(dt), model.parents, model.weights.to(dt), transl=transl)  # as pliks.pose_from_solution
+    return out.verts if vertex_ids is None else out.verts[:, vertex_ids]
 
 
 def rigid_translation(model, uv: torch.Tensor, K: torch.Tensor, R_world: torch.Tensor, betas: torch.Tensor,

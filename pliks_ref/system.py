@@ -20,7 +20,7 @@ from .rotations import skew
 __all__ = ["J", "PliksResult", "SolveOptions", "TemporalOptions", "MultiviewOptions", "PRESETS", "make_options",
            "num_unknowns",
            "unpack", "model_arrays", "root_rest_joint", "model_transl", "positive", "joint_blocks", "joint_rows",
-           "joint_normal", "blocks_residual", "regulariser_rows",
+           "weighted_joint_blocks", "joint_normal", "blocks_residual", "regulariser_rows",
            "cast_inputs", "one_torch_thread", "few_threads"]
 
 J = 24
@@ -367,6 +367,14 @@ def joint_rows(model, R: torch.Tensor, bl: torch.Tensor, P: int) -> tuple[torch.
     return Ak.reshape(B, 3 * (J - 1), P), b.reshape(B, 3 * (J - 1))
 
 
+def weighted_joint_blocks(model, R: torch.Tensor, bl: torch.Tensor, w_joint) -> tuple:
+    r""":func:`joint_blocks` ``(cols, A, b)`` with the rows multiplied by :math:`\sqrt{\omega_J}` (``w_joint``: a float or
+    ``[B]``)."""
+    cols, A, b = joint_blocks(model, R, bl)
+    sw = torch.as_tensor(w_joint, dtype=A.dtype, device=A.device).sqrt().reshape(-1, 1, 1).expand(bl.shape[0], 1, 1)
+    return cols, A * sw[..., None], b * sw
+
+
 def joint_normal(model, R: torch.Tensor, bl: torch.Tensor, w_joint, N: torch.Tensor, rhs: torch.Tensor) -> tuple:
     r"""Add the joint rows' share to the normal equations ``N [B, P, P]``, ``rhs [B, P]``, from :func:`joint_blocks`.
 
@@ -377,10 +385,8 @@ def joint_normal(model, R: torch.Tensor, bl: torch.Tensor, w_joint, N: torch.Ten
     ``R [B, 24, 3, 3]``, ``bl [B, nb]``, ``w_joint`` (float or ``[B]``), ``N``, ``rhs``. Returns ``(N, rhs, blocks)``,
     ``blocks = (cols, sqrt(w) A, sqrt(w) b)`` for :func:`blocks_residual`.
     """
-    cols, A, b = joint_blocks(model, R, bl)
+    cols, A, b = weighted_joint_blocks(model, R, bl, w_joint)
     B, P, k = bl.shape[0], N.shape[-1], cols.shape[1]
-    sw = torch.as_tensor(w_joint, dtype=A.dtype, device=A.device).sqrt().reshape(-1, 1, 1).expand(B, 1, 1)
-    A, b = A * sw[..., None], b * sw
     At = A.reshape(B * (J - 1), 3, k).transpose(1, 2)  # [B 23, k, 3]
     G = (At @ At.transpose(1, 2)).reshape(B, -1)  # [B, 23 k k]
     g = (At @ b.reshape(B * (J - 1), 3, 1)).reshape(B, -1)  # [B, 23 k]

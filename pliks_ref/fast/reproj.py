@@ -13,7 +13,7 @@ import numpy as np
 import torch
 
 from ..reprojection import gauss_newton_rows, rigid_moments, rigid_solve
-from ..system import joint_blocks, joint_normal
+from ..system import joint_normal, weighted_joint_blocks
 
 __all__ = ["start_vertices", "gauss_newton_inputs", "add_joint_rows"]
 
@@ -66,9 +66,8 @@ def add_joint_rows(model, R: torch.Tensor, bl: torch.Tensor, w_joint, N: torch.T
         return joint_normal(model, R, bl, w_joint, N, rhs)
     from . import gn_kernels
 
-    cols, A, b = joint_blocks(model, R, bl)
-    sw = torch.as_tensor(w_joint, dtype=A.dtype).sqrt().reshape(-1, 1, 1).expand(bl.shape[0], 1, 1)
-    A, b = (A * sw[..., None]).contiguous(), (b * sw).contiguous()
+    cols, A, b = weighted_joint_blocks(model, R, bl, w_joint)
+    A, b = A.contiguous(), b.contiguous()
     N, rhs = N.contiguous(), rhs.contiguous()
     gn_kernels.add_blocks(cols.numpy(), A.numpy(), b.numpy(), N.numpy(), rhs.numpy())
     return N, rhs, (cols, A, b)
