@@ -14,12 +14,9 @@ import torch
 
 from ..reprojection import gauss_newton_rows, rigid_moments, rigid_solve
 from ..system import joint_normal, weighted_joint_blocks
+from .plan import _np
 
 __all__ = ["start_vertices", "gauss_newton_inputs", "add_joint_rows"]
-
-
-def _np(t: torch.Tensor) -> np.ndarray:
-    return t.detach().contiguous().numpy()
 
 
 def _w(w, B: int, dtype):
