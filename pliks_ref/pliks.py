@@ -75,7 +75,7 @@ from . import reprojection
 from .checks import RankDeficientError, rank_cause, singular_error, validate_inputs
 from .rotations import axis_angle_to_matrix, matrix_to_axis_angle, skew
 from .system import (J, PliksResult, SolveOptions, cast_inputs, few_threads, make_options, model_arrays, model_transl,
-                     num_unknowns, regulariser_rows, root_rest_joint, unpack)
+                     num_unknowns, positive, regulariser_rows, root_rest_joint, unpack)
 
 __all__ = ["PliksResult", "SolveOptions", "num_unknowns", "unpack", "build_system", "linear_model_verts",
            "pose_from_solution", "solve_least_squares", "solve"]
@@ -359,6 +359,21 @@ def solve(model, uv: torch.Tensor, K: torch.Tensor, R_init: torch.Tensor, w: tor
         raise RankDeficientError(e.batch, cause) from None
 
 
+def _chord_residual(model, A, b, x, *, R, b_lin, uv, K, w, z_ref, o: SolveOptions, vertex_ids) -> torch.Tensor:
+    r"""The dense chord step's right-hand side ``[B, M]`` (:mod:`pliks_ref.reprojection`): ``b - A x`` with the image
+    rows' part :math:`w_i \bar Z (u_i - \pi(X_i^{\exp}(x)))` and the joint rows' :math:`-\sqrt{\omega_J}\, g_c(x)`."""
+    B, n = uv.shape[:2]
+    X = reprojection.chord_verts(model, R, b_lin, x, vertex_ids, o.linear_model)  # [B, n, 3]
+    e = z_ref[:, None, None] * (uv - (K[:, None, :2] @ X[..., None])[..., 0] / X[..., 2:])  # [B, n, 2]
+    r = b - (A @ x[..., None])[..., 0]  # [B, M]: image rows, then shape, pose, depth, joint rows
+    parts = [(e if w is None else e * w[..., None]).reshape(B, 2 * n), r[:, 2 * n:]]
+    if positive(o.w_joint):
+        sw = torch.as_tensor(o.w_joint, dtype=x.dtype, device=x.device).sqrt().reshape(-1, 1)
+        parts[1] = torch.cat([parts[1][:, :-3 * (J - 1)],
+                              -sw * reprojection.chord_joint_gaps(model, R, b_lin, x).reshape(B, -1)], 1)
+    return torch.cat(parts, 1)
+
+
 def _solve_dense(model, uv, K, R_init, w, betas_init, *, vertex_ids, options: SolveOptions) -> PliksResult:
     """:func:`solve`'s dense path (``A`` built, :func:`solve_least_squares`); inputs already validated."""
     out_dtype, dt = uv.dtype, options.solve_dtype
@@ -388,6 +403,10 @@ def _solve_dense(model, uv, K, R_init, w, betas_init, *, vertex_ids, options: So
         else:
             A, b = _build_system(model, uv_, K_, R, b_lin, w_, vertex_ids=vertex_ids, options=o)
         x = solve_least_squares(A, b, opts.method)  # [B, P]
+        if opts.objective == "reprojection":  # the chord step: the residuals of the exact rotations and projection
+            r = _chord_residual(model, A, b, x, R=R, b_lin=b_lin, uv=uv_, K=K_, w=w_, z_ref=z_ref, o=o,
+                                vertex_ids=vertex_ids)
+            x = x + solve_least_squares(A, r, opts.method)
         omega, dbeta, t = unpack(x, nb)
         R = axis_angle_to_matrix(omega) @ R  # exact rotation update
         betas = b_lin + dbeta

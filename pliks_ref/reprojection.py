@@ -26,6 +26,15 @@ solvers build the usual system from them (:mod:`pliks_ref.fast` without ever for
 the pixel error is zero at an exact fit, so on exact input the passes converge quadratically like the
 algebraic ones.
 
+**The chord step.** The rows linearise twice: the projection around :math:`X_i^{cur}` and each rotation update,
+:math:`\Delta R_j \approx I + [\omega_j]_\times`. After the pass's solve, one more step with the same factor uses the
+residual of the model the pass then poses, the exact rotations :math:`e^{[\omega_j]_\times} \tilde R_j`
+(:func:`chord_rotations`) and the true projection: the image rows' residual :math:`w_i \bar Z (u_i - \pi(X_i^{\exp}(x)))`
+(:func:`chord_verts`), the joint rows' their gap at those rotations (:func:`chord_joint_gaps`). It takes the place
+of the factor's refinement step (it corrects the rounding too), so it costs no extra pass over the vertices; on
+exact input one pass from 10-degree errors then lands ~7x nearer and three passes reach ~1e-9 mm
+(docs/results/noise.md).
+
 **The start.** The first pass needs a current model, hence a translation: :func:`rigid_translation` fits the root
 translation of the body posed with ``R_init`` and ``betas_init`` (3 unknowns, the algebraic rows: with the shape
 fixed the size is fixed and the noise bias is negligible, :math:`\sim\sigma^2 / \overline{u^2}`).
@@ -41,12 +50,13 @@ from dataclasses import replace
 
 import torch
 
-from .lbs import lbs
+from .lbs import blend_shapes, lbs
 from .are import world_to_relative
-from .system import SolveOptions, model_transl, positive, root_rest_joint
+from .rotations import axis_angle_to_matrix
+from .system import J, SolveOptions, model_arrays, model_transl, positive, regressed_joints, root_rest_joint, unpack
 
 __all__ = ["rigid_translation", "rigid_moments", "rigid_solve", "posed_vertices", "gauss_newton_rows", "raw_weights",
-           "needs_start"]
+           "needs_start", "chord_rotations", "chord_verts", "chord_joint_gaps"]
 
 
 def posed_vertices(model, R_world: torch.Tensor, betas: torch.Tensor, t0: torch.Tensor,
@@ -177,3 +187,48 @@ def raw_weights(options: SolveOptions, w: torch.Tensor | None, K: torch.Tensor, 
         out[f] = torch.as_tensor(v, dtype=s.dtype, device=s.device) * s if positive(v) else v
     return replace(options, weight_units="raw", **out)
 
+
+
+def chord_rotations(R_world: torch.Tensor, omega: torch.Tensor) -> torch.Tensor:
+    r"""The chord step's rotations :math:`e^{[\omega_j]_\times} \tilde R_j` ``[B, 24, 3, 3]`` (``R_world [B, 24, 3, 3]``
+    the pass's linearisation rotations, ``omega [B, 24, 3]`` its solution), those the pass's update poses with."""
+    return axis_angle_to_matrix(omega) @ R_world
+
+
+def chord_verts(model, R_world: torch.Tensor, betas: torch.Tensor, x: torch.Tensor,
+                vertex_ids: torch.Tensor | None = None, linear_model: str = "blended") -> torch.Tensor:
+    r"""The chord step's vertices ``[B, n, 3]``: the linear model of Eq. 6 with the exact rotations at ``x``.
+
+    .. math::
+        X_i^{\exp}(x) = \sum_j W_{ij} \big(e^{[\omega_j]_\times} \tilde R_j (\tilde x_i + \mathbf B_i\,\delta\beta)
+        + t_j\big)
+
+    (:func:`pliks_ref.pliks.linear_model_verts` with :math:`I + [\omega_j]_\times` and the dropped
+    :math:`\omega \delta\beta` term restored). Args: ``R_world [B, 24, 3, 3]``, ``betas [B, nb]`` the linearisation
+    shape, ``x [B, P]``; ``vertex_ids``, ``linear_model`` as in :func:`pliks_ref.pliks.build_system`.
+    """
+    tmpl, sd, W = model_arrays(model, vertex_ids, linear_model, x.dtype)
+    omega, dbeta, t = unpack(x, sd.shape[-1])
+    xs = tmpl + blend_shapes(betas.to(x.dtype) + dbeta, sd)  # [B, n, 3]
+    Rx = chord_rotations(R_world.to(x.dtype), omega)
+    return torch.einsum("nj,bjac,bnc->bna", W, Rx, xs) + W @ t
+
+
+def chord_joint_gaps(model, R_world: torch.Tensor, betas: torch.Tensor, x: torch.Tensor) -> torch.Tensor:
+    r"""The joint rows' gaps ``[B, 23, 3]`` at ``x`` with the exact rotations (children 1..23).
+
+    .. math::
+        g_c = e^{[\omega_c]_\times} \tilde R_c\, j_c + t_c - e^{[\omega_p]_\times} \tilde R_p\, j_c - t_p,
+        \qquad j_c = \mathcal J_c (\bar x + \mathbf B (\beta_{lin} + \delta\beta))
+
+    (the left-hand side minus the right of :func:`pliks_ref.system.joint_blocks`' rows, which are its linearisation).
+    """
+    nb = betas.shape[-1]
+    omega, dbeta, t = unpack(x, nb)
+    j_tmpl, jB = regressed_joints(model, x.dtype, x.device)
+    jr = j_tmpl + torch.einsum("jcl,bl->bjc", jB, betas.to(x.dtype) + dbeta)  # [B, 24, 3]
+    child = torch.arange(1, J, device=x.device)
+    par = torch.as_tensor(list(model.parents), device=x.device)[child]
+    Rx = chord_rotations(R_world.to(x.dtype), omega)
+    jc = jr[:, child, :, None]  # [B, 23, 3, 1]
+    return (Rx[:, child] @ jc - Rx[:, par] @ jc)[..., 0] + t[:, child] - t[:, par]

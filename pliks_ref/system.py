@@ -401,10 +401,11 @@ def joint_normal(model, R: torch.Tensor, bl: torch.Tensor, w_joint, N: torch.Ten
     return N, rhs, (cols, A, b)
 
 
-def blocks_residual(blocks, x: torch.Tensor) -> torch.Tensor:
-    """``A^T (b - A x) [B, P]`` of :func:`joint_normal`'s weighted blocks at a solution ``x [B, P]``."""
+def blocks_residual(blocks, x: torch.Tensor, e: torch.Tensor | None = None) -> torch.Tensor:
+    """``A^T e [B, P]`` of :func:`joint_normal`'s weighted blocks, ``e = b - A x [B, 23, 3]`` at a solution ``x [B, P]``
+    unless given (the chord step's, :func:`pliks_ref.reprojection.chord_joint_gaps`)."""
     cols, A, b = blocks
-    e = b - torch.einsum("bgrk,bgk->bgr", A, x[:, cols])  # [B, 23, 3]
+    e = b - torch.einsum("bgrk,bgk->bgr", A, x[:, cols]) if e is None else e  # [B, 23, 3]
     return torch.zeros_like(x).index_add_(1, cols.flatten(), torch.einsum("bgrk,bgr->bgk", A, e).reshape(x.shape[0], -1))
 
 

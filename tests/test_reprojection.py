@@ -70,7 +70,9 @@ def test_structured_equals_dense(toy, fused, monkeypatch):
         ref = solve(toy, uv, s["K"], R, w=w, method="cholesky", **kw)
         out = solve(toy, uv, s["K"], R, w=w, **kw)
         assert (out.verts - ref.verts).abs().max() < 1e-8, kw
-        assert (out.residuals - ref.residuals).abs().max() < 1e-8, kw
+        # px; the structured chord step starts from the unrefined factor solution (it is the refinement), the dense
+        # one from the refined: they differ by a fraction of the normal equations' rounding
+        assert (out.residuals - ref.residuals).abs().max() < 1e-6, kw
 
 
 def test_exact_pixels_converge_quadratically(toy):
@@ -161,17 +163,23 @@ def test_presets(toy):
 
 @pytest.mark.skipif(not HAS_NUMBA, reason="numba not installed")
 def test_fused_start_and_rows_equal_torch(toy):
-    from pliks_ref.fast.reproj import gauss_newton_inputs, start_vertices
+    from pliks_ref.fast.reproj import gauss_newton_inputs, start_translation
 
     s = scene(toy, 3, seed=7)
     g = torch.Generator().manual_seed(8)
     uv = s["uv"] + torch.randn(s["uv"].shape, generator=g, dtype=f64)
     X = s["out"].verts + 0.01 * torch.randn(s["out"].verts.shape, generator=g, dtype=f64)
     for w in (None, torch.rand(3, toy.num_verts, generator=g, dtype=f64) + 0.1):
-        torch.testing.assert_close(start_vertices(X, uv, s["K"], w, True), start_vertices(X, uv, s["K"], w, False),
-                                   atol=1e-12, rtol=0)
+        torch.testing.assert_close(start_translation(X, uv, s["K"], w, True),
+                                   start_translation(X, uv, s["K"], w, False), atol=1e-12, rtol=0)
         order = torch.randperm(toy.num_verts, generator=g).numpy()  # a group order
-        fz, tr = gauss_newton_inputs(X, uv, s["K"], w, True, order), gauss_newton_inputs(X, uv, s["K"], w, False)
-        tr = (tr[0], tr[1], tr[2][:, order].transpose(1, 2), tr[3])  # D in group order, [B, 3, n]
-        for a, b in zip(fz, tr):
-            torch.testing.assert_close(a, b, atol=1e-10, rtol=1e-12)
+        c, sn = math.cos(0.5), math.sin(0.5)  # and a rotated crop: K's 2 x 2 block full
+        K_rot = s["K"].clone()
+        K_rot[:, :2, :2] = torch.tensor([[c, -sn], [sn, c]], dtype=f64) @ s["K"][:, :2, :2]
+        off = 0.02 * torch.randn(3, 3, generator=g, dtype=f64)
+        for K, o in ((s["K"], None), (K_rot, off)):
+            fz = gauss_newton_inputs(X, uv, K, w, True, order, offset=o)
+            tr = gauss_newton_inputs(X, uv, K, w, False, offset=o)
+            tr = (tr[0], tr[1], tr[2][:, order].transpose(1, 2), tr[3])  # D in group order, [B, 3, n]
+            for a, b in zip(fz, tr):
+                torch.testing.assert_close(a, b, atol=1e-10, rtol=1e-12)

@@ -10,6 +10,8 @@ The room, in reading order:
 * :mod:`.plan` – which vertices touch which joints, built once per model and cached;
 * :mod:`.torch_moments` – the moments in pure torch (differentiable; CPU and CUDA);
 * :mod:`.numba_kernels`, :mod:`.cholesky` – the same sums and the factorisations fused in numba (CPU, no autograd);
+* :mod:`.reproj` (+ :mod:`.gn_kernels`) – the reprojection objective's start, rows and chord step on this path;
+* :mod:`.posing` – the skinned model of a solution, and the fit's report, fused;
 * :mod:`.views` (+ its numba kernel :mod:`.views_kernels`) – multi-view PLIKS (:mod:`pliks_ref.multiview`): the C
   views' single-view moments rotated into one world system and summed; :func:`solve_views_structured`.
 

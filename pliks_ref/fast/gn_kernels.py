@@ -12,75 +12,116 @@ from numba import njit, prange
 @njit(parallel=True, cache=True, nogil=True)
 def rigid_fit(P, uv, K, w, t):  # pragma: no cover
     r"""``t [B, 3]``: the rigid translation of ``P [B, n, 3]`` that best fits ``uv [B, n, 2]`` under ``K [B, 3, 3]``
-    (``w [B, n]`` or ``[B, 0]`` for ones): :math:`(\sum_i w_i^2 \sum_r q_r q_r^\top) t = -\sum_i w_i^2 \sum_r q_r
-    q_r^\top P_i`, :math:`q_r = k_r - u_r e_3`, per vertex, then a 3 x 3 solve (Cramer's rule)."""
+    (``w [B, n]`` or ``[B, 0]`` for ones): :func:`pliks_ref.reprojection.rigid_moments` (20 running sums per body,
+    kept in registers) then :func:`~pliks_ref.reprojection.rigid_solve`'s 3 x 3 system (Cramer's rule)."""
     B, n = P.shape[0], P.shape[1]
+    hw = w.shape[1] > 0
     for b in prange(B):
+        s0 = s1 = s2 = s3 = s4 = 0.0
+        p00 = p01 = p02 = p10 = p11 = p12 = p20 = p21 = p22 = p30 = p31 = p32 = p40 = p41 = p42 = 0.0
+        for i in range(n):
+            w2 = w[b, i] * w[b, i] if hw else 1.0
+            m1, m2 = w2 * uv[b, i, 0], w2 * uv[b, i, 1]
+            m3, m4 = m1 * uv[b, i, 0], m2 * uv[b, i, 1]
+            x, y, z = P[b, i, 0], P[b, i, 1], P[b, i, 2]
+            s0 += w2
+            s1 += m1
+            s2 += m2
+            s3 += m3
+            s4 += m4
+            p00 += w2 * x
+            p01 += w2 * y
+            p02 += w2 * z
+            p10 += m1 * x
+            p11 += m1 * y
+            p12 += m1 * z
+            p20 += m2 * x
+            p21 += m2 * y
+            p22 += m2 * z
+            p30 += m3 * x
+            p31 += m3 * y
+            p32 += m3 * z
+            p40 += m4 * x
+            p41 += m4 * y
+            p42 += m4 * z
+        S = np.array([s0, s1, s2, s3, s4])
+        SP = np.array([[p00, p01, p02], [p10, p11, p12], [p20, p21, p22], [p30, p31, p32], [p40, p41, p42]])
         A = np.zeros((3, 3))
         r = np.zeros(3)
-        q = np.empty(3)
-        for i in range(n):
-            w2 = w[b, i] * w[b, i] if w.shape[1] else 1.0
-            for rr in range(2):
-                q[0], q[1], q[2] = K[b, rr, 0], K[b, rr, 1], K[b, rr, 2] - uv[b, i, rr]
-                qp = q[0] * P[b, i, 0] + q[1] * P[b, i, 1] + q[2] * P[b, i, 2]
-                for a in range(3):
-                    r[a] -= w2 * q[a] * qp
-                    for c in range(3):
-                        A[a, c] += w2 * q[a] * q[c]
+        for rr in range(2):  # q q^T = k k^T - u (k e3^T + e3 k^T) + u^2 e3 e3^T (rigid_solve)
+            k = K[b, rr]
+            kP = k[0] * SP[0, 0] + k[1] * SP[0, 1] + k[2] * SP[0, 2]
+            kuP = k[0] * SP[1 + rr, 0] + k[1] * SP[1 + rr, 1] + k[2] * SP[1 + rr, 2]
+            for a in range(3):
+                for c in range(3):
+                    A[a, c] += S[0] * k[a] * k[c]
+                A[a, 2] -= S[1 + rr] * k[a]
+                A[2, a] -= S[1 + rr] * k[a]
+                r[a] += k[a] * (kP - SP[1 + rr, 2])
+            A[2, 2] += S[3 + rr]
+            r[2] += SP[3 + rr, 2] - kuP
         det = A[0, 0] * (A[1, 1] * A[2, 2] - A[1, 2] * A[2, 1]) - A[0, 1] * (A[1, 0] * A[2, 2] - A[1, 2] * A[2, 0]) \
             + A[0, 2] * (A[1, 0] * A[2, 1] - A[1, 1] * A[2, 0])
-        for a in range(3):  # column a replaced by r
+        for a in range(3):  # column a replaced by -r
             M = A.copy()
             for c in range(3):
-                M[c, a] = r[c]
+                M[c, a] = -r[c]
             t[b, a] = (M[0, 0] * (M[1, 1] * M[2, 2] - M[1, 2] * M[2, 1]) - M[0, 1] * (M[1, 0] * M[2, 2] - M[1, 2]
                        * M[2, 0]) + M[0, 2] * (M[1, 0] * M[2, 1] - M[1, 1] * M[2, 0])) / det
 
 
 @njit(parallel=True, cache=True, nogil=True)
-def gn_rows(X, uv, K, Kinv, w, order, uvh, wg, D, zref):  # pragma: no cover
-    r"""The Gauss-Newton inputs of the current vertices ``X [B, n, 3]``: ``uvh [B, n, 2]`` :math:`= \pi(X_i)`,
-    ``wg [B, n]`` :math:`= w_i \bar Z / Z_i`, ``zref [B]`` :math:`= \bar Z`, all in input order, and ``D [B, 3, n]``
-    :math:`= -Z_i [K_{2 \times 2}^{-1}(u_i - \hat u_i); 0]` in the kernels' group order (``order[k]`` = the input
-    vertex at group position k; ``Kinv [B, 2, 2]`` the inverse of ``K``'s top-left block; ``w`` as in
-    :func:`rigid_fit`; every :math:`Z_i > 0`, checked by the caller)."""
+def gn_rows(X, off, uv, K, Kinv, w, order, uvh, wg, D, zref, zmin):  # pragma: no cover
+    r"""The Gauss-Newton inputs of the current vertices ``X [B, n, 3] + off [B, 3]``: ``uvh [B, n, 2]``
+    :math:`= \pi(X_i)`, ``wg [B, n]`` :math:`= w_i \bar Z / Z_i`, ``zref [B]`` :math:`= \bar Z`, all in input order,
+    and ``D [B, 3, n]`` :math:`= -Z_i [K_{2 \times 2}^{-1}(u_i - \hat u_i); 0]` in the kernels' group order
+    (``order[k]`` = the input vertex at group position k; ``Kinv [B, 2, 2]`` the inverse of ``K``'s top-left block;
+    ``w`` as in :func:`rigid_fit`). ``D``'s row 2 holds :math:`Z_i` in place of the shift's zero z: the refinement's
+    chord step needs it (:func:`pliks_ref.fast.numba_kernels.refine`). ``zmin [B]``: the nearest depth (the caller
+    raises when it is not positive; the other outputs are then meaningless)."""
     B, n = X.shape[0], X.shape[1]
+    hw = w.shape[1] > 0
     for b in prange(B):
-        zs = 0.0
+        o0, o1, o2 = off[b, 0], off[b, 1], off[b, 2]
+        zs, zm = 0.0, np.inf
         for i in range(n):
-            zs += X[b, i, 2]
+            z = X[b, i, 2] + o2
+            zs += z
+            zm = min(zm, z)
         zr = zs / n
-        zref[b] = zr
+        zref[b], zmin[b] = zr, zm
+        if zm <= 0.0:
+            continue
+        k00, k01, k02, k10, k11, k12 = K[b, 0, 0], K[b, 0, 1], K[b, 0, 2], K[b, 1, 0], K[b, 1, 1], K[b, 1, 2]
+        i00, i01, i10, i11 = Kinv[b, 0, 0], Kinv[b, 0, 1], Kinv[b, 1, 0], Kinv[b, 1, 1]
         for k in range(n):
             i = order[k]
-            x0, x1, z = X[b, i, 0], X[b, i, 1], X[b, i, 2]
-            u0 = (K[b, 0, 0] * x0 + K[b, 0, 1] * x1 + K[b, 0, 2] * z) / z
-            u1 = (K[b, 1, 0] * x0 + K[b, 1, 1] * x1 + K[b, 1, 2] * z) / z
+            x0, x1, z = X[b, i, 0] + o0, X[b, i, 1] + o1, X[b, i, 2] + o2
+            iz = 1.0 / z
+            u0 = (k00 * x0 + k01 * x1) * iz + k02
+            u1 = (k10 * x0 + k11 * x1) * iz + k12
             uvh[b, i, 0], uvh[b, i, 1] = u0, u1
-            wi = w[b, i] if w.shape[1] else 1.0
-            wg[b, i] = wi * zr / z
+            wg[b, i] = (w[b, i] if hw else 1.0) * zr * iz
             r0, r1 = uv[b, i, 0] - u0, uv[b, i, 1] - u1
-            D[b, 0, k] = -z * (Kinv[b, 0, 0] * r0 + Kinv[b, 0, 1] * r1)
-            D[b, 1, k] = -z * (Kinv[b, 1, 0] * r0 + Kinv[b, 1, 1] * r1)
-            D[b, 2, k] = 0.0
+            D[b, 0, k] = -z * (i00 * r0 + i01 * r1)
+            D[b, 1, k] = -z * (i10 * r0 + i11 * r1)
+            D[b, 2, k] = z  # the current depth (the shift's own z is 0): refine's chord step
 
 
 @njit(parallel=True, cache=True, nogil=True)
 def add_blocks(cols, A, b, N, rhs):  # pragma: no cover
     r"""``N [B, P, P] += sum_g A_g^T A_g`` and ``rhs [B, P] += sum_g A_g^T b_g``, scattered to the columns ``cols
-    [G, k]`` of the compact row blocks ``A [B, G, r, k]``, ``b [B, G, r]`` (:func:`pliks_ref.system.joint_normal`)."""
-    B, G, R, k = A.shape[0], A.shape[1], A.shape[2], A.shape[3]
+    [G, k]`` of the compact 3-row blocks ``A [B, G, 3, k]``, ``b [B, G, 3]`` (:func:`pliks_ref.system.joint_normal`)."""
+    B, G, k = A.shape[0], A.shape[1], A.shape[3]
     for bb in prange(B):
+        Nb = N[bb]
         for g in range(G):
+            A0, A1, A2 = A[bb, g, 0], A[bb, g, 1], A[bb, g, 2]
+            b0, b1, b2 = b[bb, g, 0], b[bb, g, 1], b[bb, g, 2]
+            cg = cols[g]
             for i in range(k):
-                ci = cols[g, i]
-                s = 0.0
-                for r in range(R):
-                    s += A[bb, g, r, i] * b[bb, g, r]
-                rhs[bb, ci] += s
+                a0, a1, a2 = A0[i], A1[i], A2[i]
+                rhs[bb, cg[i]] += a0 * b0 + a1 * b1 + a2 * b2
+                row = Nb[cg[i]]
                 for j in range(k):
-                    s = 0.0
-                    for r in range(R):
-                        s += A[bb, g, r, i] * A[bb, g, r, j]
-                    N[bb, ci, cols[g, j]] += s
+                    row[cg[j]] += a0 * A0[j] + a1 * A1[j] + a2 * A2[j]

@@ -157,8 +157,8 @@ def moments(xg, sdT, order, gptr, gjptr, gj, gpptr, gpid, gpa, gpb, woff, Wf, uv
                 for a in range(3):
                     for i in range(m):
                         c[a, i] = Rb[3 * a, i] * x[0, i] + Rb[3 * a + 1, i] * x[1, i] + Rb[3 * a + 2, i] * x[2, i]
-                if D.shape[1]:
-                    for a in range(3):
+                if D.shape[1]:  # the shift (rows 0-1; row 2 is the current depth, for refine's chord step)
+                    for a in range(2):
                         for i in range(m):
                             c[a, i] += D[b, a, t0 + i]
                 for r in range(2):
@@ -402,15 +402,19 @@ def pose_residual(Jt, Jsd, parents, vptr, vj, vw, Rw, beta, t0, ids, uv, w, K, v
 
 
 @njit(parallel=True, cache=True, fastmath=FM, nogil=True)
-def refine(xg, sdbg, order, gptr, gjptr, gj, woff, Wf, uv, w, K, R, omega, t, D, U, Y):  # pragma: no cover
+def refine(xg, sdbg, order, gptr, gjptr, gj, woff, Wf, uv, w, K, R, Rx, Rs, t, D, U, Y):  # pragma: no cover
     r"""``U [B,24,3,4]`` and ``Y [B,3,n]`` (:math:`y_i = \tilde R_{b,i}^\top Q_i X_i` in group order; ``u_beta =
-    sum_i B_i^T y_i`` is then one GEMM, ``solver._refine_moments``) of the linear-model vertices :math:`X_i(x)`:
-    the refinement residual.
+    sum_i B_i^T y_i`` is then one GEMM, ``solver._refine_moments``) of the model vertices
+    :math:`X_i = \sum_j W_{ij} (R^x_j \tilde x_i + R^s_j \mathbf B_i \delta\beta + t_j)`: the refinement residual.
+    ``Rx``, ``Rs [B, 24, 3, 3]``: :math:`(I + [\omega_j]_\times) \tilde R_j` and :math:`\tilde R_j` for the linear
+    model of Eq. 6, both :math:`e^{[\omega_j]_\times} \tilde R_j` for the chord step; ``R``: the linearisation
+    rotations :math:`\tilde R` (:math:`\tilde R_{b,i}`).
 
     Same vertex layout as :func:`moments` (joint-set groups, SIMD over a tile's vertices; ``xg [B, 3, n]`` the
     linearisation shape, ``sdbg [B, 3, n]`` :math:`\mathbf B_i\,\delta\beta`, both in group order). ``D [B, 3, n]``
-    (group order too), or ``[B, 0, 0]`` for none, is added to every :math:`X_i`: the shifted points of the
-    reprojection objective's right-hand side (:mod:`pliks_ref.reprojection`).
+    (group order too; rows 0-1 the shift :math:`D_i`, row 2 the current depth :math:`Z_i`), or ``[B, 0, 0]`` for
+    none: the reprojection objective (:mod:`pliks_ref.reprojection`), whose refinement is a chord step on the pixel
+    error, with :math:`X_i(x) Z_i / e_3^\top X_i(x) + D_i` in place of :math:`X_i(x)`.
     """
     B, G = uv.shape[0], gptr.shape[0] - 1
     T_ = TILE
@@ -420,7 +424,6 @@ def refine(xg, sdbg, order, gptr, gjptr, gj, woff, Wf, uv, w, K, R, omega, t, D,
         q = np.empty((2, 3, T_))
         Rb = np.empty((9, T_))
         X = np.empty((3, T_))
-        p = np.empty((3, T_))
         QX = np.empty((3, T_))
         Ub = np.zeros((24, 3, 4))
         for g in range(G):
@@ -435,7 +438,7 @@ def refine(xg, sdbg, order, gptr, gjptr, gj, woff, Wf, uv, w, K, R, omega, t, D,
                 for a in range(3):
                     for i in range(m):
                         X[a, i] = 0.0
-                for a in range(k):  # X = sum_j W_ij ((I + [w_j]x) R_j x + t_j) + Rb B dbeta
+                for a in range(k):  # X = sum_j W_ij (Rx_j x + Rs_j B dbeta + t_j); Rb = sum_j W_ij R_j for y
                     wo = woff[g] + a * ng + (t0 - g0)
                     j = gj[j0 + a]
                     for e in range(9):
@@ -443,24 +446,17 @@ def refine(xg, sdbg, order, gptr, gjptr, gj, woff, Wf, uv, w, K, R, omega, t, D,
                         for i in range(m):
                             Rb[e, i] += Wf[wo + i] * rje
                     for c in range(3):
-                        r0, r1, r2 = R[b, j, c, 0], R[b, j, c, 1], R[b, j, c, 2]
+                        r0, r1, r2 = Rx[b, j, c, 0], Rx[b, j, c, 1], Rx[b, j, c, 2]
+                        s0, s1, s2, tc = Rs[b, j, c, 0], Rs[b, j, c, 1], Rs[b, j, c, 2], t[b, j, c]
                         for i in range(m):
-                            p[c, i] = r0 * x[0, i] + r1 * x[1, i] + r2 * x[2, i]
-                    o0, o1, o2 = omega[b, j, 0], omega[b, j, 1], omega[b, j, 2]
-                    t0_, t1_, t2_ = t[b, j, 0], t[b, j, 1], t[b, j, 2]
+                            X[c, i] += Wf[wo + i] * (r0 * x[0, i] + r1 * x[1, i] + r2 * x[2, i]
+                                                     + s0 * sdb[0, i] + s1 * sdb[1, i] + s2 * sdb[2, i] + tc)
+                if D.shape[1]:  # the chord step: X carried along its ray to the current depth, then shifted
                     for i in range(m):
-                        ww = Wf[wo + i]
-                        X[0, i] += ww * (p[0, i] + (o1 * p[2, i] - o2 * p[1, i]) + t0_)
-                        X[1, i] += ww * (p[1, i] + (o2 * p[0, i] - o0 * p[2, i]) + t1_)
-                        X[2, i] += ww * (p[2, i] + (o0 * p[1, i] - o1 * p[0, i]) + t2_)
-                for a in range(3):
-                    for i in range(m):
-                        X[a, i] += Rb[3 * a, i] * sdb[0, i] + Rb[3 * a + 1, i] * sdb[1, i] \
-                            + Rb[3 * a + 2, i] * sdb[2, i]
-                if D.shape[1]:
-                    for a in range(3):
-                        for i in range(m):
-                            X[a, i] += D[b, a, t0 + i]
+                        sc = D[b, 2, t0 + i] / X[2, i]
+                        X[0, i] = X[0, i] * sc + D[b, 0, t0 + i]
+                        X[1, i] = X[1, i] * sc + D[b, 1, t0 + i]
+                        X[2, i] = X[2, i] * sc
                 for i in range(m):
                     r0 = q[0, 0, i] * X[0, i] + q[0, 1, i] * X[1, i] + q[0, 2, i] * X[2, i]
                     r1 = q[1, 0, i] * X[0, i] + q[1, 1, i] * X[1, i] + q[1, 2, i] * X[2, i]

@@ -1,6 +1,6 @@
 """The reprojection objective on the structured path: its start and its rows, fused (numba) or in torch.
 
-:func:`start_vertices` and :func:`gauss_newton_inputs` are :mod:`pliks_ref.reprojection`'s
+:func:`start_translation` and :func:`gauss_newton_inputs` are :mod:`pliks_ref.reprojection`'s
 :func:`~pliks_ref.reprojection.rigid_translation` and :func:`~pliks_ref.reprojection.gauss_newton_rows` with the
 per-vertex loops in :mod:`pliks_ref.fast.gn_kernels` when ``fused`` (the torch functions are the reference and the
 autograd / CUDA path; the same numbers, ``tests/test_reprojection.py``). The fused path hands ``D`` on in the kernels'
@@ -16,43 +16,64 @@ from ..reprojection import gauss_newton_rows, rigid_moments, rigid_solve
 from ..system import joint_normal, weighted_joint_blocks
 from .plan import _np
 
-__all__ = ["start_vertices", "gauss_newton_inputs", "add_joint_rows"]
+__all__ = ["start_translation", "gauss_newton_inputs", "chord_points", "add_joint_rows"]
 
 
 def _w(w, B: int, dtype):
     return torch.zeros(B, 0, dtype=dtype) if w is None else w  # [B, 0]: all ones
 
 
-def start_vertices(P: torch.Tensor, uv: torch.Tensor, K: torch.Tensor, w: torch.Tensor | None,
-                   fused: bool) -> torch.Tensor:
-    """The first pass's current vertices ``[B, n, 3]``: ``P [B, n, 3]`` (the used vertices posed at :math:`t_0 = 0`)
-    shifted by the rigid translation fit to ``uv [B, n, 2]`` under ``K [B, 3, 3]`` with confidences ``w [B, n]``."""
+def start_translation(P: torch.Tensor, uv: torch.Tensor, K: torch.Tensor, w: torch.Tensor | None,
+                      fused: bool) -> torch.Tensor:
+    """The first pass's root translation ``t0 [B, 3]``: the rigid translation of ``P [B, n, 3]`` (the used vertices
+    posed at :math:`t_0 = 0`) fit to ``uv [B, n, 2]`` under ``K [B, 3, 3]`` with confidences ``w [B, n]``
+    (:func:`pliks_ref.reprojection.rigid_translation`); the current vertices are then ``P + t0``."""
     if fused:
         from . import gn_kernels
 
         t = torch.empty(P.shape[0], 3, dtype=P.dtype)
         gn_kernels.rigid_fit(_np(P), _np(uv), _np(K), _np(_w(w, P.shape[0], P.dtype)), t.numpy())
-    else:
-        t = rigid_solve(K, *rigid_moments(P, uv, w))
-    return P + t[:, None]
+        return t
+    return rigid_solve(K, *rigid_moments(P, uv, w))
 
 
 def gauss_newton_inputs(X: torch.Tensor, uv: torch.Tensor, K: torch.Tensor, w: torch.Tensor | None, fused: bool,
-                        order: np.ndarray | None = None):
-    """:func:`pliks_ref.reprojection.gauss_newton_rows` ``(uv_hat, w_gn, D, z_ref)``; fused (numba ``gn_rows``), ``D``
-    comes as ``[B, 3, n]`` in the kernels' group order ``order`` (the plan's), as the fused moments read it."""
+                        order: np.ndarray | None = None, offset: torch.Tensor | None = None):
+    """:func:`pliks_ref.reprojection.gauss_newton_rows` ``(uv_hat, w_gn, D, z_ref)`` of the current vertices ``X [B, n,
+    3]`` (plus ``offset [B, 3]`` when given), with ``D``'s z (zero) replaced by the current depth :math:`Z_i`
+    (:func:`chord_points` needs it). Fused (numba ``gn_rows``), ``D`` comes as ``[B, 3, n]`` in the kernels' group
+    order ``order`` (the plan's), as the fused moments read it; else ``[B, n, 3]``."""
     if not fused:
-        return gauss_newton_rows(X, uv, K, w)
+        X = X if offset is None else X + offset[:, None]
+        uv_hat, w_gn, D, z_ref = gauss_newton_rows(X, uv, K, w)
+        return uv_hat, w_gn, torch.cat([D[..., :2], X[..., 2:]], -1), z_ref
     from . import gn_kernels
 
-    if (X[..., 2] <= 0).any():
-        return gauss_newton_rows(X, uv, K, w)  # raises, naming the batch elements
     B, n = X.shape[:2]
     uvh, wg = torch.empty(B, n, 2, dtype=X.dtype), torch.empty(B, n, dtype=X.dtype)
-    D, zref = torch.empty(B, 3, n, dtype=X.dtype), torch.empty(B, dtype=X.dtype)
-    gn_kernels.gn_rows(_np(X), _np(uv), _np(K), _np(torch.linalg.inv(K[:, :2, :2])), _np(_w(w, B, X.dtype)), order,
-                       uvh.numpy(), wg.numpy(), D.numpy(), zref.numpy())
+    D, zref, zmin = torch.empty(B, 3, n, dtype=X.dtype), torch.empty(B, dtype=X.dtype), torch.empty(B, dtype=X.dtype)
+    off = torch.zeros(B, 3, dtype=X.dtype) if offset is None else offset
+    gn_kernels.gn_rows(_np(X), _np(off), _np(uv), _np(K), _np(torch.linalg.inv(K[:, :2, :2])), _np(_w(w, B, X.dtype)),
+                       order, uvh.numpy(), wg.numpy(), D.numpy(), zref.numpy(), zmin.numpy())
+    if (zmin <= 0).any():
+        return gauss_newton_rows(X + off[:, None], uv, K, w)  # raises, naming the batch elements
     return uvh, wg, D, zref
+
+
+def chord_points(X: torch.Tensor, D: torch.Tensor) -> torch.Tensor:
+    r"""The chord step's points: the model's vertices at ``x`` carried along their rays to the current depth, shifted.
+
+    .. math::
+        X_i' = X_i^{\exp}(x)\, \frac{Z_i}{e_3^\top X_i^{\exp}(x)} + D_i
+
+    With the Gauss-Newton rows :math:`q_{ir} = w'_i (\hat K_r - \hat u_{ir} e_3)` (:mod:`pliks_ref.reprojection`),
+    :math:`q_{ir}^\top X_i' = w'_i Z_i (p_{ir} - u_{ir})`, :math:`p_i = \pi(X_i^{\exp}(x))`: the row's residual is the
+    pixel error at ``x`` (:func:`pliks_ref.reprojection.chord_verts`), not its first-order model
+    :math:`q_{ir}^\top (X_i(x) + D_i)`. Args: ``X [..., 3]`` the chord vertices; ``D [..., 3]`` the shift in
+    ``[..., :2]`` and :math:`Z_i` in ``[..., 2]`` (:func:`gauss_newton_inputs`). Returns ``[..., 3]``.
+    """
+    sc = D[..., 2:] / X[..., 2:]
+    return torch.cat([X[..., :2] * sc + D[..., :2], X[..., 2:] * sc], -1)
 
 
 def add_joint_rows(model, R: torch.Tensor, bl: torch.Tensor, w_joint, N: torch.Tensor, rhs: torch.Tensor,

@@ -48,15 +48,15 @@ import numpy as np
 import torch
 
 from ..are import world_to_relative
-from ..lbs import blend_shapes, rigid_transforms, vertices_to_joints
-from ..rotations import axis_angle_to_matrix, matrix_to_axis_angle
+from ..rotations import axis_angle_to_matrix, matrix_to_axis_angle, skew
 from ..checks import singular_error
-from ..reprojection import needs_start, raw_weights
-from ..system import (J, PliksResult, SolveOptions, blocks_residual, cast_inputs, few_threads, model_transl,
-                      one_torch_thread, positive, regulariser_rows, root_rest_joint, unpack)
+from ..reprojection import chord_joint_gaps, chord_rotations, needs_start, raw_weights
+from ..system import (J, PliksResult, SolveOptions, blocks_residual, cast_inputs, few_threads, one_torch_thread,
+                      positive, regulariser_rows, unpack)
 from .plan import _np, _plan
-from .reproj import add_joint_rows, gauss_newton_inputs, start_vertices
-from .torch_moments import _linear_verts, _moments_torch, _rhs_moments_torch, _spmm, _vertex_terms
+from .posing import _pose, _pose_residual
+from .reproj import add_joint_rows, chord_points, gauss_newton_inputs, start_translation
+from .torch_moments import _linear_verts, _moments_torch, _rhs_moments_torch, _vertex_terms
 
 __all__ = ["normal_equations", "solve_normal_equations", "solve_structured", "FUSED"]
 
@@ -141,11 +141,15 @@ def _moments(plan, uv, K, R, beta, w, fused: bool, xg=None, D=None):
 
 def _refine_moments(plan, uv, K, R, beta, w, x_sol, fused: bool, *, xg=None, D=None):
     """``(U, u_beta)`` of the linear-model vertices :math:`X_i(x)` of a solution ``x [B, P]`` (``xg``: see _moments),
-    each shifted by ``D`` when given (the reprojection objective's points, :mod:`pliks_ref.reprojection`; layout as in
-    :func:`_moments`)."""
+    or, with ``D`` (the reprojection objective, layout as in :func:`_moments`), of its chord points
+    :func:`~pliks_ref.fast.reproj.chord_points`: the refinement is then a chord step on the pixel error."""
     B, n = uv.shape[:2]
     nb = plan.sd.shape[-1]
     omega, dbeta, t = unpack(x_sol, nb)
+    if D is None:  # the linear model of Eq. 6: (I + [w]x) R on the template, R on the shape offsets
+        Rx, Rs = R + skew(omega) @ R, R
+    else:  # the chord step: the exact rotations on both
+        Rx = Rs = chord_rotations(R, omega)
     if fused:
         U, Y = torch.zeros(B, J, 3, 4, dtype=uv.dtype), torch.empty(B, 3, n, dtype=uv.dtype)
         w_ = torch.zeros(B, 0, dtype=uv.dtype) if w is None else w  # [B, 0]: all ones
@@ -153,7 +157,7 @@ def _refine_moments(plan, uv, K, R, beta, w, x_sol, fused: bool, *, xg=None, D=N
         D_ = torch.zeros(B, 0, 0, dtype=uv.dtype) if D is None else D  # [B, 3, n] group order; [B, 0, 0]: none
         xg = _xg(plan, beta) if xg is None else xg
         _kernels().refine(_np(xg), _np(_xg(plan, dbeta, template=False)), gr[2], gr[3], gr[4], gr[5],
-                          gr[10], gr[11], _np(uv), _np(w_), _np(K), _np(R), _np(omega), _np(t), _np(D_), U.numpy(),
+                          gr[10], gr[11], _np(uv), _np(w_), _np(K), _np(R), _np(Rx), _np(Rs), _np(t), _np(D_), U.numpy(),
                           Y.numpy())
         return U, Y.view(B, 3 * n) @ plan.xg[1].T  # [B, 3, n] -> [B, 3 n]; u_beta [B, nb] = sum_i B_i^T y_i
     bc = max(1, VB_BUDGET // max(n, 1))
@@ -161,9 +165,9 @@ def _refine_moments(plan, uv, K, R, beta, w, x_sol, fused: bool, *, xg=None, D=N
     for s in range(0, B, bc):
         sl = slice(s, s + bc)
         x, h, Q, Rb = _vertex_terms(plan, uv[sl], K[sl], R[sl], beta[sl], None if w is None else w[sl])
-        X = _linear_verts(plan, x, Rb, R[sl], omega[sl], dbeta[sl], t[sl])
-        if D is not None:
-            X = X + D[sl].transpose(0, 1)  # [n, b, 3]
+        X = _linear_verts(plan, x, Rx[sl], Rs[sl], dbeta[sl], t[sl])
+        if D is not None:  # the chord step: X_i(x) carried along its ray to the current depth, then shifted
+            X = chord_points(X, D[sl].transpose(0, 1))  # [n, b, 3]
         parts.append(_rhs_moments_torch(plan, Q, h, Rb, X))
     return [torch.cat(p) for p in zip(*parts)]
 
@@ -316,9 +320,9 @@ def _refine_solve(x: torch.Tensor, L: torch.Tensor, d: torch.Tensor, r: torch.Te
                   Ar: torch.Tensor | None = None, br: torch.Tensor | None = None) -> torch.Tensor:
     """One step of iterative refinement, ``x + N^-1 r`` with :func:`_factor_solve`'s factor. ``r [B, P]``: the image
     rows' ``A^T (b - A x)``; the regulariser rows add theirs (dense ``Ar [B, R, P]``, ``br [B, R]``, or None)."""
-    if isinstance(Ar, tuple):  # (dense rows or None, their b, the joint blocks): _system with joint rows
+    if isinstance(Ar, tuple):  # (dense rows or None, their b, the joint blocks or None: in r): _system, joint rows
         Ar, br, blocks = Ar
-        r = r + blocks_residual(blocks, x)
+        r = r if blocks is None else r + blocks_residual(blocks, x)
     if Ar is not None:
         r = r + (Ar.transpose(1, 2) @ (br - (Ar @ x[..., None])[..., 0])[..., None])[..., 0]
     if fz:
@@ -336,44 +340,22 @@ def _solve_ne(model, plan, uv, K, R, betas, w, *, options: SolveOptions, fz: boo
 
     ``D`` (the reprojection objective, :func:`pliks_ref.fast.reproj.gauss_newton_inputs`; ``uv``, ``w`` then
     the model's projection and the Gauss-Newton weights): the image rows' right-hand side is that of the points
-    :math:`c_i + D_i`, in the same moments (and the refinement residual that of :math:`X_i(x) + D_i`)."""
+    :math:`c_i + D_i`, in the same moments; the refinement is a chord step, its residual the pixel error of the
+    linear model at ``x`` (:func:`~pliks_ref.fast.reproj.chord_points`), so it corrects the step's linearisation of
+    the projection as well as the factor's rounding."""
     xg = _xg(plan, betas) if fz else None  # the shaped vertices, shared by the moments and the refinement
     N, rhs, Ar, br = _system(model, plan, uv, K, R, betas, w, options=options, fz=fz, xg=xg, D=D)
     x, L, d = _factor_solve(N, rhs, fz)
     U, ub = _refine_moments(plan, uv, K, R, betas, w, x, fz, xg=xg, D=D)  # A^T (b - A x), image rows
     r = _rhs_public(_tmaps(R), U, ub)
+    if D is not None and isinstance(Ar, tuple):  # the chord step's joint rows: their gaps at the exact rotations
+        sw = torch.as_tensor(options.w_joint, dtype=x.dtype).sqrt().reshape(-1, 1, 1)
+        r = r + blocks_residual(Ar[2], x, -sw * chord_joint_gaps(model, R, betas, x))
+        Ar = (Ar[0], Ar[1], None)
     return _refine_solve(x, L, d, r, fz, Ar, br)
 
 
 # ---------------------------------------------------------------- the solver
-def _pose(model, R_world, betas, t0, dtype):
-    """``pliks_ref.pliks.pose_from_solution`` with sparse skinning: ``(verts [B, N, 3], joints [B, 24, 3], transl)``."""
-    j0, _ = root_rest_joint(model, betas)  # [B, 3]
-    transl = model_transl(R_world[:, 0], j0, t0)  # [B, 3]
-    R_rel = world_to_relative(R_world, model.parents)  # [B, 24, 3, 3]
-    v = model.v_template.to(dtype) + blend_shapes(betas, model.shapedirs.to(dtype))  # [B, N, 3]
-    joints, T = rigid_transforms(R_rel, vertices_to_joints(model.J_regressor.to(dtype), v), model.parents, transl)
-    plan = _plan(model, None, "blended", dtype, weights="full")
-    Bl = _spmm(plan.W_sp, T[..., :3, :].transpose(0, 1))  # [N, B, 3, 4] = sum_j W_ij T_j
-    verts = ((Bl[..., :3] * v.transpose(0, 1)[..., None, :]).sum(-1) + Bl[..., 3]).transpose(0, 1)  # [B, N, 3]
-    return verts, joints, transl
-
-
-def _pose_residual(model, R_world, betas, t0, vertex_ids, uv, w, K):
-    """Fused posing + fit report ``(verts, joints, transl, rms [B], zmin [B])`` (numba ``pose_residual``)."""
-    B, dt = R_world.shape[0], R_world.dtype
-    plan = _plan(model, None, "blended", dt, weights="full")
-    verts, joints = torch.empty(B, model.num_verts, 3, dtype=dt), torch.empty(B, J, 3, dtype=dt)
-    transl, rms, zmin = torch.empty(B, 3, dtype=dt), torch.empty(B, dtype=dt), torch.empty(B, dtype=dt)
-    ids = np.arange(model.num_verts) if vertex_ids is None else vertex_ids.cpu().numpy().astype(np.int64)
-    n3 = plan.tmpl.numel()
-    torch.addmm(plan.tmpl.view(n3), betas, plan.sd.view(n3, -1).T, out=verts.view(B, n3))  # [B, 3N]: x + B beta
-    _kernels().pose_residual(*plan.rest_joints, plan.vptr, plan.vj, plan.vw, _np(R_world),
-                             _np(betas), _np(t0), ids, _np(uv), _np(w) if w is not None else np.zeros((B, 0)), _np(K),
-                             verts.numpy(), joints.numpy(), transl.numpy(), rms.numpy(), zmin.numpy())
-    return verts, joints, transl, rms, zmin
-
-
 def solve_structured(model, uv, K, R_init, w=None, betas_init=None, *, vertex_ids=None,
                      options: SolveOptions | None = None) -> PliksResult:
     """:func:`~pliks_ref.pliks.solve` with ``method="structured"`` (inputs already validated there; same arguments).
@@ -480,19 +462,22 @@ def _solve_loop(model, uv, K, R, w, beta0, *, vertex_ids, options: SolveOptions,
     wsum = None if w is None else w.sum(-1)
     betas, residuals = beta0, []
     n = uv.shape[1]
-    Xv = None
+    Xv = off = None  # the current vertices, Xv + off
     if needs_start(o):  # the first pass's current model: R_init, betas_init, a rigid translation
         zero = torch.zeros(R.shape[0], 3, dtype=dt)
         P = (_pose_residual(model, R, beta0, zero, vertex_ids, uv, w, K) if fz else _pose(model, R, beta0, zero, dt))[0]
-        Xv = start_vertices(P[:, idx], uv, K, w, fz)  # [B, n, 3]: shifted by the rigid translation fit
+        Xv, off = P[:, idx], start_translation(P[:, idx], uv, K, w, fz)
     for _ in range(o.iters):
         b_lin = betas if o.linearize == "current" else beta0
-        oo = o if Xv is None else raw_weights(o, w, K, Xv[..., 2].mean(-1), n)  # weights in image units
         if o.objective == "reprojection":  # rows at the model's projection, the pixel residual on the right
-            uv_hat, w_gn, D, _ = gauss_newton_inputs(Xv, uv, K, w, fz, plan.groups[2])
+            uv_hat, w_gn, D, z_ref = gauss_newton_inputs(Xv, uv, K, w, fz, plan.groups[2], offset=off)
+            oo = raw_weights(o, w, K, z_ref, n)  # weights in image units
             x = _solve_ne(model, plan, uv_hat, K, R, b_lin, w_gn, options=oo, fz=fz, D=D)
         else:
+            z_ref = None if Xv is None else Xv[..., 2].mean(-1) + (0.0 if off is None else off[:, 2])
+            oo = o if Xv is None else raw_weights(o, w, K, z_ref, n)
             x = _solve_ne(model, plan, uv, K, R, b_lin, w, options=oo, fz=fz)
+        off = None
         omega, dbeta, t = unpack(x, nb)
         R = axis_angle_to_matrix(omega) @ R  # exact rotation update
         betas = b_lin + dbeta

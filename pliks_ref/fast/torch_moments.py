@@ -42,11 +42,12 @@ def _rhs_moments_torch(plan, Q, h, Rb, X):
 
 def _moments_torch(plan, uv, K, R, beta, w, D=None):
     """Pure-torch moments ``(S [B,np,60], V [B,24,3,4,nb], BB [B,nb,nb], U [B,24,3,4], ub [B,nb])`` (module doc);
-    ``D [B, n, 3]``: shifts of the right-hand side's points :math:`c_i` (the reprojection objective)."""
+    ``D [B, n, 3]``: shifts of the right-hand side's points :math:`c_i` (the reprojection objective; the shift's z is
+    0, so ``D[..., 2]`` carries the current depth for the refinement, :func:`pliks_ref.fast.reproj.chord_points`)."""
     x, h, Q, Rb = _vertex_terms(plan, uv, K, R, beta, w)
     c = (Rb @ x[..., None])[..., 0]  # [n, B, 3]
     if D is not None:
-        c = c + D.transpose(0, 1)
+        c = c + torch.cat([D[..., :2], torch.zeros_like(D[..., 2:])], -1).transpose(0, 1)
     G = torch.einsum("nbcd,ndl->nbcl", Rb, plan.sd)  # [n, B, 3, nb]
     QG = Q @ G  # [n, B, 3, nb]
     F = Q[..., _U3[0], _U3[1]][..., :, None] * (h[..., _U4[0]] * h[..., _U4[1]])[..., None, :]  # [n, B, 6, 10]
@@ -57,13 +58,14 @@ def _moments_torch(plan, uv, K, R, beta, w, D=None):
     return S.transpose(0, 1).reshape(uv.shape[0], -1, 60), V.transpose(0, 1), BB, U, ub
 
 
-def _linear_verts(plan, x, Rb, R, omega, dbeta, t):
-    """Linear-model vertices :math:`X_i(x)` ``[n,B,3]`` (vertex-major twin of ``linear_model_verts``)."""
-    Rlin = R + torch.einsum("bjac,bjcd->bjad", _skew(omega), R)  # [B, 24, 3, 3] (I + [w]x) R
-    T12 = torch.cat([Rlin, t[..., None]], -1)  # [B, 24, 3, 4]
-    Bl = _spmm(plan.W_sp, T12.transpose(0, 1)).reshape(-1, x.shape[1], 3, 4)  # [n, B, 3, 4]
+def _linear_verts(plan, x, Rx, Rs, dbeta, t):
+    r"""Model vertices :math:`\sum_j W_{ij} (R^x_j \tilde x_i + R^s_j \mathbf B_i \delta\beta + t_j)` ``[n,B,3]``
+    (``Rx``, ``Rs [B, 24, 3, 3]`` as in ``numba_kernels.refine``: :math:`(I + [\omega]_\times)\tilde R` and
+    :math:`\tilde R`, the vertex-major twin of ``linear_model_verts``; or both exact, ``reprojection.chord_verts``)."""
+    T = torch.cat([Rx, Rs, t[..., None]], -1)  # [B, 24, 3, 7]
+    Bl = _spmm(plan.W_sp, T.transpose(0, 1)).reshape(-1, x.shape[1], 3, 7)  # [n, B, 3, 7]
     sdb = torch.einsum("ncl,bl->nbc", plan.sd, dbeta)  # [n, B, 3]: B_i dbeta
-    return (Bl[..., :3] @ x[..., None])[..., 0] + Bl[..., 3] + (Rb @ sdb[..., None])[..., 0]  # [n, B, 3]
+    return (Bl[..., :3] @ x[..., None] + Bl[..., 3:6] @ sdb[..., None])[..., 0] + Bl[..., 6]  # [n, B, 3]
 
 
 def _skew(v):

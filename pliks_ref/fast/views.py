@@ -30,7 +30,8 @@ from ..rotations import axis_angle_to_matrix, matrix_to_axis_angle
 from ..system import (J, MultiviewOptions, PliksResult, model_arrays, num_unknowns, one_torch_thread,
                       regulariser_rows, unpack)
 from .plan import _np, _plan
-from .solver import (_assemble, _cat, _cut, _factor_solve, _moments, _pose, _refine_moments, _refine_solve,
+from .posing import _pose
+from .solver import (_assemble, _cat, _cut, _factor_solve, _moments, _refine_moments, _refine_solve,
                      _rhs_public, _tmaps, _use_fused, _xg, VB_BUDGET)
 
 __all__ = ["views_normal_equations", "solve_views_structured", "rotate_unknowns", "VIEWS_CHUNK"]
