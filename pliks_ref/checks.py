@@ -151,6 +151,9 @@ def validate_inputs(model, uv, K, R_init, w=None, betas_init=None, *, vertex_ids
             check_tensor(name, x, (B, nb), f"B, num_betas={nb}")
     for name in ("w_beta", "w_pose", "w_depth", "w_joint"):
         check_weight(name, getattr(o, name), B)
+    cl = getattr(o, "chord_limit", 0.0)
+    if isinstance(cl, bool) or not isinstance(cl, (int, float)) or not cl >= 0:
+        raise ValueError(f"chord_limit must be a float >= 0, got {cl!r}")
     if positive(o.w_depth):
         if o.depth_prior is None:
             raise ValueError("w_depth > 0 needs depth_prior, a [B] tensor of root depths (metres)")

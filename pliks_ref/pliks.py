@@ -406,7 +406,7 @@ def _solve_dense(model, uv, K, R_init, w, betas_init, *, vertex_ids, options: So
         if opts.objective == "reprojection":  # the chord step: the residuals of the exact rotations and projection
             r = _chord_residual(model, A, b, x, R=R, b_lin=b_lin, uv=uv_, K=K_, w=w_, z_ref=z_ref, o=o,
                                 vertex_ids=vertex_ids)
-            x = x + solve_least_squares(A, r, opts.method)
+            x = reprojection.chord_limit(x, x + solve_least_squares(A, r, opts.method), opts.chord_limit)
         omega, dbeta, t = unpack(x, nb)
         R = axis_angle_to_matrix(omega) @ R  # exact rotation update
         betas = b_lin + dbeta

@@ -32,8 +32,9 @@ residual of the model the pass then poses, the exact rotations :math:`e^{[\omega
 (:func:`chord_rotations`) and the true projection: the image rows' residual :math:`w_i \bar Z (u_i - \pi(X_i^{\exp}(x)))`
 (:func:`chord_verts`), the joint rows' their gap at those rotations (:func:`chord_joint_gaps`). It takes the place
 of the factor's refinement step (it corrects the rounding too), so it costs no extra pass over the vertices; on
-exact input one pass from 10-degree errors then lands ~7x nearer and three passes reach ~1e-9 mm
-(docs/results/noise.md).
+exact input one pass from 10-degree errors then lands ~7x nearer and three passes reach ~1e-9 mm. The correction
+is capped at ``chord_limit`` times the pass's own rotation step (:func:`chord_limit`): uncapped, it overshoots on
+the few bodies whose network-like errors turn a limb far (docs/results/noise.md).
 
 **The start.** The first pass needs a current model, hence a translation: :func:`rigid_translation` fits the root
 translation of the body posed with ``R_init`` and ``betas_init`` (3 unknowns, the algebraic rows: with the shape
@@ -56,7 +57,7 @@ from .rotations import axis_angle_to_matrix
 from .system import J, SolveOptions, model_arrays, model_transl, positive, regressed_joints, root_rest_joint, unpack
 
 __all__ = ["rigid_translation", "rigid_moments", "rigid_solve", "posed_vertices", "gauss_newton_rows", "raw_weights",
-           "needs_start", "chord_rotations", "chord_verts", "chord_joint_gaps"]
+           "needs_start", "chord_rotations", "chord_verts", "chord_joint_gaps", "chord_limit"]
 
 
 def posed_vertices(model, R_world: torch.Tensor, betas: torch.Tensor, t0: torch.Tensor,
@@ -232,3 +233,25 @@ def chord_joint_gaps(model, R_world: torch.Tensor, betas: torch.Tensor, x: torch
     Rx = chord_rotations(R_world.to(x.dtype), omega)
     jc = jr[:, child, :, None]  # [B, 23, 3, 1]
     return (Rx[:, child] @ jc - Rx[:, par] @ jc)[..., 0] + t[:, child] - t[:, par]
+
+
+#: the rotation correction (radians, norm over the 24 joints) that :func:`chord_limit` always lets pass
+CHORD_FLOOR = 1e-4
+
+
+def chord_limit(x0: torch.Tensor, x1: torch.Tensor, limit: float) -> torch.Tensor:
+    r"""The chord step, safeguarded: ``x0 + s (x1 - x0)`` per body with :math:`s = \min(1, (\kappa \|\omega_0\| +
+    \epsilon) / \|\omega_1 - \omega_0\|)`.
+
+    The chord step corrects the pass's step ``x0 [B, P]`` (to ``x1``) by what the linearisations left out, which is
+    second order in the rotation step :math:`\omega_0`. A correction larger than :math:`\kappa` (``limit``,
+    ``SolveOptions.chord_limit``) times the step means the linearisation does not hold at this step (on correlated
+    errors a limb may turn far) and the full correction would overshoot, so it is scaled down to that size; near
+    convergence it is a small fraction of the step and passes whole (docs/results/noise.md measures the limit).
+    :data:`CHORD_FLOOR` (:math:`\epsilon`, radians) lets a correction that small pass whatever the step: the step
+    also refines the factor's rounding, which does not shrink with the step. ``limit`` 0: ``x0``, no chord step.
+    """
+    om = 3 * J  # the 24 joints' omega come first in x (system.unpack)
+    step, corr = x0[:, :om].norm(dim=-1), (x1 - x0)[:, :om].norm(dim=-1)  # [B]
+    s = ((limit * step + CHORD_FLOOR) / corr.clamp_min(1e-300)).clamp(max=1.0) if limit > 0 else 0.0 * step
+    return x0 + s[:, None] * (x1 - x0)

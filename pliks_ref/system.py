@@ -112,6 +112,9 @@ class SolveOptions:
     per-joint translations of Eq. 6 to the kinematic tree (not in the paper; 0 = the paper's free translations). In
     ``"image"`` units, 1 = a gap of :math:`\delta` metres costs as much as :math:`f\delta/\bar Z` px on every
     vertex."""
+    chord_limit: float = 0.2
+    r"""The reprojection objective's chord step (:mod:`pliks_ref.reprojection`), at most this share of each pass's
+    rotation step, a float >= 0 (0: no chord step)."""
     iters: int = 1
     """Number of Gauss-Newton passes, an int >= 1 (1 = the paper)."""
     linearize: str = "current"

@@ -73,8 +73,8 @@ def quoted_numbers(md: str):
     """``(number, context)`` for every quoted number of a markdown cell's source (module docstring)."""
     md = LINK.sub("]", MATH.sub(" ", CODE.sub(" ", md)))
     for sent in SENTENCE.split(md):
-        if PAPER.search(sent):
-            continue
+        if PAPER.search(sent) or re.search(r"[Rr]eading time", sent):
+            continue  # the paper's numbers; the reading time (a chapter computes and asserts it)
         for m in QUOTED.finditer(sent):
             num, unit = m.group("num"), m.group("unit")
             if not ("." in num or unit):

@@ -50,7 +50,7 @@ import torch
 from ..are import world_to_relative
 from ..rotations import axis_angle_to_matrix, matrix_to_axis_angle, skew
 from ..checks import singular_error
-from ..reprojection import chord_joint_gaps, chord_rotations, needs_start, raw_weights
+from ..reprojection import chord_joint_gaps, chord_limit, chord_rotations, needs_start, raw_weights
 from ..system import (J, PliksResult, SolveOptions, blocks_residual, cast_inputs, few_threads, one_torch_thread,
                       positive, regulariser_rows, unpack)
 from .plan import _np, _plan
@@ -348,11 +348,14 @@ def _solve_ne(model, plan, uv, K, R, betas, w, *, options: SolveOptions, fz: boo
     x, L, d = _factor_solve(N, rhs, fz)
     U, ub = _refine_moments(plan, uv, K, R, betas, w, x, fz, xg=xg, D=D)  # A^T (b - A x), image rows
     r = _rhs_public(_tmaps(R), U, ub)
-    if D is not None and isinstance(Ar, tuple):  # the chord step's joint rows: their gaps at the exact rotations
+    if D is None:
+        return _refine_solve(x, L, d, r, fz, Ar, br)
+    if isinstance(Ar, tuple):  # the chord step's joint rows: their gaps at the exact rotations
         sw = torch.as_tensor(options.w_joint, dtype=x.dtype).sqrt().reshape(-1, 1, 1)
         r = r + blocks_residual(Ar[2], x, -sw * chord_joint_gaps(model, R, betas, x))
         Ar = (Ar[0], Ar[1], None)
-    return _refine_solve(x, L, d, r, fz, Ar, br)
+    x0 = x.clone()
+    return chord_limit(x0, _refine_solve(x, L, d, r, fz, Ar, br), options.chord_limit)
 
 
 # ---------------------------------------------------------------- the solver
