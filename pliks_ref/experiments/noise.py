@@ -49,7 +49,9 @@ PRESETS = ("narrow", "agora")
 #: PLIKS rows: name -> the keywords of :func:`pliks_ref.pliks.solve` (``preset`` and overrides)
 SOLVERS = {"PLIKS paper": dict(preset="paper"), "PLIKS dlt": dict(preset="dlt"),
            "PLIKS dlt, w_β=1e4 (mean shape)": dict(preset="dlt", w_beta=1e4),
-           "PLIKS robust": dict(preset="robust")}
+           "PLIKS robust": dict(preset="robust"),
+           "PLIKS robust, no chord step": dict(preset="robust", chord_limit=0.0),
+           "PLIKS robust, chord step uncapped": dict(preset="robust", chord_limit=1e6)}
 #: the shipped checkpoint whose residuals make the network-like column
 CHECKPOINT = Path(__file__).resolve().parents[2] / "data_samples" / "pliks_small.pt"
 #: held-out seed of the crops the residual fields come from (the eval's test seed)
@@ -385,7 +387,8 @@ def plot(result: dict, axes=None):
         fig, axes = plt.subplots(len(presets), 2, figsize=(11, 3.8 * len(presets)), squeeze=False)
     fig = axes[0][0].figure
     sig = [float(x) for x in result["config"]["sigmas"]]
-    methods = list(dict.fromkeys(r["method"] for r in result["rows"] if r["method"] != "zero-pose oracle"))
+    methods = list(dict.fromkeys(r["method"] for r in result["rows"]  # (the chord-step variants: tables only)
+                                 if r["method"] != "zero-pose oracle" and "chord" not in r["method"]))
     for (ax_d, ax_m), preset in zip(axes, presets):
         net = result.get("network", {}).get(preset)
         for i, m in enumerate(methods):
