@@ -19,7 +19,8 @@ from .rotations import skew
 
 __all__ = ["J", "PliksResult", "SolveOptions", "TemporalOptions", "MultiviewOptions", "PRESETS", "make_options",
            "num_unknowns",
-           "unpack", "model_arrays", "root_rest_joint", "model_transl", "positive", "joint_blocks", "joint_rows",
+           "unpack", "model_arrays", "root_rest_joint", "model_transl", "positive", "joint_blocks", "joint_blocks_cols",
+           "joint_rows",
            "weighted_joint_blocks", "joint_normal", "blocks_residual", "regulariser_rows",
            "cast_inputs", "one_torch_thread", "few_threads"]
 
@@ -347,10 +348,16 @@ def joint_blocks(model, R: torch.Tensor, bl: torch.Tensor) -> tuple[torch.Tensor
     pc, pp = (Rc @ jc[..., None])[..., 0], (Rp @ jc[..., None])[..., 0]  # [B, 23, 3]: the joint by child / parent
     eye = torch.eye(3, dtype=dtype, device=device).expand(B, J - 1, 3, 3)
     A = torch.cat([-skew(pc), skew(pp), (Rc - Rp) @ jB[child], eye, -eye], -1)  # [B, 23, 3, 12 + nb]
+    return joint_blocks_cols(model, nb, device), A, -(pc - pp)
+
+
+def joint_blocks_cols(model, nb: int, device=None) -> torch.Tensor:
+    """``cols [23, 12 + nb]``: the unknowns (public order) of :func:`joint_blocks`' child-parent blocks."""
+    child = torch.arange(1, J, device=device)
+    par = torch.as_tensor(list(model.parents), device=device)[child]
     ax, t0 = torch.arange(3, device=device), 3 * J + nb
-    cols = torch.cat([3 * child[:, None] + ax, 3 * par[:, None] + ax, (3 * J + torch.arange(nb, device=device)).expand(
-        J - 1, nb), t0 + 3 * child[:, None] + ax, t0 + 3 * par[:, None] + ax], 1)  # [23, 12 + nb]
-    return cols, A, -(pc - pp)
+    return torch.cat([3 * child[:, None] + ax, 3 * par[:, None] + ax, (3 * J + torch.arange(nb, device=device)).expand(
+        J - 1, nb), t0 + 3 * child[:, None] + ax, t0 + 3 * par[:, None] + ax], 1)
 
 
 def joint_rows(model, R: torch.Tensor, bl: torch.Tensor, P: int) -> tuple[torch.Tensor, torch.Tensor]:

@@ -183,3 +183,27 @@ def test_fused_start_and_rows_equal_torch(toy):
             tr = (tr[0], tr[1], tr[2][:, order].transpose(1, 2), tr[3])  # D in group order, [B, 3, n]
             for a, b in zip(fz, tr):
                 torch.testing.assert_close(a, b, atol=1e-10, rtol=1e-12)
+
+
+@pytest.mark.skipif(not HAS_NUMBA, reason="numba not installed")
+def test_fused_joint_rows_and_their_chord_residual_equal_torch(toy):
+    from pliks_ref.fast.reproj import add_joint_rows, joint_chord_residual
+    from pliks_ref.reprojection import chord_rotations
+    from pliks_ref.system import num_unknowns, unpack
+
+    s = scene(toy, 3, seed=9)
+    g = torch.Generator().manual_seed(10)
+    B, nb = 3, toy.num_betas
+    P = num_unknowns(nb)
+    bl = 0.5 * torch.randn(B, nb, generator=g, dtype=f64)
+    x = 0.05 * torch.randn(B, P, generator=g, dtype=f64)
+    w = torch.tensor([0.3, 2.0, 7.0], dtype=f64)
+    N0 = torch.randn(B, P, P, generator=g, dtype=f64)
+    r0 = torch.randn(B, P, generator=g, dtype=f64)
+    out = [add_joint_rows(toy, s["R"], bl, w, N0.clone(), r0.clone(), fz) for fz in (True, False)]
+    for a, b in zip(out[0][:2], out[1][:2]):
+        torch.testing.assert_close(a, b, atol=1e-12, rtol=0)
+    Rx = chord_rotations(s["R"], unpack(x, nb)[0])
+    fz, tr = (joint_chord_residual(toy, s["R"], Rx, bl, x, o[2], w, f) for o, f in zip(out, (True, False)))
+    torch.testing.assert_close(fz, tr, atol=1e-12, rtol=0)
+    assert fz.abs().max() > 1e-6  # a real residual, not zeros on both sides

@@ -125,3 +125,63 @@ def add_blocks(cols, A, b, N, rhs):  # pragma: no cover
                 row = Nb[cg[i]]
                 for j in range(k):
                     row[cg[j]] += a0 * A0[j] + a1 * A1[j] + a2 * A2[j]
+
+
+@njit(parallel=True, cache=True, nogil=True)
+def joint_blocks(R, jt, jB, beta, par, sw, A, b):  # pragma: no cover
+    r""":func:`pliks_ref.system.weighted_joint_blocks`: ``A [B, 23, 3, 12 + nb]``, ``b [B, 23, 3]`` (zeroed by the caller)
+    from ``R [B, 24, 3, 3]``, the rest joints :math:`\mathcal J \bar x` ``jt [24, 3]`` + ``jB [24, 3, nb]`` times
+    ``beta [B, nb]``, the ``par [24]`` parents and ``sw [B]`` :math:`= \sqrt{\omega_J}`; block columns
+    :math:`[\omega_c, \omega_p, \delta\beta, t_c, t_p]` (:func:`pliks_ref.system.joint_blocks`)."""
+    B, nb = beta.shape[0], beta.shape[1]
+    jc, pc, pp = np.empty(3), np.empty(3), np.empty(3)
+    for bb in prange(B):
+        s = sw[bb]
+        for g in range(23):
+            c, p = g + 1, par[g + 1]
+            for a in range(3):
+                v = jt[c, a]
+                for l in range(nb):
+                    v += jB[c, a, l] * beta[bb, l]
+                jc[a] = v
+            for a in range(3):
+                pc[a] = R[bb, c, a, 0] * jc[0] + R[bb, c, a, 1] * jc[1] + R[bb, c, a, 2] * jc[2]
+                pp[a] = R[bb, p, a, 0] * jc[0] + R[bb, p, a, 1] * jc[1] + R[bb, p, a, 2] * jc[2]
+            Ab = A[bb, g]
+            Ab[0, 1], Ab[0, 2], Ab[1, 0], Ab[1, 2], Ab[2, 0], Ab[2, 1] = s * pc[2], -s * pc[1], -s * pc[2], s * pc[0], \
+                s * pc[1], -s * pc[0]  # -[pc]x
+            Ab[0, 4], Ab[0, 5], Ab[1, 3], Ab[1, 5], Ab[2, 3], Ab[2, 4] = -s * pp[2], s * pp[1], s * pp[2], -s * pp[0], \
+                -s * pp[1], s * pp[0]  # [pp]x
+            for a in range(3):
+                for l in range(nb):
+                    v = 0.0
+                    for e in range(3):
+                        v += (R[bb, c, a, e] - R[bb, p, a, e]) * jB[c, e, l]
+                    Ab[a, 6 + l] = s * v
+                Ab[a, 6 + nb + a] = s
+                Ab[a, 9 + nb + a] = -s
+                b[bb, g, a] = -s * (pc[a] - pp[a])
+
+
+@njit(parallel=True, cache=True, nogil=True)
+def joint_chord(Rx, jt, jB, beta, t, par, sw, cols, A, r):  # pragma: no cover
+    r"""``r [B, P] += A^T e`` with the joint rows' chord residual :math:`e_c = -\sqrt{\omega_J}\, g_c`
+    (:func:`pliks_ref.reprojection.chord_joint_gaps`): ``Rx [B, 24, 3, 3]`` the exact rotations, the rest joints at
+    ``beta [B, nb]`` (the linearisation shape plus the step's), ``t [B, 24, 3]`` the step's translations, ``A`` and
+    ``cols`` the weighted blocks (:func:`joint_blocks`)."""
+    B, nb, k = beta.shape[0], beta.shape[1], A.shape[3]
+    jc, e = np.empty(3), np.empty(3)
+    for bb in prange(B):
+        for g in range(23):
+            c, p = g + 1, par[g + 1]
+            for a in range(3):
+                v = jt[c, a]
+                for l in range(nb):
+                    v += jB[c, a, l] * beta[bb, l]
+                jc[a] = v
+            for a in range(3):
+                gap = (Rx[bb, c, a, 0] - Rx[bb, p, a, 0]) * jc[0] + (Rx[bb, c, a, 1] - Rx[bb, p, a, 1]) * jc[1] \
+                    + (Rx[bb, c, a, 2] - Rx[bb, p, a, 2]) * jc[2] + t[bb, c, a] - t[bb, p, a]
+                e[a] = -sw[bb] * gap
+            for i in range(k):
+                r[bb, cols[g, i]] += A[bb, g, 0, i] * e[0] + A[bb, g, 1, i] * e[1] + A[bb, g, 2, i] * e[2]

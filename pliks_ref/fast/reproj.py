@@ -12,11 +12,11 @@ from __future__ import annotations
 import numpy as np
 import torch
 
-from ..reprojection import gauss_newton_rows, rigid_moments, rigid_solve
-from ..system import joint_normal, weighted_joint_blocks
+from ..reprojection import chord_joint_gaps, gauss_newton_rows, rigid_moments, rigid_solve
+from ..system import blocks_residual, joint_normal, unpack
 from .plan import _np
 
-__all__ = ["start_translation", "gauss_newton_inputs", "chord_points", "add_joint_rows"]
+__all__ = ["start_translation", "gauss_newton_inputs", "chord_points", "add_joint_rows", "joint_chord_residual"]
 
 
 def _w(w, B: int, dtype):
@@ -76,16 +76,47 @@ def chord_points(X: torch.Tensor, D: torch.Tensor) -> torch.Tensor:
     return torch.cat([X[..., :2] * sc + D[..., :2], X[..., 2:] * sc], -1)
 
 
+def _joint_consts(model, dtype):
+    """``(jt [24, 3], jB [24, 3, nb], par [24], cols [23, 12 + nb])`` of the fused joint-row kernels."""
+    from ..system import joint_blocks_cols, regressed_joints
+
+    jt, jB = regressed_joints(model, dtype, torch.device("cpu"))
+    return jt.contiguous(), jB.contiguous(), np.asarray(model.parents, dtype=np.int64), \
+        joint_blocks_cols(model, jB.shape[-1]).numpy()
+
+
 def add_joint_rows(model, R: torch.Tensor, bl: torch.Tensor, w_joint, N: torch.Tensor, rhs: torch.Tensor,
                    fused: bool) -> tuple:
-    """:func:`pliks_ref.system.joint_normal` ``(N, rhs, blocks)``; fused: the blocks' products scattered in numba
-    (``add_blocks``), in place."""
+    """:func:`pliks_ref.system.joint_normal` ``(N, rhs, blocks)``; fused: the blocks built and their products
+    scattered in numba (``joint_blocks``, ``add_blocks``), in place."""
     if not fused:
         return joint_normal(model, R, bl, w_joint, N, rhs)
     from . import gn_kernels
 
-    cols, A, b = weighted_joint_blocks(model, R, bl, w_joint)
-    A, b = A.contiguous(), b.contiguous()
+    jt, jB, par, cols = _joint_consts(model, bl.dtype)
+    B, nb = bl.shape
+    sw = torch.as_tensor(w_joint, dtype=bl.dtype).sqrt().reshape(-1).expand(B).contiguous()
+    A, b = torch.zeros(B, 23, 3, 12 + nb, dtype=bl.dtype), torch.empty(B, 23, 3, dtype=bl.dtype)
+    gn_kernels.joint_blocks(_np(R), jt.numpy(), jB.numpy(), _np(bl), par, sw.numpy(), A.numpy(), b.numpy())
     N, rhs = N.contiguous(), rhs.contiguous()
-    gn_kernels.add_blocks(cols.numpy(), A.numpy(), b.numpy(), N.numpy(), rhs.numpy())
-    return N, rhs, (cols, A, b)
+    gn_kernels.add_blocks(cols, A.numpy(), b.numpy(), N.numpy(), rhs.numpy())
+    return N, rhs, (torch.from_numpy(cols), A, b)
+
+
+def joint_chord_residual(model, R: torch.Tensor, Rx: torch.Tensor, bl: torch.Tensor, x: torch.Tensor, blocks,
+                         w_joint, fused: bool) -> torch.Tensor:
+    r"""The joint rows' share ``[B, P]`` of the chord step's :math:`A^\top r`: :func:`pliks_ref.system.blocks_residual`
+    of ``blocks`` (:func:`add_joint_rows`) at the gaps :func:`pliks_ref.reprojection.chord_joint_gaps` of ``x [B, P]``;
+    ``R``, ``Rx [B, 24, 3, 3]`` the linearisation and the exact rotations, ``bl [B, nb]`` the linearisation shape."""
+    sw = torch.as_tensor(w_joint, dtype=x.dtype).sqrt().reshape(-1)
+    if not fused:
+        return blocks_residual(blocks, x, -sw.reshape(-1, 1, 1) * chord_joint_gaps(model, R, bl, x))
+    from . import gn_kernels
+
+    jt, jB, par, cols = _joint_consts(model, x.dtype)
+    B, nb = bl.shape
+    omega, dbeta, t = unpack(x, nb)
+    r = torch.zeros_like(x)
+    gn_kernels.joint_chord(_np(Rx), jt.numpy(), jB.numpy(), _np(bl + dbeta), _np(t), par,
+                           sw.expand(B).contiguous().numpy(), cols, _np(blocks[1]), r.numpy())
+    return r

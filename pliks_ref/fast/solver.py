@@ -50,12 +50,12 @@ import torch
 from ..are import world_to_relative
 from ..rotations import axis_angle_to_matrix, matrix_to_axis_angle, skew
 from ..checks import singular_error
-from ..reprojection import chord_joint_gaps, chord_limit, chord_rotations, needs_start, raw_weights
+from ..reprojection import chord_limit, chord_rotations, needs_start, raw_weights
 from ..system import (J, PliksResult, SolveOptions, blocks_residual, cast_inputs, few_threads, one_torch_thread,
                       positive, regulariser_rows, unpack)
 from .plan import _np, _plan
 from .posing import _pose, _pose_residual
-from .reproj import add_joint_rows, chord_points, gauss_newton_inputs, start_translation
+from .reproj import add_joint_rows, chord_points, gauss_newton_inputs, joint_chord_residual, start_translation
 from .torch_moments import _linear_verts, _moments_torch, _rhs_moments_torch, _vertex_terms
 
 __all__ = ["normal_equations", "solve_normal_equations", "solve_structured", "FUSED"]
@@ -351,8 +351,8 @@ def _solve_ne(model, plan, uv, K, R, betas, w, *, options: SolveOptions, fz: boo
     if D is None:
         return _refine_solve(x, L, d, r, fz, Ar, br)
     if isinstance(Ar, tuple):  # the chord step's joint rows: their gaps at the exact rotations
-        sw = torch.as_tensor(options.w_joint, dtype=x.dtype).sqrt().reshape(-1, 1, 1)
-        r = r + blocks_residual(Ar[2], x, -sw * chord_joint_gaps(model, R, betas, x))
+        Rx = chord_rotations(R, unpack(x, betas.shape[-1])[0])
+        r = r + joint_chord_residual(model, R, Rx, betas, x, Ar[2], options.w_joint, fz)
         Ar = (Ar[0], Ar[1], None)
     x0 = x.clone()
     return chord_limit(x0, _refine_solve(x, L, d, r, fz, Ar, br), options.chord_limit)
