@@ -179,15 +179,15 @@ def raw_weights(options: SolveOptions, w: torch.Tensor | None, K: torch.Tensor, 
     """
     if options.weight_units == "raw":
         return options
-    sw = z_ref.new_full(z_ref.shape, float(n)) if w is None else (w ** 2).sum(-1)  # [B]
-    f2 = K[:, :2, :2].det().abs()  # [B]
-    scale = {"w_beta": sw * z_ref ** 2, "w_pose": sw * z_ref ** 2, "w_joint": sw * f2, "w_depth": sw * f2}
+    sw = float(n) if w is None else (w ** 2).sum(-1)  # [B] (or the count)
+    scale = {"w_beta": lambda: sw * z_ref ** 2, "w_pose": lambda: sw * z_ref ** 2,
+             "w_joint": lambda: sw * (K[:, 0, 0] * K[:, 1, 1] - K[:, 0, 1] * K[:, 1, 0]).abs(),  # f^2 = |det|
+             "w_depth": lambda: sw * (K[:, 0, 0] * K[:, 1, 1] - K[:, 0, 1] * K[:, 1, 0]).abs()}
     out = {}
-    for f, s in scale.items():
+    for f, s in scale.items():  # only the weights in use (a per-call cost at batch 1)
         v = getattr(options, f)
-        out[f] = torch.as_tensor(v, dtype=s.dtype, device=s.device) * s if positive(v) else v
+        out[f] = torch.as_tensor(v, dtype=z_ref.dtype, device=z_ref.device) * s() if positive(v) else v
     return replace(options, weight_units="raw", **out)
-
 
 
 def chord_rotations(R_world: torch.Tensor, omega: torch.Tensor) -> torch.Tensor:

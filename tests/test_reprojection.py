@@ -191,13 +191,14 @@ def test_fused_joint_rows_and_their_chord_residual_equal_torch(toy):
     from pliks_ref.reprojection import chord_rotations
     from pliks_ref.system import num_unknowns, unpack
 
-    s = scene(toy, 3, seed=9)
+    B = 12  # enough bodies for every numba thread to run several (per-thread scratch arrays)
+    s = scene(toy, B, seed=9)
     g = torch.Generator().manual_seed(10)
-    B, nb = 3, toy.num_betas
+    nb = toy.num_betas
     P = num_unknowns(nb)
     bl = 0.5 * torch.randn(B, nb, generator=g, dtype=f64)
     x = 0.05 * torch.randn(B, P, generator=g, dtype=f64)
-    w = torch.tensor([0.3, 2.0, 7.0], dtype=f64)
+    w = torch.rand(B, generator=g, dtype=f64) * 5 + 0.1
     N0 = torch.randn(B, P, P, generator=g, dtype=f64)
     r0 = torch.randn(B, P, generator=g, dtype=f64)
     out = [add_joint_rows(toy, s["R"], bl, w, N0.clone(), r0.clone(), fz) for fz in (True, False)]

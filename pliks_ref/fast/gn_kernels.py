@@ -134,8 +134,8 @@ def joint_blocks(R, jt, jB, beta, par, sw, A, b):  # pragma: no cover
     ``beta [B, nb]``, the ``par [24]`` parents and ``sw [B]`` :math:`= \sqrt{\omega_J}`; block columns
     :math:`[\omega_c, \omega_p, \delta\beta, t_c, t_p]` (:func:`pliks_ref.system.joint_blocks`)."""
     B, nb = beta.shape[0], beta.shape[1]
-    jc, pc, pp = np.empty(3), np.empty(3), np.empty(3)
     for bb in prange(B):
+        jc, pc, pp = np.empty(3), np.empty(3), np.empty(3)  # per thread
         s = sw[bb]
         for g in range(23):
             c, p = g + 1, par[g + 1]
@@ -170,8 +170,8 @@ def joint_chord(Rx, jt, jB, beta, t, par, sw, cols, A, r):  # pragma: no cover
     ``beta [B, nb]`` (the linearisation shape plus the step's), ``t [B, 24, 3]`` the step's translations, ``A`` and
     ``cols`` the weighted blocks (:func:`joint_blocks`)."""
     B, nb, k = beta.shape[0], beta.shape[1], A.shape[3]
-    jc, e = np.empty(3), np.empty(3)
     for bb in prange(B):
+        jc, e = np.empty(3), np.empty(3)  # per thread
         for g in range(23):
             c, p = g + 1, par[g + 1]
             for a in range(3):

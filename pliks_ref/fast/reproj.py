@@ -76,13 +76,18 @@ def chord_points(X: torch.Tensor, D: torch.Tensor) -> torch.Tensor:
     return torch.cat([X[..., :2] * sc + D[..., :2], X[..., 2:] * sc], -1)
 
 
+_COLS: dict = {}  # (parents, nb) -> (par [24], cols [23, 12 + nb]) of the fused joint-row kernels
+
+
 def _joint_consts(model, dtype):
     """``(jt [24, 3], jB [24, 3, nb], par [24], cols [23, 12 + nb])`` of the fused joint-row kernels."""
     from ..system import joint_blocks_cols, regressed_joints
 
     jt, jB = regressed_joints(model, dtype, torch.device("cpu"))
-    return jt.contiguous(), jB.contiguous(), np.asarray(model.parents, dtype=np.int64), \
-        joint_blocks_cols(model, jB.shape[-1]).numpy()
+    key = (tuple(int(p) for p in model.parents), jB.shape[-1])
+    if key not in _COLS:
+        _COLS[key] = (np.asarray(key[0], dtype=np.int64), joint_blocks_cols(model, key[1]).numpy())
+    return (jt.contiguous(), jB.contiguous()) + _COLS[key]
 
 
 def add_joint_rows(model, R: torch.Tensor, bl: torch.Tensor, w_joint, N: torch.Tensor, rhs: torch.Tensor,

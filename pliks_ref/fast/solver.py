@@ -139,7 +139,7 @@ def _moments(plan, uv, K, R, beta, w, fused: bool, xg=None, D=None):
     return [torch.cat(p) for p in zip(*parts)]
 
 
-def _refine_moments(plan, uv, K, R, beta, w, x_sol, fused: bool, *, xg=None, D=None):
+def _refine_moments(plan, uv, K, R, beta, w, x_sol, fused: bool, *, xg=None, D=None, Rx=None):
     """``(U, u_beta)`` of the linear-model vertices :math:`X_i(x)` of a solution ``x [B, P]`` (``xg``: see _moments),
     or, with ``D`` (the reprojection objective, layout as in :func:`_moments`), of its chord points
     :func:`~pliks_ref.fast.reproj.chord_points`: the refinement is then a chord step on the pixel error."""
@@ -148,8 +148,8 @@ def _refine_moments(plan, uv, K, R, beta, w, x_sol, fused: bool, *, xg=None, D=N
     omega, dbeta, t = unpack(x_sol, nb)
     if D is None:  # the linear model of Eq. 6: (I + [w]x) R on the template, R on the shape offsets
         Rx, Rs = R + skew(omega) @ R, R
-    else:  # the chord step: the exact rotations on both
-        Rx = Rs = chord_rotations(R, omega)
+    else:  # the chord step: the exact rotations on both (``Rx`` when the caller has them)
+        Rx = Rs = chord_rotations(R, omega) if Rx is None else Rx
     if fused:
         U, Y = torch.zeros(B, J, 3, 4, dtype=uv.dtype), torch.empty(B, 3, n, dtype=uv.dtype)
         w_ = torch.zeros(B, 0, dtype=uv.dtype) if w is None else w  # [B, 0]: all ones
@@ -346,12 +346,12 @@ def _solve_ne(model, plan, uv, K, R, betas, w, *, options: SolveOptions, fz: boo
     xg = _xg(plan, betas) if fz else None  # the shaped vertices, shared by the moments and the refinement
     N, rhs, Ar, br = _system(model, plan, uv, K, R, betas, w, options=options, fz=fz, xg=xg, D=D)
     x, L, d = _factor_solve(N, rhs, fz)
-    U, ub = _refine_moments(plan, uv, K, R, betas, w, x, fz, xg=xg, D=D)  # A^T (b - A x), image rows
+    Rx = None if D is None else chord_rotations(R, unpack(x, betas.shape[-1])[0])  # the chord step's rotations
+    U, ub = _refine_moments(plan, uv, K, R, betas, w, x, fz, xg=xg, D=D, Rx=Rx)  # A^T (b - A x), image rows
     r = _rhs_public(_tmaps(R), U, ub)
     if D is None:
         return _refine_solve(x, L, d, r, fz, Ar, br)
     if isinstance(Ar, tuple):  # the chord step's joint rows: their gaps at the exact rotations
-        Rx = chord_rotations(R, unpack(x, betas.shape[-1])[0])
         r = r + joint_chord_residual(model, R, Rx, betas, x, Ar[2], options.w_joint, fz)
         Ar = (Ar[0], Ar[1], None)
     x0 = x.clone()

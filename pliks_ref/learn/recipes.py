@@ -1,6 +1,6 @@
 r"""The training recipes: :class:`TrainConfig` (everything a run depends on) and :data:`CONFIGS` (the named ones).
 
-* ``tiny``: notebook 06's run (64 px, ~90 s on 2 CPU cores);
+* ``tiny``: notebook 06's run (64 px, ~4–5 min on 2 CPU cores);
 * ``small_base`` then ``small``: the shipped checkpoint ``data_samples/pliks_small.pt`` in two runs
   (``make train-small``): ``small_base`` trains the network from scratch, ``small`` fine-tunes it on crops it has
   not seen;
