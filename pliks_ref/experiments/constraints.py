@@ -29,8 +29,9 @@ def _project(verts, K):
 
 
 def run(n: int = 32, seed: int = 0, passes: int = 3, noise_mm=(0, 10, 20), w_beta: float = 3e4,
-        w_depth=W_DEPTH, adult_offset_m: float = 0.3) -> dict:
-    """Both constraint experiments; returns ``{"shape_rows", "depth_rows", "config", "markdown"}``."""
+        w_depth=W_DEPTH, adult_offset_m: float = 0.3, shape: bool = True) -> dict:
+    """Both constraint experiments; returns ``{"shape_rows", "depth_rows", "config", "markdown"}``
+    (``shape=False``: the translation constraint only, ``shape_rows`` empty)."""
     kid_model, adult_model = load_model(11), load_model(10)
     s = make_scenes(kid_model, n, seed=seed, preset="narrow")
     alpha = s.betas[:, -1]
@@ -42,7 +43,7 @@ def run(n: int = 32, seed: int = 0, passes: int = 3, noise_mm=(0, 10, 20), w_bet
         uv = _project(noisy, s.K_crop)
         R0 = are_init(adult_model, noisy, s.joints[:, 0], s.K_crop, None, 7.0)
         wb = 0.0 if a == 0 else w_beta
-        for basis, m in (("adult (10 betas)", adult_model), ("kid (11 betas)", kid_model)):
+        for basis, m in (("adult (10 betas)", adult_model), ("kid (11 betas)", kid_model)) if shape else ():
             r = solve(m, uv, s.K_crop, R0, iters=passes, w_beta=wb)
             e = errors(m, r.verts, r.joints, s.verts, s.joints)
             dz = (r.joints[:, 0, 2] - s.joints[:, 0, 2]).abs().mean().item() * 1000
@@ -60,9 +61,8 @@ def run(n: int = 32, seed: int = 0, passes: int = 3, noise_mm=(0, 10, 20), w_bet
           f"narrow preset, "
           f"seed {seed}, {passes} PLIKS passes from ARE at 7 m (zero betas); noise uniform ±a mm on the 3D vertices; "
           f"λ_β = 0 without noise, {w_beta:g} with. Machine: {machine_note()}.\n\n"
-          "**Dynamic shape** (adult basis vs kid basis):\n\n"
-          + markdown_table(shape_rows) +
-          f"\n\n**Translation constraint** (kid basis; depth prior = a nearby adult's root depth, "
+          + ("**Dynamic shape** (adult basis vs kid basis):\n\n" + markdown_table(shape_rows) + "\n\n" if shape else "")
+          + f"**Translation constraint** (kid basis; depth prior = a nearby adult's root depth, "
           f"mean |z_prior − z| = "
           f"{prior_err:.0f} mm):\n\n" + markdown_table(depth_rows))
     return {"shape_rows": shape_rows, "depth_rows": depth_rows, "prior_err_mm": prior_err,
