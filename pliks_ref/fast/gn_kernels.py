@@ -127,6 +127,16 @@ def add_blocks(cols, A, b, N, rhs):  # pragma: no cover
                     row[cg[j]] += a0 * A0[j] + a1 * A1[j] + a2 * A2[j]
 
 
+@njit(cache=True, nogil=True)
+def _rest_joint(jt, jB, beta, bb, c, jc):  # pragma: no cover
+    """``jc [3]`` = rest joint ``c`` of body ``bb``: :math:`\mathcal J_c \bar x + \mathcal J_c \mathbf B\, \beta_{bb}`."""
+    for a in range(3):
+        v = jt[c, a]
+        for l in range(beta.shape[1]):
+            v += jB[c, a, l] * beta[bb, l]
+        jc[a] = v
+
+
 @njit(parallel=True, cache=True, nogil=True)
 def joint_blocks(R, jt, jB, beta, par, sw, A, b):  # pragma: no cover
     r""":func:`pliks_ref.system.weighted_joint_blocks`: ``A [B, 23, 3, 12 + nb]``, ``b [B, 23, 3]`` (zeroed by the caller)
@@ -139,11 +149,7 @@ def joint_blocks(R, jt, jB, beta, par, sw, A, b):  # pragma: no cover
         s = sw[bb]
         for g in range(23):
             c, p = g + 1, par[g + 1]
-            for a in range(3):
-                v = jt[c, a]
-                for l in range(nb):
-                    v += jB[c, a, l] * beta[bb, l]
-                jc[a] = v
+            _rest_joint(jt, jB, beta, bb, c, jc)
             for a in range(3):
                 pc[a] = R[bb, c, a, 0] * jc[0] + R[bb, c, a, 1] * jc[1] + R[bb, c, a, 2] * jc[2]
                 pp[a] = R[bb, p, a, 0] * jc[0] + R[bb, p, a, 1] * jc[1] + R[bb, p, a, 2] * jc[2]
@@ -174,11 +180,7 @@ def joint_chord(Rx, jt, jB, beta, t, par, sw, cols, A, r):  # pragma: no cover
         jc, e = np.empty(3), np.empty(3)  # per thread
         for g in range(23):
             c, p = g + 1, par[g + 1]
-            for a in range(3):
-                v = jt[c, a]
-                for l in range(nb):
-                    v += jB[c, a, l] * beta[bb, l]
-                jc[a] = v
+            _rest_joint(jt, jB, beta, bb, c, jc)
             for a in range(3):
                 gap = (Rx[bb, c, a, 0] - Rx[bb, p, a, 0]) * jc[0] + (Rx[bb, c, a, 1] - Rx[bb, p, a, 1]) * jc[1] \
                     + (Rx[bb, c, a, 2] - Rx[bb, p, a, 2]) * jc[2] + t[bb, c, a] - t[bb, p, a]
