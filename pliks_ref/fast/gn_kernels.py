@@ -129,7 +129,7 @@ def add_blocks(cols, A, b, N, rhs):  # pragma: no cover
 
 @njit(cache=True, nogil=True)
 def _rest_joint(jt, jB, beta, bb, c, jc):  # pragma: no cover
-    """``jc [3]`` = rest joint ``c`` of body ``bb``: :math:`\mathcal J_c \bar x + \mathcal J_c \mathbf B\, \beta_{bb}`."""
+    r"""``jc [3]`` = rest joint ``c`` of body ``bb``: :math:`\mathcal J_c \bar x + \mathcal J_c \mathbf B\, \beta_{bb}`."""
     for a in range(3):
         v = jt[c, a]
         for l in range(beta.shape[1]):
