@@ -341,8 +341,9 @@ def _solve_ne(model, plan, uv, K, R, betas, w, *, options: SolveOptions, fz: boo
     ``D`` (the reprojection objective, :func:`pliks_ref.fast.reproj.gauss_newton_inputs`; ``uv``, ``w`` then
     the model's projection and the Gauss-Newton weights): the image rows' right-hand side is that of the points
     :math:`c_i + D_i`, in the same moments; the refinement is a chord step, its residual the pixel error of the
-    linear model at ``x`` (:func:`~pliks_ref.fast.reproj.chord_points`), so it corrects the step's linearisation of
-    the projection as well as the factor's rounding."""
+    model at ``x`` with the exact rotations (:func:`~pliks_ref.reprojection.chord_verts`,
+    :func:`~pliks_ref.fast.reproj.chord_points`) and the joint rows' exact gaps, capped by ``chord_limit``: it corrects
+    the step's linearisations of the rotations and the projection as well as the factor's rounding."""
     xg = _xg(plan, betas) if fz else None  # the shaped vertices, shared by the moments and the refinement
     N, rhs, Ar, br = _system(model, plan, uv, K, R, betas, w, options=options, fz=fz, xg=xg, D=D)
     x, L, d = _factor_solve(N, rhs, fz)
