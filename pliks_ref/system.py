@@ -308,6 +308,8 @@ def model_transl(R0: torch.Tensor, j0: torch.Tensor, t0: torch.Tensor) -> torch.
 
 def positive(weight) -> bool:
     """Whether a regulariser weight (float, 0-d or ``[B]``) is > 0 anywhere."""
+    if isinstance(weight, (int, float)):  # the common case, without a tensor (a per-call cost at batch 1)
+        return weight > 0
     t = torch.as_tensor(weight)
     return bool((t > 0).any())
 

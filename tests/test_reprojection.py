@@ -11,6 +11,7 @@ from pliks_ref.camera import fixed_intrinsics, project
 from pliks_ref.experiments.common import gt_uvd, lift_uvd, load_model
 from pliks_ref.fast import solver as st
 from pliks_ref.pliks import pose_from_solution, solve
+from pliks_ref.rotations import axis_angle_to_matrix, random_rotations
 from pliks_ref.synth import make_scenes
 from pliks_ref.system import PRESETS, SolveOptions
 
@@ -163,26 +164,51 @@ def test_presets(toy):
 
 @pytest.mark.skipif(not HAS_NUMBA, reason="numba not installed")
 def test_fused_start_and_rows_equal_torch(toy):
-    from pliks_ref.fast.reproj import gauss_newton_inputs, start_translation
+    from pliks_ref.fast.plan import _plan
+    from pliks_ref.fast.reproj import gauss_newton_inputs, start_rows
+    from pliks_ref.fast.solver import _xg
 
-    s = scene(toy, 3, seed=7)
+    B = 12  # enough bodies for every numba thread to run several (per-thread scratch arrays)
+    s = scene(toy, B, seed=7)
     g = torch.Generator().manual_seed(8)
     uv = s["uv"] + torch.randn(s["uv"].shape, generator=g, dtype=f64)
     X = s["out"].verts + 0.01 * torch.randn(s["out"].verts.shape, generator=g, dtype=f64)
-    for w in (None, torch.rand(3, toy.num_verts, generator=g, dtype=f64) + 0.1):
-        torch.testing.assert_close(start_translation(X, uv, s["K"], w, True),
-                                   start_translation(X, uv, s["K"], w, False), atol=1e-12, rtol=0)
+    beta = 0.5 * torch.randn(B, toy.num_betas, generator=g, dtype=f64)
+    R = random_rotations((B, 24), 0.2, generator=g, dtype=f64) @ s["R"]
+    ids = torch.randperm(toy.num_verts, generator=g)[:toy.num_verts // 2]  # a vertex subset, shuffled
+    for w in (None, torch.rand(B, toy.num_verts, generator=g, dtype=f64) + 0.1):
+        w_ = None if w is None else w[:, ids]
+        for lm in ("blended", "segment"):  # one kernel on the plan's skinning groups; posing + rows (segment)
+            plan = _plan(toy, ids, lm, f64)
+            fz = start_rows(toy, plan, R, beta, ids, uv[:, ids], s["K"], w_, True, xg=_xg(plan, beta),
+                            skin_groups=lm == "blended")
+            tr = start_rows(toy, plan, R, beta, ids, uv[:, ids], s["K"], w_, False)
+            o_ = plan.groups[2]  # the fused outputs are in group order, D as [B, 3, n]
+            tr = (tr[0][:, o_], tr[1][:, o_], tr[2][:, o_].transpose(1, 2), tr[3])
+            for a, b in zip(fz, tr):
+                torch.testing.assert_close(a, b, atol=1e-9, rtol=1e-12)
         order = torch.randperm(toy.num_verts, generator=g).numpy()  # a group order
         c, sn = math.cos(0.5), math.sin(0.5)  # and a rotated crop: K's 2 x 2 block full
         K_rot = s["K"].clone()
         K_rot[:, :2, :2] = torch.tensor([[c, -sn], [sn, c]], dtype=f64) @ s["K"][:, :2, :2]
-        off = 0.02 * torch.randn(3, 3, generator=g, dtype=f64)
+        off = 0.02 * torch.randn(B, 3, generator=g, dtype=f64)
         for K, o in ((s["K"], None), (K_rot, off)):
             fz = gauss_newton_inputs(X, uv, K, w, True, order, offset=o)
             tr = gauss_newton_inputs(X, uv, K, w, False, offset=o)
-            tr = (tr[0], tr[1], tr[2][:, order].transpose(1, 2), tr[3])  # D in group order, [B, 3, n]
+            tr = (tr[0][:, order], tr[1][:, order], tr[2][:, order].transpose(1, 2), tr[3])  # group order
             for a, b in zip(fz, tr):
                 torch.testing.assert_close(a, b, atol=1e-10, rtol=1e-12)
+
+
+@pytest.mark.skipif(not HAS_NUMBA, reason="numba not installed")
+def test_fused_rotate_equals_rodrigues():
+    from pliks_ref.fast.reproj import rotate
+
+    g = torch.Generator().manual_seed(11)
+    R = random_rotations((5, 24), 3.0, generator=g, dtype=f64)
+    for scale in (0.0, 1e-4, 1e-2, 1.0, 3.0):  # zero, the Taylor branch (theta^2 < 1e-6) and beyond
+        omega = scale * torch.randn(5, 24, 3, generator=g, dtype=f64)
+        torch.testing.assert_close(rotate(R, omega, True), axis_angle_to_matrix(omega) @ R, atol=1e-14, rtol=0)
 
 
 @pytest.mark.skipif(not HAS_NUMBA, reason="numba not installed")
@@ -208,3 +234,17 @@ def test_fused_joint_rows_and_their_chord_residual_equal_torch(toy):
     fz, tr = (joint_chord_residual(toy, s["R"], Rx, bl, x, o[2], w, f) for o, f in zip(out, (True, False)))
     torch.testing.assert_close(fz, tr, atol=1e-12, rtol=0)
     assert fz.abs().max() > 1e-6  # a real residual, not zeros on both sides
+
+
+@pytest.mark.skipif(not HAS_NUMBA, reason="numba not installed")
+def test_fused_chord_limit_equals_torch():
+    from pliks_ref.fast import gn_kernels
+
+    g = torch.Generator().manual_seed(12)
+    x0 = torch.randn(6, 154, generator=g, dtype=f64)
+    x0[0, :72] = 0.0  # a zero step: the floor alone
+    for scale in (1e-6, 0.01, 1.0):  # corrections that pass whole, and larger ones that are scaled down
+        x1 = x0 + scale * torch.randn(6, 154, generator=g, dtype=f64)
+        out = x1.clone()
+        gn_kernels.chord_limit(x0.numpy(), out.numpy(), 72, 0.2, rp.CHORD_FLOOR)
+        torch.testing.assert_close(out, rp.chord_limit(x0, x1, 0.2), atol=1e-14, rtol=0)

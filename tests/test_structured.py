@@ -120,6 +120,7 @@ def test_solve_structured_equals_dense(toy, fused, monkeypatch):
     """Every output of solve, two passes, regularisers, subset, w with zeros; also across batch chunks."""
     monkeypatch.setattr(st, "FUSED", fused)
     monkeypatch.setattr(st, "BATCH_CHUNK", 2)  # 3 bodies -> chunks of 2 and 1
+    monkeypatch.setattr(st, "FUSED_CHUNK", 2)
     monkeypatch.setattr(st, "VB_BUDGET", 300)  # pure torch: one body per chunk
     ids = torch.arange(1, toy.num_verts, 2)
     s, uv, R, betas, w = _inputs(toy, 3, ids)

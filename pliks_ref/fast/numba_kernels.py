@@ -344,40 +344,49 @@ def moments(xg, sdT, order, gptr, gjptr, gj, gpptr, gpid, gpa, gpb, woff, Wf, uv
                         + C[2, s6] * S4[p, 20 + t] + C[3, s6] * S4[p, 30 + t]
 
 
+@njit(cache=True, nogil=True)
+def skin_transforms(Jt, Jsd, parents, Rw, beta, t0, jr, joints, transl, Tt):  # pragma: no cover
+    r"""One body's skinning transforms ``[Rw_k, Tt_k]`` (``Tt [24, 3]``), posed joints ``joints [24, 3]``, ``transl
+    [3]`` and rest joints ``jr [24, 3]`` from its ``Rw [24, 3, 3]``, ``beta [nb]``, ``t0 [3]``.
+
+    ``jr = Jt + Jsd beta`` (the regressor applied to template and shape dirs), ``transl = t_0 - (j_0 - Rw_0 j_0)``,
+    the chain ``g_k = g_p + Rw_p (j_k - j_p)``, ``Tt_k = g_k - Rw_k j_k`` (:func:`pliks_ref.lbs.rigid_transforms` of
+    world rotations; shared by the posing kernels).
+    """
+    nb, nj = beta.shape[0], Jt.shape[0]
+    for k in range(nj):
+        for a in range(3):
+            s = Jt[k, a]
+            for l in range(nb):
+                s += Jsd[k, a, l] * beta[l]
+            jr[k, a] = s
+    for a in range(3):
+        transl[a] = t0[a] - jr[0, a] + Rw[0, a, 0] * jr[0, 0] + Rw[0, a, 1] * jr[0, 1] + Rw[0, a, 2] * jr[0, 2]
+        joints[0, a] = jr[0, a] + transl[a]
+    for k in range(1, nj):
+        p = parents[k]
+        for a in range(3):
+            joints[k, a] = joints[p, a] + Rw[p, a, 0] * (jr[k, 0] - jr[p, 0]) \
+                + Rw[p, a, 1] * (jr[k, 1] - jr[p, 1]) + Rw[p, a, 2] * (jr[k, 2] - jr[p, 2])
+    for k in range(nj):
+        for a in range(3):
+            Tt[k, a] = joints[k, a] - (Rw[k, a, 0] * jr[k, 0] + Rw[k, a, 1] * jr[k, 1] + Rw[k, a, 2] * jr[k, 2])
+
+
 @njit(parallel=True, cache=True, nogil=True)
 def pose_residual(Jt, Jsd, parents, vptr, vj, vw, Rw, beta, t0, ids, uv, w, K, verts, joints, transl,
                   res, zmin):  # pragma: no cover
     r"""Pose the full mesh from world rotations and report the fit (``solver._pose`` + the residual of ``solve``).
 
     ``verts [B, N, 3]`` holds the shaped rest vertices :math:`\bar x + \mathbf B\beta` on entry (one GEMM,
-    ``solver._pose_residual``) and the posed ones on exit. Rest joints ``Jt + Jsd beta`` (the regressor applied to template and shape dirs), the chain
-    ``g_k = g_p + Rw_p (j_k - j_p)``, ``transl = t_0 - (j_0 - Rw_0 j_0)``, skinning transforms
-    ``[Rw_k, g_k + transl - Rw_k j_k]``; then for the used vertices ``ids`` (``uv [B,n,2]``,
-    ``w [B,n]`` or ``[B,0]``): the w-weighted RMS pixel error ``res [B]`` and the least depth ``zmin [B]``.
+    ``solver._pose_residual``) and the posed ones on exit, skinned with the transforms of :func:`skin_transforms`
+    (root translation ``t0 [B, 3]``); then for the used vertices ``ids`` (``uv [B,n,2]``, ``w [B,n]`` or ``[B,0]``):
+    the w-weighted RMS pixel error ``res [B]`` and the least depth ``zmin [B]``.
     """
-    B, N, nb, nj = beta.shape[0], verts.shape[1], beta.shape[1], Jt.shape[0]
+    B, N, nj = beta.shape[0], verts.shape[1], Jt.shape[0]
     for b in prange(B):
-        jr = np.empty((nj, 3))
-        Tt = np.empty((nj, 3))
-        for k in range(nj):
-            for a in range(3):
-                s = Jt[k, a]
-                for l in range(nb):
-                    s += Jsd[k, a, l] * beta[b, l]
-                jr[k, a] = s
-        for a in range(3):
-            transl[b, a] = t0[b, a] - jr[0, a] + Rw[b, 0, a, 0] * jr[0, 0] + Rw[b, 0, a, 1] * jr[0, 1] \
-                + Rw[b, 0, a, 2] * jr[0, 2]
-            joints[b, 0, a] = jr[0, a] + transl[b, a]
-        for k in range(1, nj):
-            p = parents[k]
-            for a in range(3):
-                joints[b, k, a] = joints[b, p, a] + Rw[b, p, a, 0] * (jr[k, 0] - jr[p, 0]) \
-                    + Rw[b, p, a, 1] * (jr[k, 1] - jr[p, 1]) + Rw[b, p, a, 2] * (jr[k, 2] - jr[p, 2])
-        for k in range(nj):
-            for a in range(3):
-                Tt[k, a] = joints[b, k, a] - (Rw[b, k, a, 0] * jr[k, 0] + Rw[b, k, a, 1] * jr[k, 1]
-                                              + Rw[b, k, a, 2] * jr[k, 2])
+        jr, Tt = np.empty((nj, 3)), np.empty((nj, 3))  # per thread
+        skin_transforms(Jt, Jsd, parents, Rw[b], beta[b], t0[b], jr, joints[b], transl[b], Tt)
         for i in range(N):
             v0, v1, v2 = verts[b, i, 0], verts[b, i, 1], verts[b, i, 2]
             o0 = o1 = o2 = 0.0

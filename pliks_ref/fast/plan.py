@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import weakref
 from dataclasses import dataclass
+from functools import lru_cache
 
 import numpy as np
 import torch
@@ -20,6 +21,12 @@ def _np(t):
 
 
 _PLANS: "weakref.WeakKeyDictionary" = weakref.WeakKeyDictionary()
+
+
+@lru_cache(maxsize=None)
+def _ident(n: int) -> np.ndarray:
+    """``arange(n)``: the kernels' ``order`` for inputs already in group order."""
+    return np.arange(n, dtype=np.int64)
 
 
 @dataclass

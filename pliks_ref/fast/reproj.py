@@ -1,7 +1,8 @@
 """The reprojection objective on the structured path: its start and its rows, fused (numba) or in torch.
 
-:func:`start_translation` and :func:`gauss_newton_inputs` are :mod:`pliks_ref.reprojection`'s
-:func:`~pliks_ref.reprojection.rigid_translation` and :func:`~pliks_ref.reprojection.gauss_newton_rows` with the
+:func:`start_rows` and :func:`gauss_newton_inputs` are :mod:`pliks_ref.reprojection`'s
+:func:`~pliks_ref.reprojection.rigid_translation` (with the posing) and
+:func:`~pliks_ref.reprojection.gauss_newton_rows`, and :func:`rotate` its :func:`~pliks_ref.reprojection.chord_rotations`, with the
 per-vertex loops in :mod:`pliks_ref.fast.gn_kernels` when ``fused`` (the torch functions are the reference and the
 autograd / CUDA path; the same numbers, ``tests/test_reprojection.py``). The fused path hands ``D`` on in the kernels'
 group order, ``[B, 3, n]``; the torch path as ``[B, n, 3]``. :func:`add_joint_rows` is
@@ -12,37 +13,58 @@ from __future__ import annotations
 import numpy as np
 import torch
 
-from ..reprojection import chord_joint_gaps, gauss_newton_rows, rigid_moments, rigid_solve
+from ..reprojection import chord_joint_gaps, chord_rotations, gauss_newton_rows, rigid_moments, rigid_solve
 from ..system import blocks_residual, joint_normal, unpack
 from .plan import _np
 
-__all__ = ["start_translation", "gauss_newton_inputs", "chord_points", "add_joint_rows", "joint_chord_residual"]
+__all__ = ["start_rows", "gauss_newton_inputs", "rotate", "chord_points", "add_joint_rows", "joint_chord_residual"]
 
 
 def _w(w, B: int, dtype):
     return torch.zeros(B, 0, dtype=dtype) if w is None else w  # [B, 0]: all ones
 
 
-def start_translation(P: torch.Tensor, uv: torch.Tensor, K: torch.Tensor, w: torch.Tensor | None,
-                      fused: bool) -> torch.Tensor:
-    """The first pass's root translation ``t0 [B, 3]``: the rigid translation of ``P [B, n, 3]`` (the used vertices
-    posed at :math:`t_0 = 0`) fit to ``uv [B, n, 2]`` under ``K [B, 3, 3]`` with confidences ``w [B, n]``
-    (:func:`pliks_ref.reprojection.rigid_translation`); the current vertices are then ``P + t0``."""
-    if fused:
-        from . import gn_kernels
+def start_rows(model, plan, R: torch.Tensor, beta: torch.Tensor, vertex_ids, uv: torch.Tensor, K: torch.Tensor,
+               w: torch.Tensor | None, fused: bool, xg: torch.Tensor | None = None, skin_groups: bool = False):
+    """The first pass's :func:`gauss_newton_inputs` ``(uv_hat, w_gn, D, z_ref)``: the used vertices posed at ``R [B, 24,
+    3, 3]`` (world), ``beta [B, nb]`` and the root translation :math:`t_0` of their rigid fit to ``uv [B, n, 2]``
+    under ``K [B, 3, 3]`` with confidences ``w [B, n]`` (:func:`pliks_ref.reprojection.rigid_translation`).
 
-        t = torch.empty(P.shape[0], 3, dtype=P.dtype)
-        gn_kernels.rigid_fit(_np(P), _np(uv), _np(K), _np(_w(w, P.shape[0], P.dtype)), t.numpy())
-        return t
-    return rigid_solve(K, *rigid_moments(P, uv, w))
+    Fused (outputs in group order, as :func:`gauss_newton_inputs`'s) with ``skin_groups`` (``plan``, the used
+    vertices', has the skinning weights: ``linear_model="blended"``): one numba kernel (``gn_kernels.start_rows``) on the shaped rest vertices ``xg`` (``solver._xg(plan, beta)``).
+    Else posed (``posing._pose_residual`` fused, ``posing._pose`` not), then
+    :func:`~pliks_ref.reprojection.rigid_solve` and :func:`gauss_newton_inputs`. Same numbers up to rounding.
+    """
+    from .posing import _pose, _pose_residual
+
+    B, n = uv.shape[:2]
+    if not (fused and skin_groups):
+        z = torch.zeros(B, 3, dtype=R.dtype)
+        P = (_pose_residual(model, R, beta, z, vertex_ids, uv, w, K) if fused else _pose(model, R, beta, z, R.dtype))[0]
+        P = P if vertex_ids is None else P[:, vertex_ids]
+        return gauss_newton_inputs(P, uv, K, w, fused, plan.groups[2] if fused else None,
+                                   offset=rigid_solve(K, *rigid_moments(P, uv, w)))
+    from . import gn_kernels
+    from .plan import _plan
+
+    full, gr = _plan(model, None, "blended", R.dtype, weights="full"), plan.groups
+    uvh, wg = torch.empty(B, n, 2, dtype=R.dtype), torch.empty(B, n, dtype=R.dtype)
+    D, zref, zmin = torch.empty(B, 3, n, dtype=R.dtype), torch.empty(B, dtype=R.dtype), torch.empty(B, dtype=R.dtype)
+    gn_kernels.start_rows(*full.rest_joints, _np(R), _np(beta), _np(xg), gr[2], gr[3], gr[4], gr[5], gr[10], gr[11],
+                          _np(uv), _np(K), _np(torch.linalg.inv(K[:, :2, :2])), _np(_w(w, B, R.dtype)), uvh.numpy(),
+                          wg.numpy(), D.numpy(), zref.numpy(), zmin.numpy())
+    if (zmin <= 0).any():  # raises, naming the batch elements
+        return start_rows(model, plan, R, beta, vertex_ids, uv, K, w, False)
+    return uvh, wg, D, zref
 
 
 def gauss_newton_inputs(X: torch.Tensor, uv: torch.Tensor, K: torch.Tensor, w: torch.Tensor | None, fused: bool,
                         order: np.ndarray | None = None, offset: torch.Tensor | None = None):
     """:func:`pliks_ref.reprojection.gauss_newton_rows` ``(uv_hat, w_gn, D, z_ref)`` of the current vertices ``X [B, n,
     3]`` (plus ``offset [B, 3]`` when given), with ``D``'s z (zero) replaced by the current depth :math:`Z_i`
-    (:func:`chord_points` needs it). Fused (numba ``gn_rows``), ``D`` comes as ``[B, 3, n]`` in the kernels' group
-    order ``order`` (the plan's), as the fused moments read it; else ``[B, n, 3]``."""
+    (:func:`chord_points` needs it). Fused (numba ``gn_rows``), all come in the kernels' group order ``order`` (the
+    plan's), as the fused moments read them: ``uv_hat [B, n, 2]``, ``w_gn [B, n]``, ``D [B, 3, n]``; else in input
+    order, ``D`` as ``[B, n, 3]``."""
     if not fused:
         X = X if offset is None else X + offset[:, None]
         uv_hat, w_gn, D, z_ref = gauss_newton_rows(X, uv, K, w)
@@ -74,6 +96,19 @@ def chord_points(X: torch.Tensor, D: torch.Tensor) -> torch.Tensor:
     """
     sc = D[..., 2:] / X[..., 2:]
     return torch.cat([X[..., :2] * sc + D[..., :2], X[..., 2:] * sc], -1)
+
+
+def rotate(R: torch.Tensor, omega: torch.Tensor, fused: bool) -> torch.Tensor:
+    r""":math:`e^{[\omega_j]_\times} R_j` ``[B, 24, 3, 3]`` of ``R [B, 24, 3, 3]`` and ``omega [B, 24, 3]``
+    (:func:`pliks_ref.reprojection.chord_rotations`, the rotation update); fused: one numba kernel (at batch 1 the
+    torch ops' per-call cost is most of it)."""
+    if not fused:
+        return chord_rotations(R, omega)
+    from . import gn_kernels
+
+    out = torch.empty_like(R)
+    gn_kernels.rotate(_np(omega), _np(R), out.numpy())
+    return out
 
 
 _COLS: dict = {}  # (parents, nb) -> (par [24], cols [23, 12 + nb]) of the fused joint-row kernels

@@ -28,14 +28,13 @@ joint pairs that share a vertex: 90 on SMPL). The regulariser rows are appended 
 :func:`~pliks_ref.pliks.build_system` (they are few). Per fit that is ~6.6 M multiply-adds
 instead of ~330 MFLOP for the dense :math:`A^\top A`.
 
-Two implementations of the moments, same numbers: a pure-torch one (:mod:`pliks_ref.fast.torch_moments`:
-sparse matmuls over the vertices, chunked over the batch; differentiable, CPU and CUDA) and a fused numba kernel (one
-loop over the vertices per batch element, everything in cache; CPU, no autograd), used when numba
-is importable, the tensors are on the CPU and no gradient is needed (``PLIKS_FUSED=0`` or
-``pliks_ref.fast.solver.FUSED = False`` turns it off). The fused path factorises in numba too
-(:mod:`pliks_ref.fast.cholesky`) and splits batches of :data:`SPLIT_MIN` or more bodies over numba's
-threads, every part single-threaded end to end (:func:`_solve_split`). :func:`solve_structured` is
-:func:`~pliks_ref.pliks.solve`'s ``method="structured"`` (the default).
+Two implementations of the moments, same numbers: a pure-torch one (:mod:`pliks_ref.fast.torch_moments`: sparse
+matmuls over the vertices, chunked over the batch; differentiable, CPU and CUDA) and a fused numba kernel (one loop
+over the vertices per batch element, everything in cache; CPU, no autograd), used when numba is importable, the
+tensors are on the CPU and no gradient is needed (``PLIKS_FUSED=0`` or ``pliks_ref.fast.solver.FUSED = False`` turns
+it off). The fused path factorises in numba too (:mod:`pliks_ref.fast.cholesky`) and splits batches of
+:data:`SPLIT_MIN` or more bodies over numba's threads, every part single-threaded end to end (:func:`_solve_split`).
+:func:`solve_structured` is :func:`~pliks_ref.pliks.solve`'s ``method="structured"`` (the default).
 """
 from __future__ import annotations
 
@@ -48,21 +47,22 @@ import numpy as np
 import torch
 
 from ..are import world_to_relative
-from ..rotations import axis_angle_to_matrix, matrix_to_axis_angle, skew
+from ..rotations import matrix_to_axis_angle, skew
 from ..checks import singular_error
-from ..reprojection import chord_limit, chord_rotations, needs_start, raw_weights
+from ..reprojection import CHORD_FLOOR, chord_limit, needs_start, raw_weights
 from ..system import (J, PliksResult, SolveOptions, blocks_residual, cast_inputs, few_threads, one_torch_thread,
                       positive, regulariser_rows, unpack)
-from .plan import _np, _plan
+from .plan import _ident, _np, _plan
 from .posing import _pose, _pose_residual
-from .reproj import add_joint_rows, chord_points, gauss_newton_inputs, joint_chord_residual, start_translation
+from .reproj import add_joint_rows, chord_points, gauss_newton_inputs, joint_chord_residual, rotate, start_rows
 from .torch_moments import _linear_verts, _moments_torch, _rhs_moments_torch, _vertex_terms
 
 __all__ = ["normal_equations", "solve_normal_equations", "solve_structured", "FUSED"]
 
 FUSED = os.environ.get("PLIKS_FUSED", "1") != "0"  # use the numba kernels when possible
 VB_BUDGET = 1 << 16  # pure-torch path: batch x vertices per chunk (~2.4 kB of temporaries each)
-BATCH_CHUNK = 256  # solve_structured: bodies per chunk (bounds N, L and the posed meshes)
+BATCH_CHUNK = 256  # solve_structured: bodies per chunk (bounds N, L and the posed meshes), pure torch
+FUSED_CHUNK = 64  # the same, fused path: a chunk's per-body arrays stay in cache (batch 1024: ~15 % more fits/s)
 SPLIT_MIN = 8  # fused path: batches of at least this many bodies are split over numba's threads (_solve_split)
 _I3 = torch.tensor([[0, 1, 2], [1, 3, 4], [2, 4, 5]])  # 3x3 symmetric -> 6 unique
 _I4 = torch.tensor([[0, 1, 2, 3], [1, 4, 5, 6], [2, 5, 7, 8], [3, 6, 8, 9]])  # 4x4 -> 10 unique
@@ -118,7 +118,8 @@ def _xg(plan, beta, template: bool = True):
 def _moments(plan, uv, K, R, beta, w, fused: bool, xg=None, D=None):
     """Moments (see :func:`_moments_torch`), fused or in batch chunks of pure torch (``xg``: ``_xg(plan, beta)``;
     ``D``: the right-hand side's shifted points of the reprojection objective, ``[B, 3, n]`` group order when fused,
-    else ``[B, n, 3]``)."""
+    else ``[B, n, 3]``; fused with ``D``, ``uv`` and ``w`` come in group order too, as
+    :func:`~pliks_ref.fast.reproj.gauss_newton_inputs` gives them)."""
     B, n = uv.shape[:2]
     nb = plan.sd.shape[-1]
     if fused:
@@ -128,6 +129,7 @@ def _moments(plan, uv, K, R, beta, w, fused: bool, xg=None, D=None):
         gr = plan.groups
         xg = _xg(plan, beta) if xg is None else xg
         D_ = torch.zeros(B, 0, 0, dtype=uv.dtype) if D is None else D  # [B, 3, n] group order; [B, 0, 0]: none
+        gr = gr if D is None else gr[:2] + (_ident(n),) + gr[3:]  # with D, uv and w in group order too
         _kernels().moments(_np(xg), *gr[1:], _np(uv), _np(w_), _np(K), _np(R), _np(D_), *(o.numpy() for o in out))
         V = VU[..., :3 * nb].reshape(B, J, 4, 3, nb).transpose(2, 3).contiguous()  # [B, 24, 3, 4, nb]
         U = VU[..., 3 * nb:].transpose(2, 3).contiguous()  # [B, 24, 3, 4]
@@ -148,17 +150,17 @@ def _refine_moments(plan, uv, K, R, beta, w, x_sol, fused: bool, *, xg=None, D=N
     omega, dbeta, t = unpack(x_sol, nb)
     if D is None:  # the linear model of Eq. 6: (I + [w]x) R on the template, R on the shape offsets
         Rx, Rs = R + skew(omega) @ R, R
-    else:  # the chord step: the exact rotations on both (``Rx`` when the caller has them)
-        Rx = Rs = chord_rotations(R, omega) if Rx is None else Rx
+    else:  # the chord step: the exact rotations on both (``Rx``, from the caller)
+        Rs = Rx
     if fused:
         U, Y = torch.zeros(B, J, 3, 4, dtype=uv.dtype), torch.empty(B, 3, n, dtype=uv.dtype)
         w_ = torch.zeros(B, 0, dtype=uv.dtype) if w is None else w  # [B, 0]: all ones
         gr = plan.groups
         D_ = torch.zeros(B, 0, 0, dtype=uv.dtype) if D is None else D  # [B, 3, n] group order; [B, 0, 0]: none
         xg = _xg(plan, beta) if xg is None else xg
-        _kernels().refine(_np(xg), _np(_xg(plan, dbeta, template=False)), gr[2], gr[3], gr[4], gr[5],
-                          gr[10], gr[11], _np(uv), _np(w_), _np(K), _np(R), _np(Rx), _np(Rs), _np(t), _np(D_), U.numpy(),
-                          Y.numpy())
+        order = gr[2] if D is None else _ident(n)  # with D, uv and w in group order too (see _moments)
+        _kernels().refine(_np(xg), _np(_xg(plan, dbeta, template=False)), order, gr[3], gr[4], gr[5], gr[10], gr[11],
+                          _np(uv), _np(w_), _np(K), _np(R), _np(Rx), _np(Rs), _np(t), _np(D_), U.numpy(), Y.numpy())
         return U, Y.view(B, 3 * n) @ plan.xg[1].T  # [B, 3, n] -> [B, 3 n]; u_beta [B, nb] = sum_i B_i^T y_i
     bc = max(1, VB_BUDGET // max(n, 1))
     parts = []
@@ -335,7 +337,7 @@ def _refine_solve(x: torch.Tensor, L: torch.Tensor, d: torch.Tensor, r: torch.Te
     return x
 
 
-def _solve_ne(model, plan, uv, K, R, betas, w, *, options: SolveOptions, fz: bool, D=None):
+def _solve_ne(model, plan, uv, K, R, betas, w, *, options: SolveOptions, fz: bool, D=None, xg=None):
     """One pass's solution ``x [B, P]``: :func:`_system`, :func:`_factor_solve`, one step of :func:`_refine_solve`.
 
     ``D`` (the reprojection objective, :func:`pliks_ref.fast.reproj.gauss_newton_inputs`; ``uv``, ``w`` then
@@ -344,10 +346,11 @@ def _solve_ne(model, plan, uv, K, R, betas, w, *, options: SolveOptions, fz: boo
     model at ``x`` with the exact rotations (:func:`~pliks_ref.reprojection.chord_verts`,
     :func:`~pliks_ref.fast.reproj.chord_points`) and the joint rows' exact gaps, capped by ``chord_limit``: it corrects
     the step's linearisations of the rotations and the projection as well as the factor's rounding."""
-    xg = _xg(plan, betas) if fz else None  # the shaped vertices, shared by the moments and the refinement
+    if fz and xg is None:  # the shaped vertices, shared by the moments and the refinement (given: the start's)
+        xg = _xg(plan, betas)
     N, rhs, Ar, br = _system(model, plan, uv, K, R, betas, w, options=options, fz=fz, xg=xg, D=D)
     x, L, d = _factor_solve(N, rhs, fz)
-    Rx = None if D is None else chord_rotations(R, unpack(x, betas.shape[-1])[0])  # the chord step's rotations
+    Rx = None if D is None else rotate(R, unpack(x, betas.shape[-1])[0], fz)  # the chord step's rotations
     U, ub = _refine_moments(plan, uv, K, R, betas, w, x, fz, xg=xg, D=D, Rx=Rx)  # A^T (b - A x), image rows
     r = _rhs_public(_tmaps(R), U, ub)
     if D is None:
@@ -356,7 +359,12 @@ def _solve_ne(model, plan, uv, K, R, betas, w, *, options: SolveOptions, fz: boo
         r = r + joint_chord_residual(model, R, Rx, betas, x, Ar[2], options.w_joint, fz)
         Ar = (Ar[0], Ar[1], None)
     x0 = x.clone()
-    return chord_limit(x0, _refine_solve(x, L, d, r, fz, Ar, br), options.chord_limit)
+    x1 = _refine_solve(x, L, d, r, fz, Ar, br)
+    if fz and options.chord_limit > 0:  # the safeguard in place, in numba (a per-call cost at batch 1)
+        from . import gn_kernels
+        gn_kernels.chord_limit(x0.numpy(), x1.numpy(), 3 * J, float(options.chord_limit), CHORD_FLOOR)
+        return x1
+    return chord_limit(x0, x1, options.chord_limit)
 
 
 # ---------------------------------------------------------------- the solver
@@ -366,20 +374,22 @@ def solve_structured(model, uv, K, R_init, w=None, betas_init=None, *, vertex_id
 
     ``uv [B, n, 2]``, ``K [B, 3, 3]``, ``R_init [B, 24, 3, 3]``, ``w [B, n]``, ``betas_init [B, nb]``, ``vertex_ids
     [n]`` as there; ``options``: its :class:`~pliks_ref.system.SolveOptions` (None: the defaults). Returns the
-    :class:`~pliks_ref.system.PliksResult`; the batch is processed in chunks of :data:`BATCH_CHUNK` bodies.
+    :class:`~pliks_ref.system.PliksResult`; the batch is processed in chunks of :data:`BATCH_CHUNK` bodies
+    (:data:`FUSED_CHUNK` on the fused path).
     """
     o = SolveOptions() if options is None else options
     B = uv.shape[0]
-    if B > BATCH_CHUNK:
+    fz = _use_fused(uv, K, R_init, w, betas_init, *o.tensors())
+    chunk = FUSED_CHUNK if fz else BATCH_CHUNK
+    if B > chunk:
         parts = []
-        for s in range(0, B, BATCH_CHUNK):
-            sl = slice(s, s + BATCH_CHUNK)
+        for s in range(0, B, chunk):
+            sl = slice(s, s + chunk)
             uv_s, K_s, R_s, w_s, b_s = (_cut(a, sl) for a in (uv, K, R_init, w, betas_init))
             parts.append(solve_structured(model, uv_s, K_s, R_s, w_s, b_s, vertex_ids=vertex_ids, options=o.rows(sl)))
         return _cat(parts)
     uv_, K_, R, w_, beta0, oc = cast_inputs(o.solve_dtype, model.num_betas, uv=uv, K=K, R_init=R_init, w=w,
                                             betas_init=betas_init, options=o)
-    fz = _use_fused(uv, K, R_init, w, betas_init, *o.tensors())
     inputs = dict(uv=uv_, K=K_, R=R, w=w_, beta0=beta0)  # per body: cut by _solve_split
     rest = dict(vertex_ids=vertex_ids, options=oc, fz=fz, out_dtype=uv.dtype)
     with one_torch_thread(fz):
@@ -466,24 +476,26 @@ def _solve_loop(model, uv, K, R, w, beta0, *, vertex_ids, options: SolveOptions,
     wsum = None if w is None else w.sum(-1)
     betas, residuals = beta0, []
     n = uv.shape[1]
-    Xv = off = None  # the current vertices, Xv + off
+    Xv = gn = None  # the current vertices; the first pass's Gauss-Newton inputs
+    xg = _xg(plan, beta0) if fz else None  # the first pass's shaped vertices (it linearises at betas_init)
     if needs_start(o):  # the first pass's current model: R_init, betas_init, a rigid translation
-        zero = torch.zeros(R.shape[0], 3, dtype=dt)
-        P = (_pose_residual(model, R, beta0, zero, vertex_ids, uv, w, K) if fz else _pose(model, R, beta0, zero, dt))[0]
-        Xv, off = P[:, idx], start_translation(P[:, idx], uv, K, w, fz)
+        gn = start_rows(model, plan, R, beta0, vertex_ids, uv, K, w, fz, xg=xg,
+                        skin_groups=o.linear_model == "blended")
+        if o.objective == "algebraic":  # only its mean depth (the regularisers' image units)
+            gn = (None, None, None, gn[3])
     for _ in range(o.iters):
         b_lin = betas if o.linearize == "current" else beta0
         if o.objective == "reprojection":  # rows at the model's projection, the pixel residual on the right
-            uv_hat, w_gn, D, z_ref = gauss_newton_inputs(Xv, uv, K, w, fz, plan.groups[2], offset=off)
+            uv_hat, w_gn, D, z_ref = gauss_newton_inputs(Xv, uv, K, w, fz, plan.groups[2]) if gn is None else gn
             oo = raw_weights(o, w, K, z_ref, n)  # weights in image units
-            x = _solve_ne(model, plan, uv_hat, K, R, b_lin, w_gn, options=oo, fz=fz, D=D)
+            x = _solve_ne(model, plan, uv_hat, K, R, b_lin, w_gn, options=oo, fz=fz, D=D, xg=xg)
         else:
-            z_ref = None if Xv is None else Xv[..., 2].mean(-1) + (0.0 if off is None else off[:, 2])
-            oo = o if Xv is None else raw_weights(o, w, K, z_ref, n)
-            x = _solve_ne(model, plan, uv, K, R, b_lin, w, options=oo, fz=fz)
-        off = None
+            z_ref = gn[3] if gn is not None else None if Xv is None else Xv[..., 2].mean(-1)
+            oo = o if z_ref is None else raw_weights(o, w, K, z_ref, n)
+            x = _solve_ne(model, plan, uv, K, R, b_lin, w, options=oo, fz=fz, xg=xg)
+        gn = xg = None
         omega, dbeta, t = unpack(x, nb)
-        R = axis_angle_to_matrix(omega) @ R  # exact rotation update
+        R = rotate(R, omega, fz)  # exact rotation update
         betas = b_lin + dbeta
         if fz:  # posing, residual and depth check in one kernel
             verts, joints, transl, rms, zmin = _pose_residual(model, R, betas, t[:, 0], vertex_ids, uv, w, K)
