@@ -121,6 +121,31 @@ def test_pipeline_gradients_reach_network_outputs(kid_model, scene):
         assert t.grad is not None and torch.isfinite(t.grad).all() and t.grad.abs().sum() > 0, name
 
 
+def test_training_losses_same_on_the_differentiable_fast_path(kid_model, scene, monkeypatch):
+    """A fixed batch through ARE and PLIKS (float32 network side): the losses and the gradients on uvd, w, betas are
+    the same with the fused solve and implicit gradients (pliks_ref.fast.implicit) as with autograd through the
+    pure-torch moments, to float32 tolerance."""
+    from pliks_ref.fast import implicit
+
+    sc, ids, gt, cam = scene
+    g = torch.Generator().manual_seed(3)
+    uvd0 = (gt["uvd"] + 0.01 * torch.randn(gt["uvd"].shape, generator=g, dtype=gt["uvd"].dtype)).float()
+    out = []
+    for on in (True, False):
+        monkeypatch.setattr(implicit, "FUSED_GRAD", on)
+        uvd = uvd0.clone().requires_grad_(True)
+        w = torch.full((len(sc), ids.numel()), 0.7, requires_grad=True)
+        betas = sc.betas.float().clone().requires_grad_(True)
+        are = P.are_stage(kid_model, uvd, w, betas, cam.float(), S, ids)
+        pk = P.pliks_stage(kid_model, uvd, w, betas, cam.float(), S, ids, are.R_world, sc.K_crop.float(), w_beta=10.0,
+                           w_pose=1.0, w_joint=0.3)
+        loss = weighted_sum(body_losses(pk, {k: v.float() for k, v in gt.items()}))
+        loss.backward()
+        out.append((loss.detach(), uvd.grad, w.grad, betas.grad))
+    for a, b in zip(*out):
+        torch.testing.assert_close(a, b, atol=1e-5 * float(b.abs().max()), rtol=1e-4)
+
+
 def test_heatmap_loss_minimum_and_mask():
     from pliks_ref.learn.losses import heatmap_loss
 

@@ -7,6 +7,7 @@ import torch
 
 from pliks_ref import BodyModel
 from pliks_ref.fast import solver as st
+from pliks_ref.fast import split as sp
 from pliks_ref.pliks import build_system, solve as _solve, solve_least_squares
 from pliks_ref.rotations import random_rotations
 from pliks_ref.synth import make_scenes
@@ -166,8 +167,13 @@ def test_gradcheck_structured():
 
 
 def test_fused_not_used_with_grad(toy, monkeypatch):
+    """With gradients the fully fused path is off: autograd through the pure-torch moments, unless the differentiable
+    fast path (fused solve, torch refinement; tests/test_implicit.py) is on."""
+    from pliks_ref.fast import implicit
+
     calls = []
     monkeypatch.setattr(st, "_moments_torch", lambda *a, _f=st._moments_torch: calls.append(1) or _f(*a))
+    monkeypatch.setattr(implicit, "FUSED_GRAD", False)
     s, uv, R, betas, w = _inputs(toy, 1)
     solve(toy, uv.requires_grad_(True), s.K_crop, R)
     assert calls  # autograd needs the pure-torch path
@@ -192,13 +198,13 @@ def test_rank_deficient_raises(toy, fused, monkeypatch):
 def test_split_batch_same_result_and_errors(toy, workers, monkeypatch):
     """The fused path's batch split over threads: same result as one batch (to rounding: GEMMs of another batch size
     may round differently); an error names the global batch index."""
-    monkeypatch.setattr(st, "_split_workers", lambda: workers)
+    monkeypatch.setattr(sp, "split_workers", lambda: workers)
     monkeypatch.setattr(st, "FUSED", True)
     B = st.SPLIT_MIN + 3
     s, uv, R, betas, w = _inputs(toy, B)
     kw = dict(w=w, betas_init=betas, w_beta=torch.linspace(0.1, 1, B, dtype=f64), iters=2)
     calls = []
-    monkeypatch.setattr(st, "_solve_part", lambda *a, _f=st._solve_part, **k: calls.append(1) or _f(*a, **k))
+    monkeypatch.setattr(sp, "_solve_part", lambda *a, _f=sp._solve_part, **k: calls.append(1) or _f(*a, **k))
     with torch.no_grad():
         out = solve(toy, uv, s.K_crop, R, **kw)
         assert len(calls) == workers

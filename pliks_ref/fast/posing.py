@@ -15,17 +15,48 @@ from .plan import _np, _plan
 from .torch_moments import _spmm
 
 
-def _pose(model, R_world, betas, t0, dtype):
-    """``pliks_ref.pliks.pose_from_solution`` with sparse skinning: ``(verts [B, N, 3], joints [B, 24, 3], transl)``."""
+def _pose(model, R_world, betas, t0, dtype, fused: bool = False):
+    """``pliks_ref.pliks.pose_from_solution`` with sparse skinning: ``(verts [B, N, 3], joints [B, 24, 3], transl)``;
+    ``fused``: the skinning in numba, differentiable (:class:`Skin`; numba importable, CPU tensors)."""
     j0, _ = root_rest_joint(model, betas)  # [B, 3]
     transl = model_transl(R_world[:, 0], j0, t0)  # [B, 3]
     R_rel = world_to_relative(R_world, model.parents)  # [B, 24, 3, 3]
     v = model.v_template.to(dtype) + blend_shapes(betas, model.shapedirs.to(dtype))  # [B, N, 3]
     joints, T = rigid_transforms(R_rel, vertices_to_joints(model.J_regressor.to(dtype), v), model.parents, transl)
     plan = _plan(model, None, "blended", dtype, weights="full")
+    if fused and T.device.type == "cpu":  # numba forward and backward (Skin)
+        return Skin.apply(plan, T[..., :3, :], v), joints, transl
     Bl = _spmm(plan.W_sp, T[..., :3, :].transpose(0, 1))  # [N, B, 3, 4] = sum_j W_ij T_j
     verts = ((Bl[..., :3] * v.transpose(0, 1)[..., None, :]).sum(-1) + Bl[..., 3]).transpose(0, 1)  # [B, N, 3]
     return verts, joints, transl
+
+
+class Skin(torch.autograd.Function):
+    r"""Linear blend skinning :math:`v'_i = \sum_j W_{ij} T_j [v_i; 1]` with the full plan's weights, forward and
+    backward in numba (:mod:`pliks_ref.fast.skin_kernels`). ``T [B, 24, 3, 4]``, ``v [B, N, 3]`` (float64 or
+    float32, CPU) -> ``[B, N, 3]``; the torch twin is :func:`_pose`'s sparse product."""
+
+    @staticmethod
+    def forward(ctx, plan, T, v):
+        from .skin_kernels import skin
+
+        T, v = T.detach().contiguous(), v.detach().contiguous()
+        ctx.plan = plan
+        ctx.save_for_backward(T, v)
+        out = torch.empty_like(v)
+        skin(plan.vptr, plan.vj, plan.vw.astype(v.numpy().dtype, copy=False), T.numpy(), v.numpy(), out.numpy())
+        return out
+
+    @staticmethod
+    def backward(ctx, g):
+        from .skin_kernels import skin_grad
+
+        T, v = ctx.saved_tensors
+        plan = ctx.plan
+        gT, gv = torch.zeros_like(T), torch.empty_like(v)
+        skin_grad(plan.vptr, plan.vj, plan.vw.astype(v.numpy().dtype, copy=False), T.numpy(), v.numpy(),
+                  g.detach().contiguous().numpy(), gT.numpy(), gv.numpy())
+        return None, gT, gv
 
 
 def _pose_residual(model, R_world, betas, t0, vertex_ids, uv, w, K):

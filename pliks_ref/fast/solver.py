@@ -33,15 +33,13 @@ matmuls over the vertices, chunked over the batch; differentiable, CPU and CUDA)
 over the vertices per batch element, everything in cache; CPU, no autograd), used when numba is importable, the
 tensors are on the CPU and no gradient is needed (``PLIKS_FUSED=0`` or ``pliks_ref.fast.solver.FUSED = False`` turns
 it off). The fused path factorises in numba too (:mod:`pliks_ref.fast.cholesky`) and splits batches of
-:data:`SPLIT_MIN` or more bodies over numba's threads, every part single-threaded end to end (:func:`_solve_split`).
+:data:`SPLIT_MIN` or more bodies over numba's threads, every part single-threaded end to end (:mod:`pliks_ref.fast.split`).
 :func:`solve_structured` is :func:`~pliks_ref.pliks.solve`'s ``method="structured"`` (the default).
 """
 from __future__ import annotations
 
 import os
-import threading
-from concurrent.futures import ThreadPoolExecutor
-from dataclasses import fields, replace
+from dataclasses import replace
 
 import numpy as np
 import torch
@@ -52,6 +50,9 @@ from ..checks import singular_error
 from ..reprojection import CHORD_FLOOR, chord_limit, needs_start, raw_weights
 from ..system import (J, PliksResult, SolveOptions, blocks_residual, cast_inputs, few_threads, one_torch_thread,
                       positive, regulariser_rows, unpack)
+from . import split as _split
+from . import implicit
+from .implicit import detached, implicit_step
 from .plan import _ident, _np, _plan
 from .posing import _pose, _pose_residual
 from .reproj import add_joint_rows, chord_points, gauss_newton_inputs, joint_chord_residual, rotate, start_rows
@@ -63,7 +64,7 @@ FUSED = os.environ.get("PLIKS_FUSED", "1") != "0"  # use the numba kernels when 
 VB_BUDGET = 1 << 16  # pure-torch path: batch x vertices per chunk (~2.4 kB of temporaries each)
 BATCH_CHUNK = 256  # solve_structured: bodies per chunk (bounds N, L and the posed meshes), pure torch
 FUSED_CHUNK = 64  # the same, fused path: a chunk's per-body arrays stay in cache (batch 1024: ~15 % more fits/s)
-SPLIT_MIN = 8  # fused path: batches of at least this many bodies are split over numba's threads (_solve_split)
+SPLIT_MIN = 8  # fused path: batches of at least this many bodies are split over numba's threads (pliks_ref.fast.split)
 _I3 = torch.tensor([[0, 1, 2], [1, 3, 4], [2, 4, 5]])  # 3x3 symmetric -> 6 unique
 _I4 = torch.tensor([[0, 1, 2, 3], [1, 4, 5, 6], [2, 5, 7, 8], [3, 6, 8, 9]])  # 4x4 -> 10 unique
 # ---------------------------------------------------------------- moments, numba
@@ -88,6 +89,13 @@ def _use_fused(*tensors) -> bool:
     if torch.is_grad_enabled() and any(t.requires_grad for t in tensors if t is not None):
         return False
     return _kernels() is not None
+
+
+def _use_fused_solve(options: SolveOptions, *tensors) -> bool:
+    """With gradients on, whether the algebraic rows' pass solves in numba and refines in torch
+    (:mod:`pliks_ref.fast.implicit`; ``PLIKS_FUSED_GRAD=0`` or ``implicit.FUSED_GRAD = False`` turns it off)."""
+    return (FUSED and implicit.FUSED_GRAD and options.objective == "algebraic" and _kernels() is not None
+            and all(t.device.type == "cpu" for t in tensors if t is not None))
 
 
 def _xg(plan, beta, template: bool = True):
@@ -337,7 +345,7 @@ def _refine_solve(x: torch.Tensor, L: torch.Tensor, d: torch.Tensor, r: torch.Te
     return x
 
 
-def _solve_ne(model, plan, uv, K, R, betas, w, *, options: SolveOptions, fz: bool, D=None, xg=None):
+def _solve_ne(model, plan, uv, K, R, betas, w, *, options: SolveOptions, fz: bool, D=None, xg=None, fs=False):
     """One pass's solution ``x [B, P]``: :func:`_system`, :func:`_factor_solve`, one step of :func:`_refine_solve`.
 
     ``D`` (the reprojection objective, :func:`pliks_ref.fast.reproj.gauss_newton_inputs`; ``uv``, ``w`` then
@@ -345,7 +353,10 @@ def _solve_ne(model, plan, uv, K, R, betas, w, *, options: SolveOptions, fz: boo
     :math:`c_i + D_i`, in the same moments; the refinement is a chord step, its residual the pixel error of the
     model at ``x`` with the exact rotations (:func:`~pliks_ref.reprojection.chord_verts`,
     :func:`~pliks_ref.fast.reproj.chord_points`) and the joint rows' exact gaps, capped by ``chord_limit``: it corrects
-    the step's linearisations of the rotations and the projection as well as the factor's rounding."""
+    the step's linearisations of the rotations and the projection as well as the factor's rounding. ``fs`` (with
+    gradients, not ``fz``): the algebraic rows solved in numba, refined in torch (:mod:`pliks_ref.fast.implicit`)."""
+    if fs and not fz and D is None:
+        return _solve_ne_implicit(model, plan, uv, K, R, betas, w, options=options)
     if fz and xg is None:  # the shaped vertices, shared by the moments and the refinement (given: the start's)
         xg = _xg(plan, betas)
     N, rhs, Ar, br = _system(model, plan, uv, K, R, betas, w, options=options, fz=fz, xg=xg, D=D)
@@ -367,6 +378,18 @@ def _solve_ne(model, plan, uv, K, R, betas, w, *, options: SolveOptions, fz: boo
     return chord_limit(x0, x1, options.chord_limit)
 
 
+def _solve_ne_implicit(model, plan, uv, K, R, betas, w, *, options: SolveOptions):
+    """:func:`_solve_ne` of the algebraic rows with gradients: fused on detached inputs, then the refinement in torch,
+    with autograd, through the same factor (:mod:`pliks_ref.fast.implicit`: the gradient of the exact solution)."""
+    dt = lambda t: None if t is None else t.detach()  # noqa: E731
+    with torch.no_grad():
+        uv0, K0, R0, b0, w0 = (dt(t) for t in (uv, K, R, betas, w))
+        N, rhs, _, _ = _system(model, plan, uv0, K0, R0, b0, w0, options=detached(options), fz=True, xg=_xg(plan, b0))
+        x0, L, d = _factor_solve(N, rhs, True)
+    U, ub = _refine_moments(plan, uv, K, R, betas, w, x0, False)  # A^T (b - A x0), image rows, with autograd
+    return implicit_step(model, R, betas, x0, _rhs_public(_tmaps(R), U, ub), L, d, options)
+
+
 # ---------------------------------------------------------------- the solver
 def solve_structured(model, uv, K, R_init, w=None, betas_init=None, *, vertex_ids=None,
                      options: SolveOptions | None = None) -> PliksResult:
@@ -385,91 +408,29 @@ def solve_structured(model, uv, K, R_init, w=None, betas_init=None, *, vertex_id
         parts = []
         for s in range(0, B, chunk):
             sl = slice(s, s + chunk)
-            uv_s, K_s, R_s, w_s, b_s = (_cut(a, sl) for a in (uv, K, R_init, w, betas_init))
+            uv_s, K_s, R_s, w_s, b_s = (_split.cut(a, sl) for a in (uv, K, R_init, w, betas_init))
             parts.append(solve_structured(model, uv_s, K_s, R_s, w_s, b_s, vertex_ids=vertex_ids, options=o.rows(sl)))
-        return _cat(parts)
+        return _split.cat(parts)
     uv_, K_, R, w_, beta0, oc = cast_inputs(o.solve_dtype, model.num_betas, uv=uv, K=K, R_init=R_init, w=w,
                                             betas_init=betas_init, options=o)
-    inputs = dict(uv=uv_, K=K_, R=R, w=w_, beta0=beta0)  # per body: cut by _solve_split
-    rest = dict(vertex_ids=vertex_ids, options=oc, fz=fz, out_dtype=uv.dtype)
+    inputs = dict(uv=uv_, K=K_, R=R, w=w_, beta0=beta0)  # per body: cut by split.solve_split
+    fs = not fz and _use_fused_solve(o, uv, K, R_init, w, betas_init, *o.tensors())
+    rest = dict(vertex_ids=vertex_ids, options=oc, fz=fz, fs=fs, out_dtype=uv.dtype)
     with one_torch_thread(fz):
-        if fz and B >= SPLIT_MIN and _split_workers() > 1:
-            out = _solve_split(model, inputs, rest)
+        if fz and B >= SPLIT_MIN and _split.split_workers() > 1:
+            plan = _plan(model, vertex_ids, oc.linear_model, uv_.dtype)  # build (or find) the plans and their GEMM
+            _xg(plan, beta0[:1])  # operands once, here, not concurrently in the parts
+            _plan(model, None, "blended", uv_.dtype, weights="full")
+            out = _split.solve_split(_solve_loop, model, inputs, rest)
             if out is not None:
                 return out
         return _solve_loop(model, **inputs, **rest)
 
 
-def _cut(a, sl: slice):
-    """Rows ``sl`` of a per-body argument (tensors with a batch dimension); anything else as it is."""
-    return a[sl] if isinstance(a, torch.Tensor) and a.dim() >= 1 else a
-
-
-def _cat(parts: list) -> PliksResult:
-    """The :class:`PliksResult` of a batch from those of its consecutive parts."""
-    return PliksResult(**{f.name: torch.cat([getattr(p, f.name) for p in parts]) for f in fields(PliksResult)})
-
-
-_POOL: list = []  # [ThreadPoolExecutor, pid] of _solve_split, created on first use
-_POOL_LOCK = threading.Lock()
-
-
-def _split_workers() -> int:
-    """Threads for :func:`_solve_split`: numba's thread count, if its threading layer allows concurrent launches
-    (``omp``, ``tbb``; not ``workqueue``), else 1."""
-    import numba
-    try:
-        layer = numba.threading_layer()
-    except ValueError:  # no parallel kernel has run yet: the layer is not chosen
-        return 1
-    return numba.get_num_threads() if layer in ("omp", "tbb") else 1
-
-
-def _solve_part(model, inputs: dict, rest: dict):
-    import numba
-    numba.set_num_threads(1)  # thread-local: this part's kernels run on its own thread
-    return _solve_loop(model, **inputs, **rest)
-
-
-def _solve_split(model, inputs: dict, rest: dict):
-    """The fused :func:`_solve_loop` on contiguous parts of the batch, one thread each, every step single-threaded.
-
-    ``inputs``: :func:`_solve_loop`'s per-body tensors, cut per part (and the options', ``SolveOptions.rows``);
-    ``rest``: its other keywords. Why: between the parallel kernels the fused path has torch glue (GEMMs of the shapes, small ops)
-    that runs on one thread while the other cores wait; with one part per core every step keeps all
-    cores busy (measured on 2 cores, batch 64: ~15-40 % more fits/s than one batch over 2 threads).
-    The numba kernels release the GIL; torch ops do too. Same numbers as the unsplit path up to rounding
-    (MKL may block a GEMM differently for another batch size; tested to 1e-12). Returns None when a part
-    raises ``ValueError`` (the caller then re-runs the whole batch, so that the error names the right
-    batch elements). The first fused call of a process is never split (numba's threading layer is chosen
-    by the first parallel kernel).
-    """
-    uv_ = inputs["uv"]
-    B = uv_.shape[0]
-    W = _split_workers()
-    with _POOL_LOCK:  # (a new pool after a fork: the parent's threads do not exist in the child)
-        if not _POOL or _POOL[1] != os.getpid() or _POOL[0]._max_workers < W:
-            _POOL[:] = [ThreadPoolExecutor(W, thread_name_prefix="pliks-split"), os.getpid()]
-    opts = rest["options"]
-    plan = _plan(model, rest["vertex_ids"], opts.linear_model, uv_.dtype)  # build (or find) the plans and their
-    _xg(plan, inputs["beta0"][:1])  # GEMM operands once, here, not concurrently in the parts
-    _plan(model, None, "blended", uv_.dtype, weights="full")
-    bounds = [B * i // W for i in range(W + 1)]
-    futs = [_POOL[0].submit(_solve_part, model, {k: _cut(v, slice(s0, s1)) for k, v in inputs.items()},
-                            dict(rest, options=opts.rows(slice(s0, s1))))
-            for s0, s1 in zip(bounds[:-1], bounds[1:])]
-    parts, failed = [], False
-    for f in futs:
-        try:
-            parts.append(f.result())
-        except ValueError:
-            failed = True
-    return None if failed else _cat(parts)
-
-
-def _solve_loop(model, uv, K, R, w, beta0, *, vertex_ids, options: SolveOptions, fz: bool, out_dtype):
+def _solve_loop(model, uv, K, R, w, beta0, *, vertex_ids, options: SolveOptions, fz: bool, out_dtype, fs=False):
     """The Gauss-Newton passes of :func:`solve_structured`: ``uv, K, R, w, beta0`` and the ``options``' priors in the
-    solve dtype (:func:`~pliks_ref.system.cast_inputs`); ``fz``: the numba kernels; ``out_dtype``: the result's."""
+    solve dtype (:func:`~pliks_ref.system.cast_inputs`); ``fz``: the numba kernels; ``fs``: the differentiable fused
+    solve (:func:`_solve_ne`); ``out_dtype``: the result's."""
     o, nb, dt = options, model.num_betas, uv.dtype
     idx = slice(None) if vertex_ids is None else vertex_ids
     plan = _plan(model, vertex_ids, o.linear_model, dt)
@@ -492,7 +453,7 @@ def _solve_loop(model, uv, K, R, w, beta0, *, vertex_ids, options: SolveOptions,
         else:
             z_ref = gn[3] if gn is not None else None if Xv is None else Xv[..., 2].mean(-1)
             oo = o if z_ref is None else raw_weights(o, w, K, z_ref, n)
-            x = _solve_ne(model, plan, uv, K, R, b_lin, w, options=oo, fz=fz, xg=xg)
+            x = _solve_ne(model, plan, uv, K, R, b_lin, w, options=oo, fz=fz, xg=xg, fs=fs)
         gn = xg = None
         omega, dbeta, t = unpack(x, nb)
         R = rotate(R, omega, fz)  # exact rotation update
@@ -501,7 +462,7 @@ def _solve_loop(model, uv, K, R, w, beta0, *, vertex_ids, options: SolveOptions,
             verts, joints, transl, rms, zmin = _pose_residual(model, R, betas, t[:, 0], vertex_ids, uv, w, K)
             Xv = verts[:, idx]
         else:
-            verts, joints, transl = _pose(model, R, betas, t[:, 0], dt)
+            verts, joints, transl = _pose(model, R, betas, t[:, 0], dt, fused=fs)
             Xv = verts[:, idx]  # [B, n, 3]
             uv_hat = (K[:, None, :2] * Xv[:, :, None]).sum(-1) / Xv[..., 2:].abs().clamp_min(1e-12)  # [B, n, 2]
             err2 = ((uv_hat - uv) ** 2).sum(-1)  # [B, n]

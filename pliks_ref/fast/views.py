@@ -31,7 +31,8 @@ from ..system import (J, MultiviewOptions, PliksResult, model_arrays, num_unknow
                       regulariser_rows, unpack)
 from .plan import _np, _plan
 from .posing import _pose
-from .solver import (_assemble, _cat, _cut, _factor_solve, _moments, _refine_moments, _refine_solve,
+from .split import cat as _cat, cut as _cut
+from .solver import (_assemble, _factor_solve, _moments, _refine_moments, _refine_solve,
                      _rhs_public, _tmaps, _use_fused, _xg, VB_BUDGET)
 
 __all__ = ["views_normal_equations", "solve_views_structured", "rotate_unknowns", "VIEWS_CHUNK"]
