@@ -1,5 +1,7 @@
 import os
 
+os.environ.setdefault("PLIKS_COMPILE", "foreground")  # the fused kernels compile on first use (fast.warmup)
+
 import numpy as np
 import pytest
 import torch

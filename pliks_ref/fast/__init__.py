@@ -11,7 +11,10 @@ The room, in reading order:
 * :mod:`.torch_moments` – the moments in pure torch (differentiable; CPU and CUDA);
 * :mod:`.numba_kernels`, :mod:`.cholesky` – the same sums and the factorisations fused in numba (CPU, no autograd);
 * :mod:`.reproj` (+ :mod:`.gn_kernels`) – the reprojection objective's start, rows and chord step on this path;
-* :mod:`.posing` – the skinned model of a solution, and the fit's report, fused;
+* :mod:`.posing` (+ :mod:`.skin_kernels`) – the skinned model of a solution, and the fit's report, fused;
+* :mod:`.implicit` – the differentiable fast path: the fused solve, refined in torch, implicit gradients;
+* :mod:`.split` – a fused batch on a thread pool, one part per core;
+* :mod:`.warmup` – a cold numba cache compiled in a child process while solves take the pure-torch path;
 * :mod:`.views` (+ its numba kernel :mod:`.views_kernels`) – multi-view PLIKS (:mod:`pliks_ref.multiview`): the C
   views' single-view moments rotated into one world system and summed; :func:`solve_views_structured`.
 

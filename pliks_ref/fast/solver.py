@@ -51,7 +51,7 @@ from ..reprojection import CHORD_FLOOR, chord_limit, needs_start, raw_weights
 from ..system import (J, PliksResult, SolveOptions, blocks_residual, cast_inputs, few_threads, one_torch_thread,
                       positive, regulariser_rows, unpack)
 from . import split as _split
-from . import implicit
+from . import implicit, warmup
 from .implicit import detached, implicit_step
 from .plan import _ident, _np, _plan
 from .posing import _pose, _pose_residual
@@ -88,14 +88,14 @@ def _use_fused(*tensors) -> bool:
         return False
     if torch.is_grad_enabled() and any(t.requires_grad for t in tensors if t is not None):
         return False
-    return _kernels() is not None
+    return _kernels() is not None and warmup.ready()  # compiled, or compiling in the background (fast.warmup)
 
 
 def _use_fused_solve(options: SolveOptions, *tensors) -> bool:
     """With gradients on, whether the algebraic rows' pass solves in numba and refines in torch
     (:mod:`pliks_ref.fast.implicit`; ``PLIKS_FUSED_GRAD=0`` or ``implicit.FUSED_GRAD = False`` turns it off)."""
     return (FUSED and implicit.FUSED_GRAD and options.objective == "algebraic" and _kernels() is not None
-            and all(t.device.type == "cpu" for t in tensors if t is not None))
+            and all(t.device.type == "cpu" for t in tensors if t is not None) and warmup.ready())
 
 
 def _xg(plan, beta, template: bool = True):
