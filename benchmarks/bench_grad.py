@@ -1,4 +1,4 @@
-"""Benchmark the differentiable solve: autograd through the pure-torch moments vs the fused solve with implicit gradients.
+"""Benchmark the differentiable solve: autograd through pure torch vs the fused solve with implicit gradients.
 
 The training shape of ``pliks_ref.learn``: the network's vertex subset (``vertex_subset(model, 40)``: 930 vertices on
 the open model), float32 inputs that require grad (``uv``, ``w``, ``R_init``, ``betas_init``), solved in float64

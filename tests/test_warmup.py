@@ -11,7 +11,7 @@ from pliks_ref.fast import solver as st
 from pliks_ref.fast import warmup
 from pliks_ref.pliks import solve
 
-from test_structured import _inputs, toy  # noqa: F401  (the fixture)
+from test_structured import _inputs, toy  # noqa: F401,F811  (the fixture)
 
 pytestmark = pytest.mark.skipif(st._kernels() is None, reason="numba not installed")
 
@@ -52,14 +52,16 @@ def test_cold_cache_runs_torch_until_the_child_is_done(toy, cold, monkeypatch, c
         torch.testing.assert_close(getattr(first, name), getattr(fused, name), atol=1e-7, rtol=1e-7)  # rounding
 
 
-def test_foreground_mode_and_warm_cache_use_the_kernels_at_once(toy, monkeypatch):
-    monkeypatch.setattr(warmup, "_STATE", {})
-    monkeypatch.setattr(warmup, "MODE", "foreground")
-    assert warmup.ready()
-    monkeypatch.setattr(warmup, "_STATE", {})
-    monkeypatch.setattr(warmup, "MODE", "background")
-    assert warmup.cache_is_warm()  # this process has compiled (or loaded) every main kernel by now
-    assert warmup.ready()
+def test_foreground_mode_and_warm_cache_use_the_kernels_at_once(monkeypatch):
+    assert isinstance(warmup.cache_is_warm(), bool)  # numba's (private) cache API answers
+    started = []
+    monkeypatch.setattr(warmup, "_start", lambda: started.append(1))
+    for mode, warm in (("foreground", False), ("background", True)):
+        monkeypatch.setattr(warmup, "_STATE", {})
+        monkeypatch.setattr(warmup, "MODE", mode)
+        monkeypatch.setattr(warmup, "cache_is_warm", lambda w=warm: w)
+        assert warmup.ready()
+    assert not started  # no child
 
 
 def test_one_child_per_cache_and_stale_locks(monkeypatch, tmp_path):

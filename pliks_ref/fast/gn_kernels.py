@@ -45,9 +45,9 @@ def _rigid_t(S, SP, K, t):  # pragma: no cover
 @njit(cache=True, nogil=True)
 def _gn_body(X, col, o0, o1, o2, uv, K, Kinv, w, order, uvh, wg, D):  # pragma: no cover
     r"""One body of :func:`gn_rows` (all arguments that body's slices; ``w [n]`` or ``[0]``; ``uvh``, ``wg``, ``D [3,
-    n]`` in group order): the vertex at group position k is ``X[:, col[k]]`` (``X [3, n]``: the input-order vertices transposed
-    with ``col = order``, or vertices already in group order with ``col = arange(n)``). Returns ``(zref, zmin)``,
-    the other outputs unset when ``zmin <= 0``."""
+    n]`` in group order): the vertex at group position k is ``X[:, col[k]]`` (``X [3, n]``: the input-order vertices
+    transposed with ``col = order``, or vertices already in group order with ``col = arange(n)``). Returns ``(zref,
+    zmin)``, the other outputs unset when ``zmin <= 0``."""
     n = X.shape[1]
     hw = w.shape[0] > 0
     zs, zm = 0.0, np.inf
@@ -78,12 +78,13 @@ def _gn_body(X, col, o0, o1, o2, uv, K, Kinv, w, order, uvh, wg, D):  # pragma: 
 @njit(parallel=True, cache=True, nogil=True)
 def gn_rows(X, off, uv, K, Kinv, w, order, uvh, wg, D, zref, zmin):  # pragma: no cover
     r"""The Gauss-Newton inputs of the current vertices ``X [B, n, 3] + off [B, 3]`` (input order): ``uvh [B, n, 2]``
-    :math:`= \pi(X_i)`, ``wg [B, n]`` :math:`= w_i \bar Z / Z_i`, ``D [B, 3, n]`` :math:`= -Z_i [K_{2 \times 2}^{-1}(u_i -
-    \hat u_i); 0]`, all three in the kernels' group order (the moments then read them in sequence), and ``zref [B]``
-    :math:`= \bar Z` (``order[k]`` = the input vertex at group position k; ``Kinv [B, 2, 2]`` the inverse of ``K``'s top-left block;
-    ``w [B, n]`` or ``[B, 0]`` for ones). ``D``'s row 2 holds :math:`Z_i` in place of the shift's zero z: the
-    refinement's chord step needs it (:func:`pliks_ref.fast.numba_kernels.refine`). ``zmin [B]``: the nearest depth
-    (the caller raises when it is not positive; the other outputs are then meaningless)."""
+    :math:`= \pi(X_i)`, ``wg [B, n]`` :math:`= w_i \bar Z / Z_i`, ``D [B, 3, n]`` :math:`= -Z_i [K_{2 \times
+    2}^{-1}(u_i - \hat u_i); 0]`, all three in the kernels' group order (the moments then read them in sequence),
+    and ``zref [B]`` :math:`= \bar Z` (``order[k]`` = the input vertex at group position k; ``Kinv [B, 2, 2]`` the
+    inverse of ``K``'s top-left block; ``w [B, n]`` or ``[B, 0]`` for ones). ``D``'s row 2 holds :math:`Z_i` in
+    place of the shift's zero z: the refinement's chord step needs it (:func:`pliks_ref.fast.numba_kernels.refine`).
+    ``zmin [B]``: the nearest depth (the caller raises when it is not positive; the other outputs are then
+    meaningless)."""
     for b in prange(X.shape[0]):
         zref[b], zmin[b] = _gn_body(X[b].T, order, off[b, 0], off[b, 1], off[b, 2], uv[b], K[b], Kinv[b], w[b], order,
                                     uvh[b], wg[b], D[b])
@@ -154,9 +155,9 @@ def start_rows(Jt, Jsd, parents, Rw, beta, xg, order, gptr, gjptr, gj, woff, Wf,
 
 @njit(cache=True, nogil=True)
 def chord_limit(x0, x1, om, limit, floor):  # pragma: no cover
-    r""":func:`pliks_ref.reprojection.chord_limit` in place: ``x1 [B, P] = x0 + s (x1 - x0)``, :math:`s = \min(1, (\kappa
-    \|\omega_0\| + \epsilon) / \|\omega_1 - \omega_0\|)` over the first ``om`` entries (``limit`` :math:`\kappa > 0`,
-    ``floor`` :math:`\epsilon`)."""
+    r""":func:`pliks_ref.reprojection.chord_limit` in place: ``x1 [B, P] = x0 + s (x1 - x0)``, :math:`s = \min(1,
+    (\kappa \|\omega_0\| + \epsilon) / \|\omega_1 - \omega_0\|)` over the first ``om`` entries (``limit`` :math:`\kappa
+    > 0`, ``floor`` :math:`\epsilon`)."""
     for b in range(x0.shape[0]):
         st = co = 0.0
         for k in range(om):

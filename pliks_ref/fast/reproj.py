@@ -2,11 +2,12 @@
 
 :func:`start_rows` and :func:`gauss_newton_inputs` are :mod:`pliks_ref.reprojection`'s
 :func:`~pliks_ref.reprojection.rigid_translation` (with the posing) and
-:func:`~pliks_ref.reprojection.gauss_newton_rows`, and :func:`rotate` its :func:`~pliks_ref.reprojection.chord_rotations`, with the
-per-vertex loops in :mod:`pliks_ref.fast.gn_kernels` when ``fused`` (the torch functions are the reference and the
-autograd / CUDA path; the same numbers, ``tests/test_reprojection.py``). The fused path hands ``D`` on in the kernels'
-group order, ``[B, 3, n]``; the torch path as ``[B, n, 3]``. :func:`add_joint_rows` is
-:func:`pliks_ref.system.joint_normal` with the scatter of the blocks into the normal equations in numba.
+:func:`~pliks_ref.reprojection.gauss_newton_rows`, and :func:`rotate` its
+:func:`~pliks_ref.reprojection.chord_rotations`, with the per-vertex loops in :mod:`pliks_ref.fast.gn_kernels` when
+``fused`` (the torch functions are the reference and the autograd / CUDA path; the same numbers,
+``tests/test_reprojection.py``). The fused path hands ``D`` on in the kernels' group order, ``[B, 3, n]``; the torch
+path as ``[B, n, 3]``. :func:`add_joint_rows` is :func:`pliks_ref.system.joint_normal` with the scatter of the blocks
+into the normal equations in numba.
 """
 from __future__ import annotations
 
@@ -30,10 +31,11 @@ def start_rows(model, plan, R: torch.Tensor, beta: torch.Tensor, vertex_ids, uv:
     3, 3]`` (world), ``beta [B, nb]`` and the root translation :math:`t_0` of their rigid fit to ``uv [B, n, 2]``
     under ``K [B, 3, 3]`` with confidences ``w [B, n]`` (:func:`pliks_ref.reprojection.rigid_translation`).
 
-    Fused (outputs in group order, as :func:`gauss_newton_inputs`'s) with ``skin_groups`` (``plan``, the used
-    vertices', has the skinning weights: ``linear_model="blended"``): one numba kernel (``gn_kernels.start_rows``) on the shaped rest vertices ``xg`` (``solver._xg(plan, beta)``).
-    Else posed (``posing._pose_residual`` fused, ``posing._pose`` not), then
-    :func:`~pliks_ref.reprojection.rigid_solve` and :func:`gauss_newton_inputs`. Same numbers up to rounding.
+    Fused (outputs in group order, as :func:`gauss_newton_inputs`'s) with ``skin_groups`` (``plan``, the used vertices',
+    has the skinning weights: ``linear_model="blended"``): one numba kernel (``gn_kernels.start_rows``) on the shaped
+    rest vertices ``xg`` (``solver._xg(plan, beta)``). Else posed (``posing._pose_residual`` fused, ``posing._pose``
+    not), then :func:`~pliks_ref.reprojection.rigid_solve` and :func:`gauss_newton_inputs`. Same numbers up to
+    rounding.
     """
     from .posing import _pose, _pose_residual
 

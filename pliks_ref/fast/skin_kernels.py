@@ -9,7 +9,6 @@ with :math:`g_i = \partial L / \partial v'_i`, the skinning weights as CSR rows 
 plan's, :mod:`pliks_ref.fast.plan`). One pass over the vertices per body (``prange`` over the batch), where the
 torch path's sparse products hold ``[N, B, 3, 4]`` intermediates and their gradients. Compiled on first use, cached.
 """
-import numpy as np  # noqa: F401  (numba's array support)
 from numba import njit, prange
 
 

@@ -33,8 +33,9 @@ matmuls over the vertices, chunked over the batch; differentiable, CPU and CUDA)
 over the vertices per batch element, everything in cache; CPU, no autograd), used when numba is importable, the
 tensors are on the CPU and no gradient is needed (``PLIKS_FUSED=0`` or ``pliks_ref.fast.solver.FUSED = False`` turns
 it off). The fused path factorises in numba too (:mod:`pliks_ref.fast.cholesky`) and splits batches of
-:data:`SPLIT_MIN` or more bodies over numba's threads, every part single-threaded end to end (:mod:`pliks_ref.fast.split`).
-:func:`solve_structured` is :func:`~pliks_ref.pliks.solve`'s ``method="structured"`` (the default).
+:data:`SPLIT_MIN` or more bodies over numba's threads, every part single-threaded end to end
+(:mod:`pliks_ref.fast.split`). :func:`solve_structured` is :func:`~pliks_ref.pliks.solve`'s ``method="structured"``
+(the default).
 """
 from __future__ import annotations
 
