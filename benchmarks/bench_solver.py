@@ -10,6 +10,9 @@ model in float64, seeded ``make_scenes`` bodies ("agora" preset, crop intrinsics
   objective); ``structured, dlt`` the algebraic rows of Eqs. 6-7 (``preset="dlt"``), side by side in the same run;
 * ``system`` fits/s: assembly + solve only (the algebraic system) (dense: ``build_system`` + ``solve_least_squares``;
   structured: ``pliks_ref.fast.solve_normal_equations``), one pass (1-pass rows only);
+* MFLOP/fit and share of GEMM peak (structured CPU rows): :func:`structured_mflop`'s model count of one fit's
+  arithmetic, and fits/s times that over this machine's float64 GEMM rate (a large ``torch.mm`` in the same run,
+  printed above the table): how far the solver is from the arithmetic limit;
 * peak MB: the growth of the process's peak RSS (``VmHWM``) over its RSS before the timed calls (CPU), or
   ``torch.cuda.max_memory_allocated`` (GPU).
 
@@ -210,7 +213,10 @@ def main() -> None:
     if not a.no_context:
         _context_rows(rows, a, tmp.name, model.num_verts)
     os.unlink(tmp.name)
-    table = _table(rows, a.methods + ([] if a.no_context else list(CONTEXT)))
+    peak = gemm_peak()
+    table = _table(rows, a.methods + ([] if a.no_context else list(CONTEXT)), roof=(model, peak))
+    table = (f"float64 GEMM peak of this machine (torch.mm, 2048², {torch.get_num_threads()} threads, best of 5): "
+             f"{peak:.1f} GFLOP/s\n\n" + table)
     print(table)
     if a.out:
         with open(a.out, "w") as f:
@@ -243,13 +249,52 @@ def _context_rows(rows, a, data, n):
             rows.append(("cpu", n, 1, B, {m: r, "_ref": dense}))
 
 
+def gemm_peak() -> float:
+    """This machine's float64 GEMM rate, GFLOP/s: the best of 5 ``torch.mm`` of two 2048 x 2048 matrices."""
+    a, b = torch.randn(2048, 2048, dtype=torch.float64), torch.randn(2048, 2048, dtype=torch.float64)
+    torch.mm(a, b)
+    ts = []
+    for _ in range(5):
+        t0 = time.perf_counter()
+        torch.mm(a, b)
+        ts.append(time.perf_counter() - t0)
+    return 2 * 2048 ** 3 / min(ts) / 1e9
+
+
+def structured_mflop(model, n: int, passes: int, ids=None) -> float:
+    r"""A model count of one structured fit's floating-point operations (MFLOP; a multiply-add counts 2).
+
+    Per used vertex (``n`` of them; ``ids`` or all for the mean of :math:`k`) with :math:`k` skinning joints (the
+    model's weights; SMPL-like meshes: ~1.9) and :math:`n_\beta`
+    shape coefficients, per pass: the rows and :math:`h` (30), the pair moments :math:`S_{jl}` (:math:`60 k(k+1)`),
+    the blended rotation, :math:`G_i` and :math:`Q_i G_i` (:math:`18 k + 36 n_\beta`), :math:`V_j`
+    (:math:`24 n_\beta k`), :math:`\beta\beta` (:math:`6 n_\beta^2`), :math:`U_j` (:math:`18 + 24 k`) and the
+    refinement's vertices and moments (:math:`66 k + 40`); per fit and pass: the assembly (per joint pair
+    :math:`2 (6 \cdot 12 \cdot 12 + 6 \cdot 12 \cdot 6)`, per joint :math:`2 \cdot 6 \cdot 12 n_\beta`), the
+    Cholesky :math:`P^3 / 3 + 4 P^2` and the shaped vertices (:math:`6 n n_\beta`); then the posing of all
+    :math:`N` vertices (:math:`6 N n_\beta + 24 \bar k N`). An estimate of the arithmetic, not of the memory traffic.
+    """
+    W = model.weights.double() > 0
+    k = W.sum(1).double() if ids is None else W[ids].sum(1).double()
+    nb = model.num_betas
+    P = 6 * 24 + nb
+    pairs = int(((W.double().T @ W.double()) > 0).triu().sum())
+    vert = (30 + 60 * k * (k + 1) + 18 * k + 36 * nb + 24 * nb * k + 6 * nb * nb + 18 + 24 * k + 66 * k + 40).mean() * n
+    fit = pairs * 2 * (6 * 12 * 12 + 6 * 12 * 6) + 24 * 2 * 6 * 12 * nb + P ** 3 / 3 + 4 * P ** 2 + 6 * n * nb
+    N = model.num_verts
+    pose = 6 * N * nb + 24 * float(W.sum(1).double().mean()) * N
+    return float(passes * (vert + fit) + pose) / 1e6
+
+
 def _fmt(r, key):
     return "-" if r is None or key not in r else f"{r[key]:,.1f}" if r[key] < 100 else f"{r[key]:,.0f}"
 
 
-def _table(rows, methods) -> str:
+def _table(rows, methods, roof=None) -> str:
+    """The markdown table; ``roof``: ``(model, GEMM GFLOP/s)`` adds the structured rows' MFLOP per fit
+    (:func:`structured_mflop`) and their share of that peak."""
     head = ("| device | n | passes | batch | method | solve fits/s | × lstsq | × cholesky | × structured, dlt | "
-            "system fits/s | peak MB | load |")
+            "system fits/s | peak MB | MFLOP/fit | share of GEMM peak | load |")
     out = [head, "|" + "---|" * (head.count("|") - 1)]
     for dev, n, passes, B, res in rows:
         for m in methods:
@@ -261,8 +306,13 @@ def _table(rows, methods) -> str:
             peak = "-" if r is None else f"{r['peak_mb']:,.0f}"
             load = "-" if r is None else f"{r['load']:.1f}"
             name = m if r is not None else m + " (not run: A > %g GB)" % DENSE_LIMIT_GB
+            mf = share = "-"
+            if roof is not None and r is not None and dev == "cpu" and m.startswith("structured"):
+                f = structured_mflop(roof[0], n, passes)
+                mf, share = f"{f:.1f}", f"{r['solve'] * f / 1e3 / roof[1]:.1%}"
             out.append(f"| {dev} | {n} | {passes} | {B} | {name} | {_fmt(r, 'solve')} | {ratio('lstsq')} | "
-                       f"{ratio('cholesky')} | {ratio('structured, dlt')} | {_fmt(r, 'system')} | {peak} | {load} |")
+                       f"{ratio('cholesky')} | {ratio('structured, dlt')} | {_fmt(r, 'system')} | {peak} | {mf} | "
+                       f"{share} | {load} |")
     return "\n".join(out)
 
 
