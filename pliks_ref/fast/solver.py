@@ -84,19 +84,25 @@ def _kernels():
     return _KERNELS or None
 
 
-def _use_fused(*tensors) -> bool:
+def _fused_available(*tensors) -> bool:
+    """Whether the numba kernels can run on these tensors: ``FUSED``, all on the CPU, numba importable, and the
+    kernels compiled (or compiling in the background: :mod:`pliks_ref.fast.warmup`)."""
     if not FUSED or any(t.device.type != "cpu" for t in tensors if t is not None):
         return False
+    return _kernels() is not None and warmup.ready()
+
+
+def _use_fused(*tensors) -> bool:
+    """The fully fused path: :func:`_fused_available` and no tensor needs a gradient."""
     if torch.is_grad_enabled() and any(t.requires_grad for t in tensors if t is not None):
         return False
-    return _kernels() is not None and warmup.ready()  # compiled, or compiling in the background (fast.warmup)
+    return _fused_available(*tensors)
 
 
 def _use_fused_solve(options: SolveOptions, *tensors) -> bool:
     """With gradients on, whether the algebraic rows' pass solves in numba and refines in torch
     (:mod:`pliks_ref.fast.implicit`; ``PLIKS_FUSED_GRAD=0`` or ``implicit.FUSED_GRAD = False`` turns it off)."""
-    return (FUSED and implicit.FUSED_GRAD and options.objective == "algebraic" and _kernels() is not None
-            and all(t.device.type == "cpu" for t in tensors if t is not None) and warmup.ready())
+    return implicit.FUSED_GRAD and options.objective == "algebraic" and _fused_available(*tensors)
 
 
 def _xg(plan, beta, template: bool = True):
@@ -355,8 +361,9 @@ def _solve_ne(model, plan, uv, K, R, betas, w, *, options: SolveOptions, fz: boo
     model at ``x`` with the exact rotations (:func:`~pliks_ref.reprojection.chord_verts`,
     :func:`~pliks_ref.fast.reproj.chord_points`) and the joint rows' exact gaps, capped by ``chord_limit``: it corrects
     the step's linearisations of the rotations and the projection as well as the factor's rounding. ``fs`` (with
-    gradients, not ``fz``): the algebraic rows solved in numba, refined in torch (:mod:`pliks_ref.fast.implicit`)."""
-    if fs and not fz and D is None:
+    gradients, not ``fz``; the algebraic rows only, no ``D``): solved in numba, refined in torch
+    (:mod:`pliks_ref.fast.implicit`)."""
+    if fs:
         return _solve_ne_implicit(model, plan, uv, K, R, betas, w, options=options)
     if fz and xg is None:  # the shaped vertices, shared by the moments and the refinement (given: the start's)
         xg = _xg(plan, betas)
