@@ -3,7 +3,7 @@ r"""``BodyModel``: an SMPL-format body model (the embedded open model, or a user
 .. code-block:: python
 
     from pliks_ref import BodyModel
-    model = BodyModel.load()                      # the embedded open model (data_samples/)
+    model = BodyModel.load()                      # the embedded open model (pliks_ref.resources)
     out = model(betas=torch.zeros(2, 10), pose=torch.zeros(2, 24, 3))
     out.verts.shape, out.joints.shape, out.T.shape  # [2, 6890, 3], [2, 24, 3], [2, 24, 4, 4]
 
@@ -24,11 +24,14 @@ from torch import nn
 
 from . import smpl_io
 from .lbs import lbs
+from .resources import data_path
 from .skeleton import JOINT_NAMES, PARENTS
 
 __all__ = ["BodyModel", "BodyOutput", "DEFAULT_MODEL_PATH"]
 
-DEFAULT_MODEL_PATH = Path(__file__).resolve().parent.parent / "data_samples" / "open_body_model.npz"
+#: the embedded open model: the installed package data, else the checkout's ``data_samples/``
+#: (:func:`pliks_ref.resources.data_path`; this is where it would be when neither has it)
+DEFAULT_MODEL_PATH = data_path("open_body_model.npz", required=False)
 
 
 @dataclass
@@ -165,7 +168,8 @@ class BodyModel(nn.Module):
         """Load the embedded open model (``path=None``) or a user's SMPL file.
 
         Args:
-            path: None for ``data_samples/open_body_model.npz``; else an official SMPL ``.pkl``
+            path: None for the embedded open model (``open_body_model.npz``, installed or in the checkout's
+                ``data_samples/``: :func:`pliks_ref.resources.data_path`); else an official SMPL ``.pkl``
                 (v1.0/v1.1; read with a restricted unpickler, no chumpy needed, no code run), a
                 plain-numpy ``.pkl`` or an ``.npz`` with SMPL's keys.
             num_betas: number of shape coefficients. With ``kid`` the last one is the kid blend
@@ -175,7 +179,10 @@ class BodyModel(nn.Module):
             device: torch device for the buffers.
             kid: force the kid direction on/off (None: automatic, see ``num_betas``).
         """
-        p = DEFAULT_MODEL_PATH if path is None else Path(path)
+        if path is None:  # missing from both places: data_path's error says where it looked and what to do
+            p = DEFAULT_MODEL_PATH if DEFAULT_MODEL_PATH.is_file() else data_path("open_body_model.npz")
+        else:
+            p = Path(path)
         arrays = smpl_io.load_smpl_arrays(p)
         return cls(arrays, num_betas=num_betas, kid=kid, dtype=dtype, device=device, source=str(p))
 

@@ -1,6 +1,7 @@
 """``make demo``, part 3: image -> mesh with the shipped checkpoint on the sample images in ``data_samples/``.
 
-The sample images (``data_samples/sample_images.npz``, written by ``tools/make_sample_images.py``)
+The sample images (``data_samples/sample_images.npz``, written by ``tools/make_sample_images.py``; installed, the
+package data: :func:`pliks_ref.resources.data_path`)
 are rendered crops with their ground truth (the same generator as the training set, held-out
 seeds, no jitter). The network predicts pixel-aligned vertices and confidences; ARE gives the
 initial rotations; PLIKS solves pose, shape and translation with the crop's known intrinsics.
@@ -15,15 +16,16 @@ import numpy as np
 import torch
 
 from ..metrics import mpjpe, pa_mpjpe, pve
+from ..resources import CHECKPOINTS, data_path
 
 __all__ = ["SAMPLES_PATH", "CHECKPOINT_PATH", "CHECKPOINT_SHA256_PATH", "load_samples", "image_to_mesh", "run"]
 
-_ROOT = Path(__file__).resolve().parents[2] / "data_samples"  # the repository's data_samples/
-SAMPLES_PATH = _ROOT / "sample_images.npz"
-CHECKPOINT_PATH = _ROOT / "pliks_small.pt"
+# the installed package data, else the checkout's data_samples/ (pliks_ref.resources.data_path)
+SAMPLES_PATH = data_path("sample_images.npz", required=False)
+CHECKPOINT_PATH = data_path(CHECKPOINTS["small"], required=False)
 #: the shipped checkpoint's sha256 (``sha256sum`` format), checked whenever it is loaded
 #: (:func:`pliks_ref.learn.evaluate.load_checkpoint`); written by ``tools/ship_checkpoint.py``
-CHECKPOINT_SHA256_PATH = _ROOT / "pliks_small.pt.sha256"
+CHECKPOINT_SHA256_PATH = data_path(CHECKPOINTS["small"] + ".sha256", required=False)
 
 
 def load_samples(path: str | Path = SAMPLES_PATH) -> dict[str, torch.Tensor]:

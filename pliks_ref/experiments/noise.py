@@ -37,6 +37,7 @@ from ..are import estimate_rotations
 from ..camera import fixed_intrinsics
 from ..metrics import mpjpe, pa_mpjpe
 from ..pliks import solve
+from ..resources import CHECKPOINTS, data_path
 from ..synth import make_scenes
 from .common import Timer, _fmt, are_errors, gt_uvd, lift_uvd, load_model, machine_note, markdown_table
 
@@ -52,8 +53,9 @@ SOLVERS = {"PLIKS paper": dict(preset="paper"), "PLIKS dlt": dict(preset="dlt"),
            "PLIKS robust": dict(preset="robust"),
            "PLIKS robust, no chord step": dict(preset="robust", chord_limit=0.0),
            "PLIKS robust, chord step uncapped": dict(preset="robust", chord_limit=1e6)}
-#: the shipped checkpoint whose residuals make the network-like column
-CHECKPOINT = Path(__file__).resolve().parents[2] / "data_samples" / "pliks_small.pt"
+#: the shipped checkpoint whose residuals make the network-like column (``small``: installed or in the checkout,
+#: :func:`pliks_ref.resources.data_path`)
+CHECKPOINT = data_path(CHECKPOINTS["small"], required=False)
 #: held-out seed of the crops the residual fields come from (the eval's test seed)
 HELDOUT_SEED = 1000
 #: ARE's centroid weighting (as Table 2's ``paper`` variant)

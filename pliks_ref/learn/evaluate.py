@@ -266,8 +266,11 @@ def summarise(values: dict[str, torch.Tensor]) -> dict:
 def load_checkpoint(path, map_location="cpu"):
     """Load a training checkpoint safely (``torch.load(weights_only=True)``) and rebuild its network.
 
-    The file is checked first (:func:`~pliks_ref.learn.runfiles.load_checked`): against its sha256 sidecar
-    ``<path>.sha256`` when it has one (the shipped checkpoint must have one), whole, with finite weights.
+    ``path`` is a file, or the name of a shipped checkpoint (``"small"``, when no such file is in the working folder):
+    :func:`pliks_ref.resources.checkpoint_path` finds it in the installed package data or the checkout's
+    ``data_samples/``, and says where it looked when it is in neither. The file is checked first
+    (:func:`~pliks_ref.learn.runfiles.load_checked`): against its sha256 sidecar ``<path>.sha256`` when it has one (the
+    shipped checkpoint must have one), whole, with finite weights.
 
     Returns:
         ``(net, model, ckpt)``: the network in eval mode, its body model, the checkpoint dict
@@ -280,10 +283,15 @@ def load_checkpoint(path, map_location="cpu"):
     from pathlib import Path
 
     from ..body_model import BodyModel
+    from ..resources import CHECKPOINTS, checkpoint_path, is_shipped
     from .recipes import build
     from .runfiles import CheckpointError, load_checked
 
-    shipped = Path(path).resolve() == (Path(__file__).resolve().parents[2] / "data_samples" / "pliks_small.pt")
+    if not Path(path).is_file() and str(path) in CHECKPOINTS:
+        path = checkpoint_path(str(path))
+    shipped = [name for name, file in CHECKPOINTS.items() if is_shipped(path, file)]
+    if shipped and not Path(path).is_file():  # a shipped one's default place, empty: the other place, or a clear error
+        path = checkpoint_path(shipped[0])
     ckpt = load_checked(path, need=("network", "config"), map_location=map_location, sha256=True if shipped else None)
     need = ("name", "backbone", "backbone_kw", "image_size", "per_segment", "num_betas", "w_beta")
     missing = [k for k in need if k not in ckpt["config"]]
