@@ -149,8 +149,10 @@ def validate_inputs(model, uv, K, R_init, w=None, betas_init=None, *, vertex_ids
     for name, x in (("betas_init", betas_init), ("beta_prior", o.beta_prior)):
         if x is not None:
             check_tensor(name, x, (B, nb), f"B, num_betas={nb}")
-    for name in ("w_beta", "w_pose", "w_depth", "w_joint"):
+    for name in ("w_beta", "w_pose", "w_depth", "w_joint", "w_prior"):
         check_weight(name, getattr(o, name), B)
+    if o.pose_prior is not None:
+        check_tensor("pose_prior", o.pose_prior, (B, J, 3), "B, 24, 3 relative axis-angle")
     cl = getattr(o, "chord_limit", 0.0)
     if isinstance(cl, bool) or not isinstance(cl, (int, float)) or not cl >= 0:
         raise ValueError(f"chord_limit must be a float >= 0, got {cl!r}")
@@ -163,7 +165,8 @@ def validate_inputs(model, uv, K, R_init, w=None, betas_init=None, *, vertex_ids
         raise ValueError(f"depth_target must be 'joint' or 't', got {o.depth_target!r}")
     check_objective(o.objective, o.weight_units, o.linearize)
     rows = 2 * n + (nb if positive(o.w_beta) else 0) + (3 * J if positive(o.w_pose) else 0) \
-        + int(positive(o.w_depth)) + (3 * (J - 1) if positive(o.w_joint) else 0)
+        + int(positive(o.w_depth)) + (3 * (J - 1) if positive(o.w_joint) else 0) \
+        + (3 * (J - 1) if positive(o.w_prior) else 0)
     if rows < num_unknowns(nb):
         raise ValueError(f"{n} vertices give {rows} equations for {num_unknowns(nb)} unknowns; use more vertices "
                          f"or regularisers")

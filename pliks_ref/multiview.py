@@ -226,11 +226,14 @@ def validate_inputs(model, uv, K, R_cam, t_cam, R_init, w=None, betas_init=None,
     for name, x in (("betas_init", betas_init), ("beta_prior", o.beta_prior)):
         if x is not None:
             check_tensor(name, x, (B, nb), f"B, num_betas={nb}")
-    for name in ("w_beta", "w_pose"):
+    for name in ("w_beta", "w_pose", "w_prior"):
         check_weight(name, getattr(o, name), B)
+    if o.pose_prior is not None:
+        check_tensor("pose_prior", o.pose_prior, (B, J, 3), "B, 24, 3 relative axis-angle")
     check_pass_options(o.iters, o.linearize, o.linear_model, method=o.method, solve_dtype=o.solve_dtype)
     check_objective(o.objective, o.weight_units, o.linearize, allowed=("algebraic",), units=("raw",))
-    rows = 2 * n * C + (nb if positive(o.w_beta) else 0) + (3 * J if positive(o.w_pose) else 0)
+    rows = 2 * n * C + (nb if positive(o.w_beta) else 0) + (3 * J if positive(o.w_pose) else 0) \
+        + (3 * (J - 1) if positive(o.w_prior) else 0)
     if rows < num_unknowns(nb):
         raise ValueError(f"{n} vertices in {C} views give {rows} equations for {num_unknowns(nb)} unknowns; use more "
                          f"vertices, views or regularisers")

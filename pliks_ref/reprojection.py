@@ -162,7 +162,8 @@ def needs_start(options: SolveOptions) -> bool:
     image-unit weights, which need the depth)."""
     o = options
     return o.objective == "reprojection" or (
-        o.weight_units == "image" and any(positive(getattr(o, f)) for f in ("w_beta", "w_pose", "w_depth", "w_joint")))
+        o.weight_units == "image" and any(positive(getattr(o, f)) for f in ("w_beta", "w_pose", "w_depth", "w_joint",
+                                                                       "w_prior")))
 
 
 def raw_weights(options: SolveOptions, w: torch.Tensor | None, K: torch.Tensor, z_ref: torch.Tensor,
@@ -170,7 +171,7 @@ def raw_weights(options: SolveOptions, w: torch.Tensor | None, K: torch.Tensor, 
     r"""``options`` with its weights in image units turned into the rows' raw weights (no-op for ``"raw"``).
 
     .. math::
-        \omega^{raw}_{\beta,\theta} = \omega_{\beta,\theta}\, \bar Z^2 \textstyle\sum_i w_i^2,\qquad
+        \omega^{raw}_{\beta,\theta,prior} = \omega_{\beta,\theta,prior}\, \bar Z^2 \textstyle\sum_i w_i^2,\qquad
         \omega^{raw}_{J,t} = \omega_{J,t}\, f^2 \textstyle\sum_i w_i^2,\qquad f^2 = |\det \hat K_{0:2,0:2}|
 
     (module docstring). Args: ``options``; ``w [B, n]`` or None (ones); ``K [B, 3, 3]``; ``z_ref [B]`` the mean depth
@@ -180,7 +181,7 @@ def raw_weights(options: SolveOptions, w: torch.Tensor | None, K: torch.Tensor, 
     if options.weight_units == "raw":
         return options
     sw = float(n) if w is None else (w ** 2).sum(-1)  # [B] (or the count)
-    scale = {"w_beta": lambda: sw * z_ref ** 2, "w_pose": lambda: sw * z_ref ** 2,
+    scale = {"w_beta": lambda: sw * z_ref ** 2, "w_pose": lambda: sw * z_ref ** 2, "w_prior": lambda: sw * z_ref ** 2,
              "w_joint": lambda: sw * (K[:, 0, 0] * K[:, 1, 1] - K[:, 0, 1] * K[:, 1, 0]).abs(),  # f^2 = |det|
              "w_depth": lambda: sw * (K[:, 0, 0] * K[:, 1, 1] - K[:, 0, 1] * K[:, 1, 0]).abs()}
     out = {}

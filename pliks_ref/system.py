@@ -10,12 +10,13 @@ The unknowns: :math:`x = [\omega_{0..23}\ (72),\ \delta\beta\ (n_\beta),\ t_{0..
 from __future__ import annotations
 
 import weakref
-from contextlib import contextmanager
 from dataclasses import dataclass, fields, replace
 
 import torch
 
+from .pose_prior import prior_rows
 from .rotations import skew
+from .threads import few_threads, one_torch_thread  # noqa: F401  (re-exported: the solvers import them from here)
 
 __all__ = ["J", "PliksResult", "SolveOptions", "TemporalOptions", "MultiviewOptions", "PRESETS", "make_options",
            "num_unknowns",
@@ -56,7 +57,7 @@ class PliksResult:
 
 
 #: The options that may hold one value per body (``[B]`` weights, ``[B, nb]`` / ``[B]`` priors).
-PER_BODY = ("w_beta", "beta_prior", "w_pose", "depth_prior", "w_depth", "w_joint")
+PER_BODY = ("w_beta", "beta_prior", "w_pose", "depth_prior", "w_depth", "w_joint", "w_prior", "pose_prior")
 
 
 @dataclass(frozen=True, eq=False)
@@ -113,6 +114,12 @@ class SolveOptions:
     per-joint translations of Eq. 6 to the kinematic tree (not in the paper; 0 = the paper's free translations). In
     ``"image"`` units, 1 = a gap of :math:`\delta` metres costs as much as :math:`f\delta/\bar Z` px on every
     vertex."""
+    w_prior: float | torch.Tensor = 0.0
+    r"""Joint-range pose prior weight :math:`\omega_{prior}` >= 0, a float or ``[B]``: 69 rows pulling each joint's
+    relative rotation towards ``pose_prior`` in units of its range (:mod:`pliks_ref.pose_prior`; not in the paper; for
+    sparse input such as keypoints, :mod:`pliks_ref.keypoints`). In ``"image"`` units scaled as ``w_pose``."""
+    pose_prior: torch.Tensor | None = None
+    """``[B, 24, 3]`` relative axis-angle the prior pulls towards (None: zeros, the rest pose; the root unused)."""
     chord_limit: float = 0.2
     r"""The reprojection objective's chord step (:mod:`pliks_ref.reprojection`), at most this share of each pass's
     rotation step, a float >= 0 (0: no chord step)."""
@@ -139,7 +146,8 @@ class SolveOptions:
 
     def cast(self, dtype) -> "SolveOptions":
         """The options with the priors ``beta_prior``, ``depth_prior`` in ``dtype`` (the solve dtype)."""
-        cut = {f: getattr(self, f).to(dtype) for f in ("beta_prior", "depth_prior") if getattr(self, f) is not None}
+        cut = {f: getattr(self, f).to(dtype) for f in ("beta_prior", "depth_prior", "pose_prior")
+               if getattr(self, f) is not None}
         return replace(self, **cut) if cut else self
 
     def tensors(self) -> tuple:
@@ -427,7 +435,7 @@ def regulariser_rows(model, R: torch.Tensor, bl: torch.Tensor, P: int,
 
     .. math::
         \sqrt{\omega_\beta}\,(\beta_{lin} + \delta\beta - \beta_{prior}),\quad \sqrt{\omega_\theta}\,\omega,\quad
-        \sqrt{\omega_t}\,(z_{root} - z_{prior}),\quad \sqrt{\omega_J}\,(\text{joint rows})
+        \sqrt{\omega_t}\,(z_{root} - z_{prior}),\quad \text{the prior rows},\quad \sqrt{\omega_J}\,(\text{joint rows})
 
     In that order (shape: Eq. 7; pose and depth: the constraints appendix Sec. 1.2 and 3.2 add to appendix Eq. 2;
     joint consistency :func:`joint_rows`, not in the paper), and only those with a weight > 0 (module docstring of
@@ -472,6 +480,10 @@ def regulariser_rows(model, R: torch.Tensor, bl: torch.Tensor, P: int,
             rhs = rhs - p0[:, 2:]
         rows_A.append(sq(w_depth)[..., None] * Ad)
         rows_b.append(sq(w_depth) * rhs)
+    if positive(options.w_prior):
+        Aq, bq = prior_rows(R, P, options.w_prior, options.pose_prior)
+        rows_A.append(Aq)
+        rows_b.append(bq)
     if positive(w_joint):
         Ak, bk = joint_rows(model, R, bl, P)
         rows_A.append(sq(w_joint)[..., None] * Ak)
@@ -489,29 +501,3 @@ def cast_inputs(dt, nb: int, uv, K, R_init, w, betas_init, options: SolveOptions
     """
     beta0 = torch.zeros(uv.shape[0], nb, dtype=dt, device=uv.device) if betas_init is None else betas_init.to(dt)
     return uv.to(dt), K.to(dt), R_init.to(dt), None if w is None else w.to(dt), beta0, options.cast(dt)
-
-
-@contextmanager
-def one_torch_thread(active: bool = True):
-    """Run the block with one torch intra-op thread (restored after); a no-op when not ``active``.
-
-    Used around the small batched P x P factorisations on CPU (measured here, torch 2.13 + MKL, 2 cores:
-    ``cholesky_ex`` of ``[64, 154, 154]`` takes 0.48 s with 2 threads and 0.009 s with 1: thread
-    oversubscription in the batched LAPACK path), and by :mod:`pliks_ref.fast` around the torch glue between its numba
-    kernels, which bring their own threads (a 2-thread op on a ``[64, 6890, 2]`` tensor there measured ~100x slower
-    than on one: barrier waits with the numba pool).
-    """
-    n = torch.get_num_threads()
-    if not active or n == 1:
-        yield
-        return
-    torch.set_num_threads(1)
-    try:
-        yield
-    finally:
-        torch.set_num_threads(n)
-
-
-def few_threads(A: torch.Tensor):
-    """:func:`one_torch_thread` for a factorisation of ``A`` (CPU tensors only)."""
-    return one_torch_thread(A.device.type == "cpu")

@@ -174,8 +174,10 @@ def validate_inputs(model, uv, K, R_init, w=None, betas_init=None, *, vertex_ids
     """Every check of :func:`solve`'s arguments (``options``: its :class:`~pliks_ref.system.TemporalOptions`);
     raises ``ValueError`` / ``TypeError`` naming the argument and shape."""
     o = options
-    if positive(o.w_depth) or o.depth_prior is not None or not (isinstance(o.w_joint, (int, float)) and o.w_joint == 0):
-        raise ValueError("temporal solve does not support depth_prior / w_depth or w_joint (leave them unset)")
+    if (positive(o.w_depth) or o.depth_prior is not None or not (isinstance(o.w_joint, (int, float)) and o.w_joint == 0)
+            or positive(o.w_prior) or o.pose_prior is not None):
+        raise ValueError("temporal solve does not support depth_prior / w_depth, w_joint or w_prior / pose_prior "
+                         "(leave them unset)")
     if not isinstance(uv, torch.Tensor) or uv.dim() != 3 or uv.shape[-1] != 2:
         raise ValueError(f"uv must have shape [T, n, 2] (T frames), got "
                          f"{list(getattr(uv, 'shape', [])) or type(uv).__name__}")

@@ -15,6 +15,9 @@ call the same functions (the notebook with small ``n``).
 preset) is in :data:`EXTRA`, not :data:`NAMES`: ``python -m pliks_ref.experiments noise`` (or ``table2 --noise``)
 runs it, ``all`` does not.
 
+:mod:`.keypoints` (COCO-17 keypoints as input: error vs noise and passes against the iterative fit) is in
+:data:`EXTRA` too: ``python -m pliks_ref.experiments keypoints``.
+
 :mod:`.multiview` (multi-view PLIKS: error vs number of views under pixel noise) is not in :data:`NAMES`: it
 prints its table from its own CLI, ``python -m pliks_ref.experiments.multiview --n N --seed S``.
 
@@ -23,7 +26,7 @@ Not experiments themselves: :mod:`.iterative_fit` (the SMPLify-style iterative f
 """
 NAMES = ("table2", "regulariser", "focal", "constraints", "baselines", "temporal")
 #: experiments the CLI runs by name only (not part of ``all``)
-EXTRA = ("noise",)
+EXTRA = ("noise", "keypoints")
 
 
 def get(name: str):

@@ -5,7 +5,7 @@ squares problem over the simplified SMPL (no pose blend shapes) and minimised it
 
 .. math::
     \min_{\theta, \beta, t}\ \frac{1}{n}\sum_i \big\|\pi\big(\hat K, X_i(\theta, \beta) + t\big) - u_i\big\|^2
-    \;+\; \omega_\beta \|\beta\|^2
+    \;+\; \omega_\beta \|\beta\|^2 \;+\; \omega_{prior} E_{prior}(\theta)
 
 (:math:`\pi` the perspective projection in the pixels of :math:`\hat K`, mean over the used vertices,
 in px²). As strong as is fair:
@@ -25,6 +25,8 @@ import time
 from dataclasses import dataclass, field
 
 import torch
+
+from ..pose_prior import prior_energy
 
 __all__ = ["IterativeFitResult", "init_translation", "fit_iterative"]
 
@@ -83,7 +85,8 @@ def fit_iterative(model, uv: torch.Tensor, K: torch.Tensor, pose_init: torch.Ten
                   method: str = "lbfgs", max_iters: int = 1000, stage1_iters: int = 20, lr: dict | None = None,
                   w_beta: float = 0.0, tol_loss: float = 1e-14, vertex_ids: torch.Tensor | None = None,
                   gt_joints: torch.Tensor | None = None, record_every: int = 10,
-                  time_limit_s: float | None = None, history_size: int = 100) -> IterativeFitResult:
+                  time_limit_s: float | None = None, history_size: int = 100, w_prior: float = 0.0,
+                  pose_prior: torch.Tensor | None = None) -> IterativeFitResult:
     r"""Fit :math:`(\theta, \beta, t)` to 2D vertex projections iteratively (module docstring).
 
     For ``B > 1`` the objective is the batch sum (L-BFGS then couples the line searches: time one
@@ -108,6 +111,8 @@ def fit_iterative(model, uv: torch.Tensor, K: torch.Tensor, pose_init: torch.Ten
         record_every: history interval (iterations).
         time_limit_s: stop after this much optimisation time.
         history_size: L-BFGS memory.
+        w_prior: weight of the joint-range pose prior :func:`pliks_ref.pose_prior.prior_energy` (px² per unit, per
+            body, as ``solve``'s ``w_prior`` in image units); pose_prior: ``[B, 24, 3]`` its target (None: zeros).
 
     Returns:
         :class:`IterativeFitResult`.
@@ -139,6 +144,8 @@ def fit_iterative(model, uv: torch.Tensor, K: torch.Tensor, pose_init: torch.Ten
     def objective():
         X = forward().verts[:, idx]
         loss = ((_proj(X, K) - uv) ** 2).sum(-1).mean(-1).sum()
+        if w_prior > 0:
+            loss = loss + w_prior * prior_energy(torch.cat([root, body], 1), pose_prior).sum()
         return loss + w_beta * (betas ** 2).sum() if w_beta > 0 else loss
 
     lr = {"pose": 0.005, "betas": 0.02, "transl": 0.002} | (lr or {})
