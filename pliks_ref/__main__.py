@@ -1,7 +1,10 @@
-"""Command line: ``python -m pliks_ref demo | data | train | eval | ablation``.
+"""Command line: ``python -m pliks_ref demo | fit | data | train | eval | ablation`` (installed: ``pliks-ref ...``).
 
 * ``demo``: the body model and ARE + PLIKS figures, and (with the shipped checkpoint) image -> mesh
   on the sample images in ``data_samples/``;
+* ``fit INPUT --out DIR``: your own 2D points (model vertices or COCO-17 / SMPL keypoints) and camera in a
+  ``.npz`` / ``.json`` (:mod:`pliks_ref.fit`: one body, a batch, a sequence or a calibrated rig) -> parameters, meshes
+  (GLB / OBJ / PLY), a sequence's BVH and animated GLB, an overlay PNG; ``--schema`` prints the input's fields;
 * ``data --n N --size S --seed SEED [--out DIR]``: render a synthetic training set (:mod:`pliks_ref.learn.data`;
   cached under ``$PLIKS_CACHE/data/``) and print its folder;
 * ``train --config tiny|small_base|small|full``: end-to-end training (:mod:`pliks_ref.learn.train`; under
@@ -45,6 +48,13 @@ def _check_args(parser: argparse.ArgumentParser, args: argparse.Namespace) -> No
             parser.error(f"--kid-fraction must be in [0, 1], got {args.kid_fraction}")
         if not 0 <= args.spread <= 2:
             parser.error(f"--spread must be in [0, 2], got {args.spread}")
+    if args.cmd == "fit":
+        if args.input is None and not args.schema:
+            parser.error("fit needs an INPUT file (.npz or .json); --schema prints its fields")
+        if args.iters is not None and args.iters < 1:
+            parser.error(f"--iters must be >= 1, got {args.iters}")
+        if args.headings < 1:
+            parser.error(f"--headings must be >= 1, got {args.headings}")
     if args.cmd in ("data", "eval", "ablation") and args.seed < 0:
         parser.error(f"--seed must be >= 0, got {args.seed}")
     if args.cmd in ("eval", "ablation"):
@@ -90,6 +100,20 @@ def main(argv: list[str] | None = None) -> int:
     d.add_argument("--out", default="outputs", help="output folder")
     d.add_argument("--figures", default=None, metavar="DIR",
                    help="also copy the figures here (make demo: docs/figures, shown by the README)")
+    f = sub.add_parser("fit", help="fit a body to your own 2D points and camera (.npz / .json); see --schema",
+                       description="Fit a body to your own 2D points and camera. The input's fields (--schema): "
+                                   "uv, and vertex_ids or keypoints; optional w, depth, R_init, K or image_size "
+                                   "(+ fov_deg), R_cam + t_cam (a rig), sequence + fps (a video), image.")
+    f.add_argument("input", nargs="?", help="the input file (.npz or .json)")
+    f.add_argument("--out", default="outputs/fit", help="output folder (default outputs/fit)")
+    f.add_argument("--model", default=None, help="SMPL-format .pkl/.npz (default: the embedded open model)")
+    f.add_argument("--iters", type=int, default=None, help="PLIKS passes (default 5 for keypoints, else 3)")
+    f.add_argument("--headings", type=int, default=8, help="starts tried when no depth / R_init is given")
+    f.add_argument("--formats", default="glb,obj", help="mesh formats, a subset of glb,obj,ply")
+    f.add_argument("--frames", action="store_true", help="a sequence: also one mesh per frame")
+    f.add_argument("--no-overlay", action="store_true", help="do not write overlay.png")
+    f.add_argument("--quiet", action="store_true", help="print nothing but errors")
+    f.add_argument("--schema", action="store_true", help="print the input file's fields and exit")
     g = sub.add_parser("data", help="render the synthetic training set (cached) and print its folder")
     g.add_argument("--n", type=int, default=20000, help="number of samples")
     g.add_argument("--size", type=int, default=128, help="crop side in pixels")
@@ -145,7 +169,7 @@ def main(argv: list[str] | None = None) -> int:
                        help="PLIKS joint-consistency weight, 0 = the paper's solver (default: the checkpoint's)")
         p.add_argument("--flip-test", default=None, choices=["on", "off"],
                        help="average the network over the crop and its mirror (default: the checkpoint's choice)")
-    for p in (t, e, a):
+    for p in (t, e, a, f):
         p.add_argument("--debug", action="store_true", default=argparse.SUPPRESS,
                        help="show the traceback of an error, not one line")
     args = parser.parse_args(argv)
@@ -166,6 +190,15 @@ def _run(parser: argparse.ArgumentParser, args: argparse.Namespace, argv: list[s
     """Carry out the parsed command; returns the exit status (errors propagate to :func:`main`)."""
     if args.cmd == "demo":
         demo.run(model_path=args.model, out_dir=args.out, figures_dir=args.figures)
+    elif args.cmd == "fit":
+        from . import fit
+        if args.schema:
+            width = max(map(len, fit.SCHEMA))
+            print("\n".join(f"{k:<{width}}  {v}" for k, v in fit.SCHEMA.items()))
+            return 0
+        fit.run(args.input, args.out, model_path=args.model, iters=args.iters, headings=args.headings,
+                mesh_formats=tuple(x for x in args.formats.split(",") if x), frames=args.frames,
+                overlay=not args.no_overlay, quiet=args.quiet)
     elif args.cmd == "data":
         import time
 

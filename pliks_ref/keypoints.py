@@ -36,7 +36,7 @@ from .rotations import axis_angle_to_matrix
 from .skeleton import JOINT_NAMES, MIRROR_JOINTS
 
 __all__ = ["COCO17_NAMES", "COCO17_JOINTS", "KEYPOINT_PRESET", "keypoint_model", "face_vertices",
-           "coco17_definition", "keypoint_ids", "project_keypoints", "facing_start", "heading_starts", "solve_keypoints",
+           "coco17_definition", "keypoint_ids", "project_keypoints", "facing_start", "heading_starts", "search_headings", "solve_keypoints",
            "strip_keypoints"]
 
 #: COCO-17's keypoints in COCO's order.
@@ -270,19 +270,56 @@ def heading_starts(R_init: torch.Tensor, headings: int) -> torch.Tensor:
     return (turn @ R[:, None]).reshape(B * headings, 24, 3, 3)
 
 
+def search_headings(model, uv: torch.Tensor, K: torch.Tensor, R_start: torch.Tensor, *, w: torch.Tensor | None = None,
+                    vertex_ids: torch.Tensor | None = None, headings: int = 8, select_iters: int = 1, iters: int = 5,
+                    return_start: bool = False, **option_kw):
+    r"""``iters`` passes of :func:`pliks_ref.pliks.solve` from the best of ``headings`` turns of a start.
+
+    1. :func:`heading_starts`: ``R_start`` turned to H headings about the body's up axis (H = 1: as given);
+    2. ``select_iters`` passes from every heading; each body keeps the one with the smallest reprojection residual;
+    3. the remaining ``iters - select_iters`` passes from there.
+
+    Args:
+        model: the model the points belong to (:func:`keypoint_model` for keypoints); uv: ``[B, n, 2]``;
+        K: ``[B, 3, 3]``; R_start: ``[B, 24, 3, 3]`` (or ``[B, 3, 3]``: every segment, the rest pose);
+        w: ``[B, n]`` or None; vertex_ids: ``[n]`` or None; headings: H >= 1; select_iters: in ``[1, iters]``;
+        return_start: also return the chosen start ``[B, 24, 3, 3]``; **option_kw: ``solve``'s options.
+
+    Returns:
+        :class:`~pliks_ref.system.PliksResult` (``residuals`` of the passes after the choice, the choice's own when
+        none is left); with ``return_start``, ``(result, start)``.
+    """
+    if isinstance(headings, bool) or not isinstance(headings, int) or headings < 1:
+        raise ValueError(f"headings must be an int >= 1, got {headings!r}")
+    if isinstance(iters, bool) or not isinstance(iters, int) or not 1 <= select_iters <= iters:
+        raise ValueError(f"select_iters must be in [1, iters={iters}], got {select_iters}")
+    B, H = uv.shape[0], headings
+    starts = heading_starts(R_start, H).to(uv.dtype)  # [B H, 24, 3, 3]
+    rep = (lambda x: None if x is None else x.repeat_interleave(H, 0))  # noqa: E731
+    # the selection passes never raise for a start that swings behind the camera: it loses the choice instead
+    fit = solve(model, rep(uv), rep(K), starts, rep(w), vertex_ids=vertex_ids, iters=select_iters,
+                **(option_kw | {"check_front": False}))
+    behind = (fit.verts[:, slice(None) if vertex_ids is None else vertex_ids, 2] <= 0).any(-1)
+    res = torch.where(behind | ~torch.isfinite(fit.residuals[:, -1]), torch.inf, fit.residuals[:, -1])
+    best = res.reshape(B, H).argmin(1) + torch.arange(B, device=uv.device) * H
+    if iters > select_iters:
+        fit = solve(model, uv, K, fit.R_world[best], w, fit.betas[best], vertex_ids=vertex_ids,
+                    iters=iters - select_iters, **option_kw)
+    else:
+        for f in ("pose", "R_world", "betas", "transl", "verts", "joints", "t", "residuals"):
+            setattr(fit, f, getattr(fit, f)[best])
+    return (fit, starts[best]) if return_start else fit
+
+
 def solve_keypoints(model, uv: torch.Tensor, K: torch.Tensor, *, keypoints: str | list = "coco17",
                     w: torch.Tensor | None = None, R_init: torch.Tensor | None = None, headings: int = 8,
                     select_iters: int = 1, face: dict[str, int] | None = None, return_start: bool = False,
                     **option_kw):
-    r"""PLIKS from 2D keypoints alone: a start with no depth, a heading chosen by the fit, then the passes.
+    r"""PLIKS from 2D keypoints alone: :func:`facing_start` (or ``R_init``), then :func:`search_headings`.
 
-    1. the start: :func:`facing_start` (or ``R_init``), turned to ``headings`` headings about the body's up axis
-       (:func:`heading_starts`; 1 = no search);
-    2. ``select_iters`` passes of :func:`pliks_ref.pliks.solve` from every heading, on :func:`keypoint_model`; each body
-       keeps the heading whose fit has the smallest reprojection residual;
-    3. the remaining ``iters - select_iters`` passes from there.
-
-    The options are :data:`KEYPOINT_PRESET` unless overridden (any :class:`~pliks_ref.system.SolveOptions` field).
+    The start needs no depth; 8 headings for ``select_iters`` pass(es), the best kept, then the remaining passes, on
+    :func:`keypoint_model`, with the options of :data:`KEYPOINT_PRESET` unless overridden (any
+    :class:`~pliks_ref.system.SolveOptions` field, ``iters`` included).
 
     Args:
         model: the base :class:`~pliks_ref.body_model.BodyModel` (``N`` vertices).
@@ -290,40 +327,26 @@ def solve_keypoints(model, uv: torch.Tensor, K: torch.Tensor, *, keypoints: str 
         keypoints: their names, as :func:`keypoint_ids` (``"coco17"``, ``"smpl24"`` or a list).
         w: ``[B, K]`` confidences (0 = not detected).
         R_init: ``[B, 24, 3, 3]`` start rotations (default :func:`facing_start`; needs both shoulders and hips).
-        headings: H >= 1 starts per body; select_iters: passes before the choice, 1 <= it <= ``iters``.
+        headings, select_iters, return_start: as :func:`search_headings`.
         face: the face keypoints' vertex ids (:func:`coco17_definition`).
-        return_start: also return the chosen start ``[B, 24, 3, 3]`` (the heading's rotations before any pass).
         **option_kw: :class:`~pliks_ref.system.SolveOptions` fields.
 
     Returns:
-        :class:`~pliks_ref.system.PliksResult` with ``verts [B, N, 3]`` of the base model and ``residuals`` of the
-        passes after the choice (the choice's own when none is left); with ``return_start``, ``(result, start)``.
+        :class:`~pliks_ref.system.PliksResult` with ``verts [B, N, 3]`` of the base model; with ``return_start``,
+        ``(result, start)``.
     """
     opts = {**KEYPOINT_PRESET, **option_kw}
-    iters = int(opts.pop("iters"))
-    if isinstance(headings, bool) or not isinstance(headings, int) or headings < 1:
-        raise ValueError(f"headings must be an int >= 1, got {headings!r}")
-    if not 1 <= select_iters <= iters:
-        raise ValueError(f"select_iters must be in [1, iters={iters}], got {select_iters}")
-    km = keypoint_model(model)
+    iters = opts.pop("iters")
     ids = keypoint_ids(model, keypoints, face)
     if not isinstance(uv, torch.Tensor) or uv.dim() != 3 or uv.shape[1:] != (len(ids), 2):
         raise ValueError(f"uv must have shape [B, {len(ids)}, 2] (B bodies, the {len(ids)} keypoints), got "
                          f"{list(getattr(uv, 'shape', [])) or type(uv).__name__}")
-    B, H = uv.shape[0], headings
     if isinstance(K, torch.Tensor) and K.shape == (3, 3):
-        K = K.expand(B, 3, 3)
+        K = K.expand(uv.shape[0], 3, 3)
     names = (list(COCO17_NAMES) if keypoints == "coco17" else list(JOINT_NAMES) if keypoints == "smpl24"
              else list(keypoints))
-    starts = heading_starts(facing_start(uv, names, w) if R_init is None else R_init, H)  # [B H, 24, 3, 3]
-    rep = (lambda x: None if x is None else x.repeat_interleave(H, 0))  # noqa: E731
-    fit = solve(km, rep(uv), rep(K), starts.to(uv.dtype), rep(w), vertex_ids=ids, iters=select_iters, **opts)
-    best = fit.residuals[:, -1].reshape(B, H).argmin(1) + torch.arange(B, device=uv.device) * H
-    if iters > select_iters:
-        fit = solve(km, uv, K, fit.R_world[best], w, fit.betas[best], vertex_ids=ids, iters=iters - select_iters,
-                    **opts)
-    else:
-        for f in ("pose", "R_world", "betas", "transl", "verts", "joints", "t", "residuals"):
-            setattr(fit, f, getattr(fit, f)[best])
-    fit = strip_keypoints(model, fit)
-    return (fit, starts[best]) if return_start else fit
+    R0 = facing_start(uv, names, w) if R_init is None else R_init
+    out = search_headings(keypoint_model(model), uv, K, R0, w=w, vertex_ids=ids, headings=headings,
+                          select_iters=select_iters, iters=iters, return_start=return_start, **opts)
+    fit = strip_keypoints(model, out[0] if return_start else out)
+    return (fit, out[1]) if return_start else fit

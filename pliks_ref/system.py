@@ -164,8 +164,10 @@ class TemporalOptions(SolveOptions):
 
     (module docstring of :mod:`pliks_ref.temporal`). ``w_beta``, ``w_pose`` are single floats here (one weight for the
     sequence) and ``beta_prior`` is ``[nb]``; ``iters`` defaults to 3. ``method``: ``"structured"`` (block Thomas
-    along the frames) or a dense method of the stacked system (:func:`pliks_ref.temporal.solve_naive`). Not
-    supported (rejected when set): the depth prior and the joint-consistency rows.
+    along the frames) or a dense method of the stacked system (:func:`pliks_ref.temporal.solve_naive`).
+    ``objective``: ``"algebraic"`` (default) or ``"reprojection"`` (each frame's rows at the model's projection, the
+    pixel residual on the right-hand side, as single-view ``solve``'s default; no chord step; raw units). Not
+    supported (rejected when set): the depth prior, the joint-consistency rows and the joint-range prior.
     """
 
     objective: str = "algebraic"

@@ -59,6 +59,12 @@ frames, and the solution's derivatives with them). Cost
 :math:`O(T\,(144^3 + 144^2 n_\beta))`, memory :math:`O(T\,144^2)`: linear in T; the dense
 :math:`(144T + n_\beta)^2` matrix is never formed. :func:`solve_naive` builds the dense stacked system (small T).
 
+**The reprojection objective** (``objective="reprojection"``): each frame's image rows are built at the current
+model's projection :math:`\hat u` with the Gauss-Newton weights and the pixel residual on the right-hand side
+(:func:`pliks_ref.reprojection.gauss_newton_rows`, the first pass started from a rigid translation fit per frame), as
+single-view ``solve``'s default: noisy pixels no longer pull the body towards the camera. The structure above is
+unchanged; the right-hand side gains :math:`A^\top e`.
+
 Not supported: the depth prior, the joint-consistency rows, per-frame shape.
 """
 from __future__ import annotations
@@ -67,7 +73,7 @@ from dataclasses import dataclass, replace
 
 import torch
 
-from . import pliks
+from . import pliks, reprojection
 from .are import world_to_relative
 from .camera import check_intrinsics
 from .checks import (RankDeficientError, check_confidences, check_objective, check_pass_options, check_rotations,
@@ -205,7 +211,7 @@ def validate_inputs(model, uv, K, R_init, w=None, betas_init=None, *, vertex_ids
                              f"{list(x.shape)}")
         check_weight(name, x, T)
     check_pass_options(o.iters, o.linearize, o.linear_model, method=o.method, solve_dtype=o.solve_dtype)
-    check_objective(o.objective, o.weight_units, o.linearize, allowed=("algebraic",), units=("raw",))
+    check_objective(o.objective, o.weight_units, o.linearize, units=("raw",))
     if o.transl_joints not in ("all", "root"):
         raise ValueError(f"transl_joints must be 'all' or 'root', got {o.transl_joints!r}")
     if 2 * n < NL:
@@ -241,13 +247,19 @@ def _pose(model, R_world, beta, t0, dtype):
     return torch.cat(verts), joints, transl, R_rel
 
 
-def _fast_step(model, uv, K, R, b_lin, w, *, vertex_ids, options: TemporalOptions):
-    """One pass's ``(omega [T, 24, 3], dbeta [nb], t [T, 24, 3])``: structured frames + block Thomas + Schur."""
+def _fast_step(model, uv, K, R, b_lin, w, *, vertex_ids, options: TemporalOptions, e=None):
+    """One pass's ``(omega [T, 24, 3], dbeta [nb], t [T, 24, 3])``: structured frames + block Thomas + Schur.
+
+    ``e [T, n, 2]``: the reprojection objective's pixel residual rows' right-hand side (``uv``, ``w`` are then the
+    model's projection and the Gauss-Newton weights, :func:`pliks_ref.reprojection.gauss_newton_rows`)."""
     o = options  # as _run passes them: beta_prior [nb] in the solve dtype, the smoothness weights floats
     T, nb, w_beta, bprior = uv.shape[0], model.num_betas, o.w_beta, o.beta_prior
     loc, bsl = _local_index(nb, uv.device), slice(3 * J, 3 * J + nb)
     Nf, rf = normal_equations(model, uv, K, R, b_lin.expand(T, nb), w, vertex_ids=vertex_ids,
                               linear_model=o.linear_model, w_pose=o.w_pose)
+    if e is not None:  # rhs += A^T e
+        rf = rf + _image_residual(model, uv, K, R, b_lin.expand(T, nb), w, torch.zeros_like(rf), vertex_ids=vertex_ids,
+                                  linear_model=o.linear_model, e=e, quadratic=False)
     om, tt = slice(0, 3 * J), slice(3 * J + nb, 6 * J + nb)
     A = torch.cat([torch.cat([Nf[:, om, om], Nf[:, om, tt]], 2), torch.cat([Nf[:, tt, om], Nf[:, tt, tt]], 2)], 1)
     # A [T, 144, 144]: the (omega, t) rows and columns (slices: index_select on dim 2 was 10x slower)
@@ -261,7 +273,7 @@ def _fast_step(model, uv, K, R, b_lin, w, *, vertex_ids, options: TemporalOption
     # one more refinement step with the image rows' residual formed per vertex (the assembled N's cancels digits)
     x = torch.cat([y[:, :3 * J], z.expand(T, nb), y[:, 3 * J:]], 1)  # [T, P] per frame, public order
     img = _image_residual(model, uv, K, R, b_lin.expand(T, nb), w, x, vertex_ids=vertex_ids,
-                          linear_model=o.linear_model)  # [T, P]
+                          linear_model=o.linear_model, e=e)  # [T, P]
     img[:, :3 * J] = img[:, :3 * J] - o.w_pose * y[:, :3 * J]  # the pose rows sqrt(w_pose) omega = 0
     sy = chain_matvec(Sd, off, torch.zeros_like(C), torch.zeros_like(D), y, z)[0]  # smoothness rows' N y
     dy, dz = solve(img[:, loc] + rs - sy, img[:, bsl].sum(0) + w_beta * (bprior - b_lin - z))
@@ -269,11 +281,14 @@ def _fast_step(model, uv, K, R, b_lin, w, *, vertex_ids, options: TemporalOption
     return y[:, :3 * J].reshape(T, J, 3), z, y[:, 3 * J:].reshape(T, J, 3)
 
 
-def _image_residual(model, uv, K, R, betas, w, x, *, vertex_ids, linear_model):
-    r"""The image rows' ``A^T (b - A x) [T, P]`` from the linear model's vertices, :math:`-\sum_i M_i^\top Q_i X_i(x)`.
+def _image_residual(model, uv, K, R, betas, w, x, *, vertex_ids, linear_model, e=None, quadratic: bool = True):
+    r"""The image rows' ``A^T (b + e - A x) [T, P]`` from the linear model's vertices, :math:`-\sum_i M_i^\top Q_i X_i(x)`
+    (plus :math:`A^\top e`, the reprojection objective's pixel residual rows, when ``e`` is given; ``quadratic=False``:
+    :math:`A^\top e` alone).
 
     Args: ``uv [T, n, 2]``, ``K [T, 3, 3]``, ``R [T, 24, 3, 3]``, ``betas [T, nb]`` (linearisation), ``w [T, n]`` or
-    None, ``x [T, P]`` per-frame solutions in the public order; vertex_ids, linear_model as ``pliks.build_system``.
+    None, ``x [T, P]`` per-frame solutions in the public order; vertex_ids, linear_model as ``pliks.build_system``;
+    ``e [T, n, 2]`` or None.
     :math:`-\nabla_x \tfrac12 \sum_{ir} (q_{ir}^\top X_i(x))^2` by autograd (kept in the graph when ``x`` needs a
     gradient); :math:`q_{ir} = w_i (K_r - u_{ir} e_3)` as in :func:`pliks_ref.pliks.build_system`.
     """
@@ -295,12 +310,16 @@ def _image_residual(model, uv, K, R, betas, w, x, *, vertex_ids, linear_model):
         Bd = (dbeta @ sd.reshape(n * 3, nb).T).view(T, n, 1, 3)  # [T, n, 1, 3]: B_i dbeta
         X = (Rl * xs[:, :, None, :]).sum(-1) + (Rb * Bd).sum(-1) + W @ t  # [T, n, 3]
         rho = (q * X[:, :, None, :]).sum(-1)  # [T, n, 2]
-        (g,) = torch.autograd.grad(0.5 * (rho ** 2).sum(), xv, create_graph=need)
+        loss = 0.5 * (rho ** 2).sum() if quadratic else rho.new_zeros(())
+        if e is not None:
+            loss = loss - (e * rho).sum()
+        (g,) = torch.autograd.grad(loss, xv, create_graph=need)
     return -g
 
 
-def _dense_system(model, uv, K, R, b_lin, w, *, vertex_ids, options: TemporalOptions):
-    """The dense stacked system ``(A [T M + R_s, 144 T + nb], b)`` of one pass; columns ``[y_0 .. y_{T-1}, dbeta]``."""
+def _dense_system(model, uv, K, R, b_lin, w, *, vertex_ids, options: TemporalOptions, e=None):
+    """The dense stacked system ``(A [T M + R_s, 144 T + nb], b)`` of one pass; columns ``[y_0 .. y_{T-1}, dbeta]``
+    (``e [T, n, 2]``: added to the image rows' right-hand side, the reprojection objective)."""
     o = options
     T, nb = uv.shape[0], model.num_betas
     dt, dev = uv.dtype, uv.device
@@ -308,6 +327,9 @@ def _dense_system(model, uv, K, R, b_lin, w, *, vertex_ids, options: TemporalOpt
     loc, bsl = _local_index(nb, dev), slice(3 * J, 3 * J + nb)
     A1, b1 = pliks.build_system(model, uv, K, R, b_lin.expand(T, nb), w, vertex_ids=vertex_ids,
                                 linear_model=o.linear_model, w_pose=o.w_pose)
+    if e is not None:
+        n = uv.shape[1]
+        b1 = torch.cat([b1[:, :2 * n] + e.reshape(T, 2 * n), b1[:, 2 * n:]], 1)
     M, P = A1.shape[1], NL * T + nb
     rows_A, rows_b = [], []
     for f in range(T):  # image (+ pose) rows of frame f
@@ -337,10 +359,10 @@ def _dense_system(model, uv, K, R, b_lin, w, *, vertex_ids, options: TemporalOpt
     return torch.cat(rows_A), torch.cat(rows_b)
 
 
-def _naive_step(model, uv, K, R, b_lin, w, *, vertex_ids, options: TemporalOptions):
+def _naive_step(model, uv, K, R, b_lin, w, *, vertex_ids, options: TemporalOptions, e=None):
     """One pass of :func:`solve_naive`: the dense stacked system and :func:`pliks_ref.pliks.solve_least_squares`."""
     T, nb = uv.shape[0], model.num_betas
-    A, b = _dense_system(model, uv, K, R, b_lin, w, vertex_ids=vertex_ids, options=options)
+    A, b = _dense_system(model, uv, K, R, b_lin, w, vertex_ids=vertex_ids, options=options, e=e)
     x = pliks.solve_least_squares(A[None], b[None], options.method)[0]  # [144 T + nb]
     y = x[:NL * T].reshape(T, NL)  # [T, 144]
     return y[:, :3 * J].reshape(T, J, 3), x[NL * T:], y[:, 3 * J:].reshape(T, J, 3)
@@ -363,10 +385,19 @@ def _run(model, uv, K, R_init, w, betas_init, *, vertex_ids, options: TemporalOp
     idx = slice(None) if vertex_ids is None else vertex_ids
     T = uv.shape[0]
     beta, residuals = beta0, []
+    reproj = o.objective == "reprojection"
+    if reproj:  # the first pass's current model: R_init, betas_init, a rigid translation per frame
+        bT = beta0.expand(T, nb)
+        Xv = reprojection.posed_vertices(model, R, bT, reprojection.rigid_translation(
+            model, uv_, K_, R, bT, w_, vertex_ids), vertex_ids)
     for _ in range(o.iters):
         b_lin = beta if o.linearize == "current" else beta0
+        u_rows, w_rows, e = uv_, w_, None
+        if reproj:  # rows at the model's projection, the pixel residual on the right-hand side
+            u_rows, w_rows, _, z_ref = reprojection.gauss_newton_rows(Xv, uv_, K_, w_)
+            e = z_ref[:, None, None] * (uv_ - u_rows) * (1.0 if w_ is None else w_[..., None])
         try:
-            omega, dbeta, t = step(model, uv_, K_, R, b_lin, w_, vertex_ids=vertex_ids, options=o)
+            omega, dbeta, t = step(model, u_rows, K_, R, b_lin, w_rows, vertex_ids=vertex_ids, options=o, e=e)
         except RankDeficientError as e:
             if e.cause is not None:
                 raise

@@ -187,7 +187,7 @@ def test_notebooks_readme_names_the_rooms(room):
 
 
 #: The rooms above the base: they may import the base modules, never the other way round.
-UPPER = ("pliks_ref.learn", "pliks_ref.experiments", "pliks_ref.demo", "pliks_ref.__main__")
+UPPER = ("pliks_ref.learn", "pliks_ref.experiments", "pliks_ref.demo", "pliks_ref.fit", "pliks_ref.__main__")
 
 
 def _upper(name: str) -> bool:

@@ -176,3 +176,44 @@ def test_bad_inputs_name_the_argument(toy64):
         kw.update(over)
         with pytest.raises(ValueError, match=msg):
             tp.solve(toy64, **kw)
+
+
+# ---------------------------------------------------------------- 6. the reprojection objective
+def test_reprojection_single_frame_equals_pliks_solve(toy64):
+    """T = 1, lambda = 0, objective="reprojection": single-view solve's Gauss-Newton rows (raw units, no joint rows,
+    no chord step), weighted, noisy."""
+    s = make_scenes(toy64, 1, seed=4)
+    g = torch.Generator().manual_seed(6)
+    R0 = random_rotations((1, 24), math.radians(10.0), generator=g) @ s.R_world
+    uv = s.uv + 0.5 * torch.randn(s.uv.shape, generator=g, dtype=f64)
+    w = torch.rand(uv.shape[:2], generator=g, dtype=f64) + 0.2
+    ref = pliks.solve(toy64, uv, s.K_crop, R0, w, objective="reprojection", weight_units="raw", w_joint=0.0,
+                      chord_limit=0.0, w_beta=0.3, iters=3)
+    out = tp.solve(toy64, uv, s.K_crop[0], R0, w, objective="reprojection", w_beta=0.3, iters=3)
+    for f in ("pose", "betas", "transl", "verts", "residuals"):
+        assert _rel(getattr(out, f), getattr(ref, f)) < 1e-8, f
+
+
+@pytest.mark.parametrize("T", [1, 3])
+def test_reprojection_fast_equals_naive(toy64, T):
+    q = _sequence(toy64, T, seed=7)
+    g = torch.Generator().manual_seed(T + 20)
+    uv = q["uv"] + 0.5 * torch.randn(q["uv"].shape, generator=g, dtype=f64)
+    kw = dict(lambda_pose=30.0, lambda_transl=500.0, w_beta=0.5, iters=2, objective="reprojection")
+    fast = tp.solve(toy64, uv, q["K"], q["R0"], **kw)
+    naive = tp.solve_naive(toy64, uv, q["K"], q["R0"], **kw)
+    for f in ("pose", "beta", "transl", "verts", "residuals"):
+        assert _rel(getattr(fast, f), getattr(naive, f)) < 1e-9, f
+
+
+def test_reprojection_keeps_the_scale_under_noise(toy64):
+    """Under pixel noise the algebraic rows pull the body towards the camera; the reprojection rows do not."""
+    q = _sequence(toy64, 4, seed=8)
+    g = torch.Generator().manual_seed(9)
+    uv = q["uv"] + 0.5 * torch.randn(q["uv"].shape, generator=g, dtype=f64)
+    depth = q["verts"][..., 2].mean(-1)
+    kw = dict(lambda_pose=10.0, lambda_transl=100.0, w_beta=100.0, iters=4)
+    alg = tp.solve(toy64, uv, q["K"], q["R0"], check_front=False, **kw)  # may collapse through the camera
+    rep = tp.solve(toy64, uv, q["K"], q["R0"], objective="reprojection", **kw)
+    ratio = lambda r: (r.verts[..., 2].mean(-1) / depth).mean().item()  # noqa: E731
+    assert abs(ratio(rep) - 1) < 0.02 and ratio(alg) < 0.5, (ratio(rep), ratio(alg))  # measured 1.002 and 0.31
