@@ -15,7 +15,8 @@ from .camera import check_intrinsics
 from .system import J, SolveOptions, num_unknowns, positive
 
 __all__ = ["ROTATION_TOL", "check_tensor", "check_rotations", "check_weight", "check_confidences",
-           "check_pass_options", "check_vertex_ids", "validate_inputs", "RankDeficientError", "singular_error",
+           "check_pass_options", "check_vertex_ids", "validate_inputs", "BehindCameraError", "RankDeficientError",
+           "singular_error",
            "rank_cause"]
 
 
@@ -170,6 +171,14 @@ def validate_inputs(model, uv, K, R_init, w=None, betas_init=None, *, vertex_ids
     if rows < num_unknowns(nb):
         raise ValueError(f"{n} vertices give {rows} equations for {num_unknowns(nb)} unknowns; use more vertices "
                          f"or regularisers")
+
+
+class BehindCameraError(ValueError):
+    """A body of the batch has vertices at ``z <= 0`` (behind the camera); ``batch`` lists those batch elements."""
+
+    def __init__(self, batch: list[int], message: str):
+        self.batch = list(batch)
+        super().__init__(message)
 
 
 class RankDeficientError(ValueError):

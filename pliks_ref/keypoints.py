@@ -31,13 +31,14 @@ import weakref
 
 import torch
 
+from .checks import BehindCameraError
 from .pliks import solve
 from .rotations import axis_angle_to_matrix
 from .skeleton import JOINT_NAMES, MIRROR_JOINTS
 
 __all__ = ["COCO17_NAMES", "COCO17_JOINTS", "KEYPOINT_PRESET", "keypoint_model", "face_vertices",
-           "coco17_definition", "keypoint_ids", "project_keypoints", "facing_start", "heading_starts", "search_headings", "solve_keypoints",
-           "strip_keypoints"]
+           "coco17_definition", "keypoint_ids", "project_keypoints", "facing_start", "heading_starts",
+           "search_headings", "solve_keypoints", "strip_keypoints"]
 
 #: COCO-17's keypoints in COCO's order.
 COCO17_NAMES: tuple[str, ...] = (
@@ -276,8 +277,10 @@ def search_headings(model, uv: torch.Tensor, K: torch.Tensor, R_start: torch.Ten
     r"""``iters`` passes of :func:`pliks_ref.pliks.solve` from the best of ``headings`` turns of a start.
 
     1. :func:`heading_starts`: ``R_start`` turned to H headings about the body's up axis (H = 1: as given);
-    2. ``select_iters`` passes from every heading; each body keeps the one with the smallest reprojection residual;
-    3. the remaining ``iters - select_iters`` passes from there.
+    2. ``select_iters`` passes from every heading; each body keeps the one with the smallest reprojection residual
+       (a start whose body swings behind the camera drops out);
+    3. the remaining ``iters - select_iters`` passes from there (should those take a body behind the camera, it
+       starts again from its next-best heading).
 
     Args:
         model: the model the points belong to (:func:`keypoint_model` for keypoints); uv: ``[B, n, 2]``;
@@ -296,19 +299,66 @@ def search_headings(model, uv: torch.Tensor, K: torch.Tensor, R_start: torch.Ten
     B, H = uv.shape[0], headings
     starts = heading_starts(R_start, H).to(uv.dtype)  # [B H, 24, 3, 3]
     rep = (lambda x: None if x is None else x.repeat_interleave(H, 0))  # noqa: E731
-    # the selection passes never raise for a start that swings behind the camera: it loses the choice instead
-    fit = solve(model, rep(uv), rep(K), starts, rep(w), vertex_ids=vertex_ids, iters=select_iters,
-                **(option_kw | {"check_front": False}))
-    behind = (fit.verts[:, slice(None) if vertex_ids is None else vertex_ids, 2] <= 0).any(-1)
-    res = torch.where(behind | ~torch.isfinite(fit.residuals[:, -1]), torch.inf, fit.residuals[:, -1])
-    best = res.reshape(B, H).argmin(1) + torch.arange(B, device=uv.device) * H
-    if iters > select_iters:
-        fit = solve(model, uv, K, fit.R_world[best], w, fit.betas[best], vertex_ids=vertex_ids,
-                    iters=iters - select_iters, **option_kw)
-    else:
-        for f in ("pose", "R_world", "betas", "transl", "verts", "joints", "t", "residuals"):
-            setattr(fit, f, getattr(fit, f)[best])
-    return (fit, starts[best]) if return_start else fit
+    rows = _solve_rows(model, rep(uv), rep(K), starts, rep(w), None, vertex_ids, select_iters,
+                       option_kw | {"check_front": False})  # a start that swings behind the camera loses the choice
+    res = torch.full((B * H,), torch.inf, dtype=uv.dtype, device=uv.device)
+    for r, f in rows.items():
+        if f is not None and torch.isfinite(f.residuals[0, -1]):
+            res[r] = f.residuals[0, -1]
+    order = res.reshape(B, H).argsort(1)  # each body's headings, best first
+    rank = [0] * B
+    while True:  # the remaining passes from each body's best heading; a heading that fails gives way to the next
+        pick = [b * H + int(order[b, rank[b]]) for b in range(B)]
+        if any(rows[r] is None for r in pick):
+            bad = [b for b, r in enumerate(pick) if rows[r] is None]
+            raise BehindCameraError(bad, f"bodies {bad}: every one of the {H} starting headings ends with vertices "
+                                         f"behind the camera; check uv and K")
+        if iters == select_iters:
+            fit = _cat([rows[r] for r in pick])
+            break
+        first = _cat([rows[r] for r in pick])
+        try:
+            fit = solve(model, uv, K, first.R_world, w, first.betas, vertex_ids=vertex_ids,
+                        iters=iters - select_iters, **option_kw)
+            break
+        except BehindCameraError as e:
+            for b in e.batch:
+                if rank[b] + 1 >= H or not torch.isfinite(res[b * H + int(order[b, rank[b] + 1])]):
+                    raise
+                rank[b] += 1
+    start = starts[torch.tensor(pick, device=uv.device)]
+    return (fit, start) if return_start else fit
+
+
+def _cat(parts: list):
+    """One :class:`~pliks_ref.system.PliksResult` from single-body results."""
+    return type(parts[0])(**{f: torch.cat([getattr(p, f) for p in parts]) for f in parts[0].__dataclass_fields__})
+
+
+def _solve_rows(model, uv, K, R, w, betas, vertex_ids, iters, options: dict) -> dict:
+    """``{row: one-body PliksResult, or None where the row's body went behind the camera}`` of a batch solve; the
+    failing rows are dropped and the rest solved again (the solver names the rows it could not carry)."""
+    alive = list(range(uv.shape[0]))
+    out = {}
+    while alive:
+        sel = torch.tensor(alive, device=uv.device)
+        cut = (lambda x: None if x is None else x[sel])  # noqa: E731
+        try:
+            fit = solve(model, uv[sel], K[sel], R[sel], cut(w), cut(betas), vertex_ids=vertex_ids, iters=iters,
+                        **options)
+        except BehindCameraError as e:
+            for i in sorted(e.batch, reverse=True):
+                out[alive.pop(i)] = None
+            continue
+        for i, r in enumerate(alive):
+            out[r] = _cat_index(fit, i)
+        break
+    return out
+
+
+def _cat_index(fit, i: int):
+    """Body ``i`` of a result, keeping the batch dimension."""
+    return type(fit)(**{f: getattr(fit, f)[i:i + 1] for f in fit.__dataclass_fields__})
 
 
 def solve_keypoints(model, uv: torch.Tensor, K: torch.Tensor, *, keypoints: str | list = "coco17",

@@ -72,7 +72,7 @@ from .are import world_to_relative
 from .fast import solve_structured
 from .lbs import blend_shapes, lbs
 from . import reprojection
-from .checks import RankDeficientError, rank_cause, singular_error, validate_inputs
+from .checks import BehindCameraError, RankDeficientError, rank_cause, singular_error, validate_inputs
 from .rotations import axis_angle_to_matrix, matrix_to_axis_angle, skew
 from .system import (J, PliksResult, SolveOptions, cast_inputs, few_threads, make_options, model_arrays, model_transl,
                      num_unknowns, positive, regulariser_rows, root_rest_joint, unpack)
@@ -415,8 +415,9 @@ def _solve_dense(model, uv, K, R_init, w, betas_init, *, vertex_ids, options: So
         z = Xv[..., 2]
         if opts.check_front and (z <= 0).any():
             bad = (z <= 0).any(-1).nonzero().flatten().tolist()
-            raise ValueError(f"the solved body has vertices behind the camera (z <= 0) for batch elements {bad}: "
-                             f"uv, K and R_init are inconsistent (check K's pixel frame and R_init's convention)")
+            raise BehindCameraError(bad, f"the solved body has vertices behind the camera (z <= 0) for batch elements "
+                                    f"{bad}: uv, K and R_init are inconsistent (check K's pixel frame and R_init's "
+                                    f"convention)")
         uv_hat = (K_[:, None, :2] @ Xv[..., None])[..., 0] / z.abs().clamp_min(1e-12)[..., None]  # [B, n, 2]
         err2 = ((uv_hat - uv_) ** 2).sum(-1)  # [B, n]
         ms = err2.mean(-1) if w_ is None else (w_ * err2).sum(-1) / wsum

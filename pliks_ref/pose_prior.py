@@ -31,7 +31,8 @@ J = 24
 
 
 def joint_scales(dtype=torch.float64, device=None) -> torch.Tensor:
-    r""":math:`1 / h_j` ``[23, 3]``: the inverse half-widths of joints 1..23's ranges (:data:`~pliks_ref.poses.JOINT_LIMITS`)."""
+    r""":math:`1 / h_j` ``[23, 3]``: the inverse half-widths of joints 1..23's ranges
+    (:data:`~pliks_ref.poses.JOINT_LIMITS`)."""
     lim = JOINT_LIMITS[1:].to(dtype=dtype, device=device)
     return 2.0 / (lim[..., 1] - lim[..., 0])
 

@@ -51,6 +51,7 @@ from dataclasses import replace
 
 import torch
 
+from .checks import BehindCameraError
 from .lbs import blend_shapes, lbs
 from .are import world_to_relative
 from .rotations import axis_angle_to_matrix
@@ -147,8 +148,9 @@ def gauss_newton_rows(X: torch.Tensor, uv: torch.Tensor, K: torch.Tensor, w: tor
     Z = X[..., 2]  # [B, n]
     if (Z <= 0).any():
         bad = (Z <= 0).any(-1).nonzero().flatten().tolist()
-        raise ValueError(f"the current body has vertices behind the camera (z <= 0) for batch elements {bad}: uv, K "
-                         f"and R_init are inconsistent (check K's pixel frame and R_init's convention)")
+        raise BehindCameraError(bad, f"the current body has vertices behind the camera (z <= 0) for batch elements "
+                                     f"{bad}: uv, K and R_init are inconsistent (check K's pixel frame and R_init's "
+                                     f"convention)")
     uv_hat = torch.einsum("brc,bnc->bnr", K[:, :2], X) / Z[..., None]  # [B, n, 2]
     z_ref = Z.mean(-1)  # [B]
     w_gn = z_ref[:, None] / Z if w is None else w * z_ref[:, None] / Z

@@ -282,8 +282,8 @@ def _fast_step(model, uv, K, R, b_lin, w, *, vertex_ids, options: TemporalOption
 
 
 def _image_residual(model, uv, K, R, betas, w, x, *, vertex_ids, linear_model, e=None, quadratic: bool = True):
-    r"""The image rows' ``A^T (b + e - A x) [T, P]`` from the linear model's vertices, :math:`-\sum_i M_i^\top Q_i X_i(x)`
-    (plus :math:`A^\top e`, the reprojection objective's pixel residual rows, when ``e`` is given; ``quadratic=False``:
+    r"""The image rows' ``A^T (b + e - A x) [T, P]`` from the linear model's vertices,
+    :math:`-\sum_i M_i^\top Q_i X_i(x)` (plus :math:`A^\top e`, the reprojection objective's pixel residual rows, when ``e`` is given; ``quadratic=False``:
     :math:`A^\top e` alone).
 
     Args: ``uv [T, n, 2]``, ``K [T, 3, 3]``, ``R [T, 24, 3, 3]``, ``betas [T, nb]`` (linearisation), ``w [T, n]`` or

@@ -1,6 +1,7 @@
 import math
 
 import pytest
+import torch
 
 from pliks_ref import demo
 from pliks_ref.demo import network as demo_network
@@ -15,6 +16,14 @@ def test_demo_writes_figures_and_pliks_converges(tmp_path):
     assert 5 < are["mpjpe"] < 100 and math.isnan(are["mrpe"])
     assert p1["mpjpe"] < are["mpjpe"] / 3
     assert p2["mpjpe"] < 0.5 and p3["mpjpe"] < 0.01 and p3["mrpe"] < 0.01
+    trimesh = pytest.importorskip("trimesh")  # the demo's GLB of scene 0's fit opens, upright, with the whole mesh
+    mesh = trimesh.load(tmp_path / "demo_pliks.glb", force="mesh", process=False)
+    assert len(mesh.vertices) == 6890 and len(mesh.faces) == 13776
+    from pliks_ref import BodyModel
+    from pliks_ref.synth import make_scenes
+    s = make_scenes(BodyModel.load(dtype=torch.float64), 4, seed=0, preset="agora")
+    v = s.verts[0].numpy() * [1, -1, -1]  # the camera frame turned to y up, as the GLB is written
+    assert abs(mesh.bounds - [v.min(0), v.max(0)]).max() < 1e-3  # metres: the fitted body is the scene's
 
 
 def test_sample_images_ground_truth():

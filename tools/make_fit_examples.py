@@ -11,7 +11,8 @@ One file per job the command knows, each in the documented schema (``python -m p
 * ``coco17.json`` + ``coco17.png``: the 17 COCO keypoints of the first sample image's body (the image is
   ``data_samples/sample_images.npz``'s first, 128 px), 0.5 px noise, its crop's K.
 
-``truth.npz`` holds the ground truth (camera-frame joints per example, ``<name>_joints``) for the tests.
+``truth.npz`` holds the ground truth (camera-frame joints per example, ``<name>_joints``; a rig's in the world
+frame) and the zero-pose oracle's joints (``<name>_oracle``) for the tests and ``experiments fit_examples``.
 Run from the repository root: ``.venv/bin/python tools/make_fit_examples.py``.
 """
 from __future__ import annotations
@@ -32,6 +33,13 @@ from pliks_ref.synth import make_scenes, make_sequence
 OUT = Path(__file__).resolve().parent.parent / "data_samples" / "fit_examples"
 
 
+def _oracle(model, pose, betas, transl) -> np.ndarray:
+    """Joints of the zero-pose oracle: the truth's root orientation, shape and translation, every other joint 0."""
+    p0 = torch.zeros_like(pose)
+    p0[:, 0] = pose[:, 0]
+    return model(betas=betas, pose=p0, transl=transl, pose_blendshapes=False).joints.numpy()
+
+
 def _noisy(x: torch.Tensor, sigma: float, seed: int) -> np.ndarray:
     g = torch.Generator().manual_seed(seed)
     return (x + sigma * torch.randn(x.shape, generator=g, dtype=x.dtype)).numpy().astype(np.float32)
@@ -47,12 +55,12 @@ def main() -> None:
     d = s.verts[:, ids, 2] - s.joints[:, :1, 2]
     np.savez_compressed(OUT / "frame.npz", uv=_noisy(s.uv_full[0, ids], 1.0, 1), vertex_ids=ids.numpy(),
                         depth=_noisy(d[0], 0.02, 2), K=s.K[0].numpy(), image_size=np.array(s.image_size))
-    truth["frame_joints"] = s.joints.numpy()
+    truth["frame_joints"], truth["frame_oracle"] = s.joints.numpy(), _oracle(model, s.pose, s.betas, s.transl)
     # a batch of crops, no depth
     s = make_scenes(model, 8, seed=12, preset="narrow")
     np.savez_compressed(OUT / "batch.npz", uv=_noisy(s.uv[:, ids], 1.0, 3), vertex_ids=ids.numpy(),
                         K=s.K_crop.numpy())
-    truth["batch_joints"] = s.joints.numpy()
+    truth["batch_joints"], truth["batch_oracle"] = s.joints.numpy(), _oracle(model, s.pose, s.betas, s.transl)
     # a sequence
     q = make_sequence(model, T=60, seed=13)
     Xc, Jc = q.verts, q.joints  # the camera frame of each frame
@@ -60,6 +68,7 @@ def main() -> None:
                         depth=_noisy(Xc[:, ids, 2] - Jc[:, :1, 2], 0.02, 5), K=q.K.numpy(), sequence=True,
                         fps=q.fps, image_size=np.array(q.image_size))
     truth["sequence_joints"] = Jc.numpy()
+    truth["sequence_oracle"] = _oracle(model, q.pose, q.betas.reshape(1, -1).expand(len(q.pose), -1), q.transl)
     # a ring of 4 cameras around one body
     s = make_scenes(model, 1, seed=14, preset="narrow")
     C, target = 4, s.joints[:, 0]
@@ -73,7 +82,7 @@ def main() -> None:
     np.savez_compressed(OUT / "rig.npz", uv=_noisy(uv[0], 1.0, 6), vertex_ids=ids.numpy(),
                         depth=_noisy(Xc[0, ..., 2] - root[0, :, None, 2], 0.02, 7), K=K[0].numpy(),
                         R_cam=R_cam[0].numpy(), t_cam=t_cam[0].numpy(), image_size=np.array([1280, 720]))
-    truth["rig_joints"] = s.joints.numpy()  # the world frame
+    truth["rig_joints"], truth["rig_oracle"] = s.joints.numpy(), _oracle(model, s.pose, s.betas, s.transl)  # world
     # COCO-17 keypoints of the first sample image
     import cv2
 
@@ -89,7 +98,7 @@ def main() -> None:
     (OUT / "coco17.json").write_text(json.dumps({
         "keypoints": "coco17", "uv": np.round(_noisy(kp[0], 0.5, 8).astype(np.float64), 2).tolist(),
         "w": [1.0] * 17, "K": np.asarray(Kc, np.float64).round(4).tolist(), "image": "coco17.png"}, indent=1))
-    truth["coco17_joints"] = out.joints.numpy()
+    truth["coco17_joints"], truth["coco17_oracle"] = out.joints.numpy(), _oracle(kid, t(pose), t(betas), t(transl))
     np.savez_compressed(OUT / "truth.npz", **truth)
     print("\n".join(f"{p.name}: {p.stat().st_size / 1024:.0f} KB" for p in sorted(OUT.iterdir())))
 

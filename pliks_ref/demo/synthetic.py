@@ -94,6 +94,9 @@ def pliks_figure(model: BodyModel, out: Path, n: int = 4, seed: int = 0) -> tupl
              (o.joints[:, 0] - s.joints[:, 0]).norm(dim=-1).mean() * 1000 if r is not None else float("nan"))
         print(f"  {name:24s} {e[0]:9.4f} {e[1]:9.4f} {e[2]:9.4f}")
         table[name] = {"mpjpe": float(e[0]), "pve": float(e[1]), "mrpe": float(e[2])}
+    from ..export import body_mesh, save_mesh
+    glb = save_mesh(out / "demo_pliks.glb", **body_mesh(m64, results[-1], 0, color_by="segment"), frame="y_up")
+    print(f"  scene 0's fitted body (4 passes) as a mesh that Blender, MeshLab or a web viewer opens: {glb}")
     import matplotlib.cm as cm
 
     fig = plt.figure(figsize=(4 * n, 8))

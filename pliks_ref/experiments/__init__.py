@@ -16,7 +16,8 @@ preset) is in :data:`EXTRA`, not :data:`NAMES`: ``python -m pliks_ref.experiment
 runs it, ``all`` does not.
 
 :mod:`.keypoints` (COCO-17 keypoints as input: error vs noise and passes against the iterative fit) is in
-:data:`EXTRA` too: ``python -m pliks_ref.experiments keypoints``.
+:data:`EXTRA` too: ``python -m pliks_ref.experiments keypoints``; so is :mod:`.fit_examples` (``pliks-ref fit`` on its
+shipped example inputs against their truth, and the sequence solver's choice).
 
 :mod:`.multiview` (multi-view PLIKS: error vs number of views under pixel noise) is not in :data:`NAMES`: it
 prints its table from its own CLI, ``python -m pliks_ref.experiments.multiview --n N --seed S``.
@@ -26,7 +27,7 @@ Not experiments themselves: :mod:`.iterative_fit` (the SMPLify-style iterative f
 """
 NAMES = ("table2", "regulariser", "focal", "constraints", "baselines", "temporal")
 #: experiments the CLI runs by name only (not part of ``all``)
-EXTRA = ("noise", "keypoints")
+EXTRA = ("noise", "keypoints", "fit_examples")
 
 
 def get(name: str):

@@ -47,7 +47,7 @@ import torch
 
 from ..are import world_to_relative
 from ..rotations import matrix_to_axis_angle, skew
-from ..checks import singular_error
+from ..checks import BehindCameraError, singular_error
 from ..reprojection import CHORD_FLOOR, chord_limit, needs_start, raw_weights
 from ..system import (J, PliksResult, SolveOptions, blocks_residual, cast_inputs, few_threads, one_torch_thread,
                       positive, regulariser_rows, unpack)
@@ -478,8 +478,9 @@ def _solve_loop(model, uv, K, R, w, beta0, *, vertex_ids, options: SolveOptions,
             rms, zmin = ms.clamp_min(1e-300).sqrt(), Xv[..., 2].amin(-1)
         if o.check_front and (zmin <= 0).any():
             bad = (zmin <= 0).nonzero().flatten().tolist()
-            raise ValueError(f"the solved body has vertices behind the camera (z <= 0) for batch elements {bad}: "
-                             f"uv, K and R_init are inconsistent (check K's pixel frame and R_init's convention)")
+            raise BehindCameraError(bad, f"the solved body has vertices behind the camera (z <= 0) for batch elements "
+                                    f"{bad}: uv, K and R_init are inconsistent (check K's pixel frame and R_init's "
+                                    f"convention)")
         residuals.append(rms)
     R_rel = world_to_relative(R, model.parents)  # [B, 24, 3, 3]
     cast = lambda x: x.to(out_dtype)  # noqa: E731

@@ -92,7 +92,7 @@ def fit_input(model, inp: FitInput, *, iters: int | None = None, headings: int =
         R0 = _are(model, uv, inp.depth, K, w, ids, inp.root_depth) if inp.depth is not None else inp.R_init
         opts = SEQUENCE_OPTIONS | ({} if iters is None else {"iters": iters}) | option_kw
         fit = temporal.solve(model, uv, K, R0, w, vertex_ids=ids, **opts)
-        return fit, fit.verts[:, ids]
+        return fit, fit.verts[:, slice(None) if ids is None else ids]
     fits = []
     chunks = list(range(0, B, CHUNK))
     for s in (progress(chunks, desc="fitting") if progress is not None and len(chunks) > 1 else chunks):
@@ -141,9 +141,12 @@ def run(input_path: str | Path, out_dir: str | Path, *, model_path: str | None =
     say = (lambda *a: None) if quiet else print  # noqa: E731
     n = inp.uv.shape[-2]
     what = f"keypoints {inp.keypoints}" if inp.keypoints is not None else f"{n} vertices"
-    say(f"{inp.mode}: {inp.uv.shape[0]} {'rig(s)' if inp.mode == 'rig' else 'frame(s)' if inp.mode == 'sequence' else 'body(ies)'}"
-        f", {what}; {inp.camera_note}")
+    unit = {"rig": "rig(s)", "sequence": "frame(s)"}.get(inp.mode, "body(ies)")
+    say(f"{inp.mode}: {inp.uv.shape[0]} {unit}, {what}; {inp.camera_note}")
     progress = None if quiet else (lambda it, desc: tqdm(it, desc=desc, leave=False))
+    if inp.mode == "sequence":
+        say(f"solving {inp.uv.shape[0]} frames together (temporal PLIKS, one shared shape); meshes per frame with "
+            f"--frames")
     try:
         fit, points = fit_input(model, inp, iters=iters, headings=headings, progress=progress, **option_kw)
     except ValueError as e:  # the solver's own checks (e.g. a body solved behind the camera)
@@ -151,8 +154,9 @@ def run(input_path: str | Path, out_dir: str | Path, *, model_path: str | None =
     files = write_outputs(Path(out_dir), model, inp, fit, points, mesh_formats=tuple(mesh_formats), frames=frames,
                           overlay=overlay, progress=progress)
     res = fit.residuals[:, -1].detach().double()
+    each = f"; per body {[round(float(r), 3) for r in res[:8]]}{' ...' if len(res) > 8 else ''}" if len(res) > 1 else ""
     say(f"reprojection error (RMS over the points, px): median {float(res.median()):.3f}, max {float(res.max()):.3f}"
-        + (f"; per body {[round(float(r), 3) for r in res[:8]]}{' ...' if len(res) > 8 else ''}" if len(res) > 1 else ""))
+        + each)
     say(f"wrote {len(files)} files to {out_dir}")
     return FitSummary(mode=inp.mode, camera=inp.camera_note, reprojection_px=res.tolist(),
                       files=[str(f) for f in files], seconds=time.perf_counter() - t0)
