@@ -306,27 +306,33 @@ def search_headings(model, uv: torch.Tensor, K: torch.Tensor, R_start: torch.Ten
         if f is not None and torch.isfinite(f.residuals[0, -1]):
             res[r] = f.residuals[0, -1]
     order = res.reshape(B, H).argsort(1)  # each body's headings, best first
-    rank = [0] * B
-    while True:  # the remaining passes from each body's best heading; a heading that fails gives way to the next
-        pick = [b * H + int(order[b, rank[b]]) for b in range(B)]
-        if any(rows[r] is None for r in pick):
-            bad = [b for b, r in enumerate(pick) if rows[r] is None]
-            raise BehindCameraError(bad, f"bodies {bad}: every one of the {H} starting headings ends with vertices "
-                                         f"behind the camera; check uv and K")
-        if iters == select_iters:
-            fit = _cat([rows[r] for r in pick])
-            break
-        first = _cat([rows[r] for r in pick])
-        try:
-            fit = solve(model, uv, K, first.R_world, w, first.betas, vertex_ids=vertex_ids,
-                        iters=iters - select_iters, **option_kw)
-            break
-        except BehindCameraError as e:
-            for b in e.batch:
-                if rank[b] + 1 >= H or not torch.isfinite(res[b * H + int(order[b, rank[b] + 1])]):
-                    raise
+    best = [b * H + int(order[b, 0]) for b in range(B)]
+    if any(rows[r] is None for r in best):
+        bad = [b for b, r in enumerate(best) if rows[r] is None]
+        raise BehindCameraError(bad, f"bodies {bad}: every one of the {H} starting headings ends with vertices behind "
+                                     f"the camera; check uv and K")
+    rank, final, pending = [0] * B, {}, list(range(B))
+    while pending and iters > select_iters:  # the remaining passes; a heading that fails gives way to the next
+        sel = torch.tensor(pending, device=uv.device)
+        first = _cat([rows[b * H + int(order[b, rank[b]])] for b in pending])
+        outs = _solve_rows(model, uv[sel], K[sel], first.R_world, None if w is None else w[sel], first.betas,
+                           vertex_ids, iters - select_iters, option_kw)
+        retry = []
+        for i, b in enumerate(pending):
+            nxt = b * H + int(order[b, min(rank[b] + 1, H - 1)])
+            if outs[i] is not None:
+                final[b] = outs[i]
+            elif rank[b] + 1 < H and rows[nxt] is not None:
                 rank[b] += 1
-    start = starts[torch.tensor(pick, device=uv.device)]
+                retry.append(b)
+            else:  # no heading survives the remaining passes: the best selection fit, its residual carried on
+                f = rows[best[b]]
+                rank[b] = 0
+                final[b] = type(f)(**{**{k: getattr(f, k) for k in f.__dataclass_fields__},
+                                      "residuals": f.residuals[:, -1:].expand(1, iters - select_iters)})
+        pending = retry
+    fit = _cat([final[b] for b in range(B)] if iters > select_iters else [rows[r] for r in best])
+    start = starts[torch.tensor([b * H + int(order[b, rank[b]]) for b in range(B)], device=uv.device)]
     return (fit, start) if return_start else fit
 
 
