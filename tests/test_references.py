@@ -15,7 +15,7 @@ import pytest
 
 ROOT = Path(__file__).resolve().parent.parent
 #: Dotted names that are not Python names: the notebook metadata key the executor records.
-NOT_PYTHON = {"pliks_ref.source_sha256"}
+NOT_PYTHON = {"pliks_ref.source_sha256", "pliks_ref.params"}  # names of a metadata key and a file format
 REF = re.compile(r"(?<![\w/.-])pliks_ref(?:\.[A-Za-z_]\w*)+")
 
 

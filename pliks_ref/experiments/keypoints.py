@@ -16,6 +16,7 @@ MPJPE (24 joints, root-aligned) and PA-MPJPE in mm, means over the scenes.
 """
 from __future__ import annotations
 
+import math
 import time
 
 import torch
@@ -24,11 +25,12 @@ from ..are import world_to_relative
 from ..keypoints import KEYPOINT_PRESET, keypoint_ids, keypoint_model, project_keypoints, solve_keypoints
 from ..metrics import mpjpe, pa_mpjpe
 from ..rotations import matrix_to_axis_angle
+from ..skeleton import JOINT_NAMES
 from ..synth import make_scenes
 from .common import load_model, machine_note, markdown_table
 from .iterative_fit import fit_iterative
 
-__all__ = ["run", "plot"]
+__all__ = ["run", "plot", "breakdown"]
 
 SIGMAS = (0.0, 2.0, 5.0)
 PASSES = (1, 2, 3, 5, 10)
@@ -38,6 +40,36 @@ LBFGS_ITERS = 300
 
 def _err(joints, s) -> dict:
     return {"mpjpe": float(mpjpe(joints, s.joints).mean()), "pa_mpjpe": float(pa_mpjpe(joints, s.joints).mean())}
+
+
+#: the limb joints whose depth order against their parent the breakdown checks
+LIMBS = {"left_knee": "left_hip", "right_knee": "right_hip", "left_ankle": "left_knee", "right_ankle": "right_knee",
+         "left_elbow": "left_shoulder", "right_elbow": "right_shoulder", "left_wrist": "left_elbow",
+         "right_wrist": "right_elbow"}
+
+
+def breakdown(fit, s) -> list[dict]:
+    r"""Why a keypoint fit misses: per body the root orientation error and the limbs flipped in depth.
+
+    A limb is *flipped* when the fit puts the joint on the other side of its parent in depth than the truth does, by
+    more than 10 cm (:math:`\Delta z_{fit} \Delta z_{true} < 0`, :math:`|\Delta z_{fit} - \Delta z_{true}| > 0.1` m): the
+    monocular ambiguity a 2D keypoint cannot resolve. Rows: bodies grouped by their number of flipped limbs (a wrong
+    heading, root orientation error > 45°, its own group), with the count, the mean MPJPE and the mean angle between
+    the body's facing direction and the camera (0° = facing it, 180° = its back to it).
+    """
+    e = mpjpe(fit.joints, s.joints)
+    root = matrix_to_axis_angle(fit.R_world[:, 0].transpose(-1, -2) @ s.R_world[:, 0]).norm(dim=-1) * 180 / math.pi
+    flips = torch.zeros(len(e), dtype=torch.long)
+    for limb, parent in LIMBS.items():
+        j, p = JOINT_NAMES.index(limb), JOINT_NAMES.index(parent)
+        dt, df = s.joints[:, j, 2] - s.joints[:, p, 2], fit.joints[:, j, 2] - fit.joints[:, p, 2]
+        flips += ((dt * df < 0) & ((dt - df).abs() > 0.1)).long()
+    facing = torch.rad2deg(torch.acos((-s.R_world[:, 0, 2, 2]).clamp(-1, 1)))
+    groups = [("heading wrong (root > 45°)", root > 45)] + [
+        (f"{k} limb(s) flipped in depth" if k < 3 else "3 or more limbs flipped", (root <= 45) & (
+            (flips == k) if k < 3 else (flips >= 3))) for k in range(4)]
+    return [dict(group=g, bodies=int(m.sum()), mpjpe=float(e[m].mean()) if m.any() else float("nan"),
+                 facing_deg=float(facing[m].mean()) if m.any() else float("nan")) for g, m in groups]
 
 
 def _zero_pose(model, s) -> torch.Tensor:
@@ -52,7 +84,7 @@ def run(n: int = 32, seed: int = 0, presets=PRESETS, sigmas=SIGMAS, passes=PASSE
     model = load_model()
     km = keypoint_model(model)
     ids = keypoint_ids(model, "coco17")
-    rows = []
+    rows, why = [], []
     warm = make_scenes(model, 2, seed=seed + 1, preset=presets[0])  # compile and cache before any timing
     solve_keypoints(model, project_keypoints(model, warm.verts, warm.joints, warm.K_crop, ids), warm.K_crop, iters=2)
     for preset in presets:
@@ -69,6 +101,8 @@ def run(n: int = 32, seed: int = 0, presets=PRESETS, sigmas=SIGMAS, passes=PASSE
                 ms = (time.perf_counter() - t0) * 1000 / n
                 rows.append(dict(set=preset, sigma_px=sigma, method="PLIKS", passes=k, **_err(fit.joints, s),
                                  ms_per_fit=ms))
+                if k == KEYPOINT_PRESET["iters"] and sigma == 0:
+                    why += [dict(set=preset, **r) for r in breakdown(fit, s)]
             k = max(passes)
             t0 = time.perf_counter()
             one = solve_keypoints(model, uv, s.K_crop, iters=k, headings=1)
@@ -87,8 +121,11 @@ def run(n: int = 32, seed: int = 0, presets=PRESETS, sigmas=SIGMAS, passes=PASSE
                                  **_err(torch.cat(joints), s), ms_per_fit=t_fit * 1000 / n))
     cols = ["set", "sigma_px", "method", "passes", "mpjpe", "pa_mpjpe", "ms_per_fit"]
     md = (f"COCO-17 keypoints, {n} scenes per set, seed {seed}; {machine_note()}. `passes`: PLIKS passes "
-          f"(L-BFGS: its iteration cap). Options: {KEYPOINT_PRESET}.\n\n" + markdown_table(rows, cols))
-    return {"rows": rows, "markdown": md,
+          f"(L-BFGS: its iteration cap). Options: {KEYPOINT_PRESET}.\n\n" + markdown_table(rows, cols)
+          + f"\n\nWhere PLIKS misses (exact pixels, {KEYPOINT_PRESET['iters']} passes; `breakdown`): bodies by the "
+            f"limbs it flips in depth, with their MPJPE (mm) and how far they face away from the camera (deg).\n\n"
+          + markdown_table(why, ["set", "group", "bodies", "mpjpe", "facing_deg"]))
+    return {"rows": rows, "breakdown": why, "markdown": md,
             "config": dict(n=n, seed=seed, presets=list(presets), sigmas=list(sigmas), passes=list(passes),
                            options=dict(KEYPOINT_PRESET), lbfgs_iters=lbfgs_iters)}
 
@@ -102,13 +139,12 @@ def plot(result: dict):
     fig, axes = plt.subplots(1, len(presets), figsize=(5 * len(presets), 3.6), squeeze=False)
     for ax, preset in zip(axes[0], presets):
         mine = [r for r in rows if r["set"] == preset]
-        for i, sigma in enumerate(result["config"]["sigmas"]):
+        for sigma in result["config"]["sigmas"]:
             pl = [r for r in mine if r["method"] == "PLIKS" and r["sigma_px"] == sigma]
             line, = ax.plot([r["passes"] for r in pl], [r["mpjpe"] for r in pl], "o-", label=f"PLIKS σ={sigma:g} px")
             lb = [r for r in mine if r["method"] == "L-BFGS" and r["sigma_px"] == sigma]
             if lb:
-                ax.axhline(lb[0]["mpjpe"], color=line.get_color(), ls="--", lw=1,
-                           label=f"L-BFGS σ={sigma:g} px" if i == 0 else f"L-BFGS σ={sigma:g}")
+                ax.axhline(lb[0]["mpjpe"], color=line.get_color(), ls="--", lw=1, label=f"L-BFGS σ={sigma:g} px")
         oracle = next(r for r in mine if r["method"] == "zero-pose oracle")
         ax.axhline(oracle["mpjpe"], color="k", ls=":", label="zero-pose oracle")
         ax.set(title=f"{preset} FOV", xlabel="PLIKS passes", ylabel="MPJPE (mm)", xscale="log")

@@ -60,7 +60,8 @@ def _facing(B: int, dtype) -> torch.Tensor:
 
 
 def _are(model, uv, depth, K, w, ids, root_depth) -> torch.Tensor:
-    """ARE's world rotations ``[B, 24, 3, 3]`` from pixels lifted with their root-relative depth (Eq. 2, Eq. 3)."""
+    """ARE's world rotations ``[B, 24, 3, 3]``: the pixels lifted with their root-relative depth (Eq. 2), then each
+    segment's weighted Kabsch (:func:`pliks_ref.are.estimate_rotations`)."""
     X = backproject(torch.cat([uv, depth[..., None]], -1), K, root_depth)
     return estimate_rotations(model, X, None, w, vertex_ids=ids)
 
