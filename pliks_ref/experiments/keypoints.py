@@ -6,7 +6,8 @@ i.i.d. Gaussian noise of σ px per coordinate. Three methods on the same pixels:
 
 * **PLIKS** (:func:`pliks_ref.keypoints.solve_keypoints`, :data:`~pliks_ref.keypoints.KEYPOINT_PRESET`): the
   facing start, 8 headings for one pass, the best kept, then the remaining passes; timed per batch, divided by B;
-* **PLIKS, one heading**: the facing start only (what the heading search buys);
+* **PLIKS, one heading**: the facing start only (what the heading search buys); **PLIKS, no pose prior**:
+  ``w_prior = 0`` (what the joint-range prior buys);
 * **L-BFGS** (:func:`pliks_ref.experiments.iterative_fit.fit_iterative`): the same objective (mean squared pixel
   error, shape prior, joint-range pose prior, the same weights) from PLIKS's chosen start (the heading's rest pose,
   a start the iterative fit gets for free), one body per call, timed per fit;
@@ -22,6 +23,7 @@ import time
 import torch
 
 from ..are import world_to_relative
+from ..checks import BehindCameraError
 from ..keypoints import KEYPOINT_PRESET, keypoint_ids, keypoint_model, project_keypoints, solve_keypoints
 from ..metrics import mpjpe, pa_mpjpe
 from ..rotations import matrix_to_axis_angle
@@ -103,11 +105,16 @@ def run(n: int = 32, seed: int = 0, presets=PRESETS, sigmas=SIGMAS, passes=PASSE
                                  ms_per_fit=ms))
                 if k == KEYPOINT_PRESET["iters"] and sigma == 0:
                     why += [dict(set=preset, **r) for r in breakdown(fit, s)]
-            k = max(passes)
-            t0 = time.perf_counter()
-            one = solve_keypoints(model, uv, s.K_crop, iters=k, headings=1)
-            rows.append(dict(set=preset, sigma_px=sigma, method="PLIKS, one heading", passes=k,
-                             **_err(one.joints, s), ms_per_fit=(time.perf_counter() - t0) * 1000 / n))
+            k = KEYPOINT_PRESET["iters"]
+            for label, kw in (("PLIKS, one heading", dict(headings=1)), ("PLIKS, no pose prior", dict(w_prior=0.0))):
+                t0 = time.perf_counter()
+                try:
+                    other = solve_keypoints(model, uv, s.K_crop, iters=k, **kw)
+                    err = _err(other.joints, s)
+                except BehindCameraError as e:  # scored as failed: the bodies it loses
+                    err = dict(mpjpe=float("nan"), pa_mpjpe=float("nan"), failed=len(e.batch))
+                rows.append(dict(set=preset, sigma_px=sigma, method=label, passes=k, **err,
+                                 ms_per_fit=(time.perf_counter() - t0) * 1000 / n))
             if lbfgs:
                 pose0 = matrix_to_axis_angle(world_to_relative(start, model.parents))  # [B, 24, 3]
                 joints, t_fit = [], 0.0
@@ -119,7 +126,8 @@ def run(n: int = 32, seed: int = 0, presets=PRESETS, sigmas=SIGMAS, passes=PASSE
                     t_fit += r.time_s
                 rows.append(dict(set=preset, sigma_px=sigma, method="L-BFGS", passes=lbfgs_iters,
                                  **_err(torch.cat(joints), s), ms_per_fit=t_fit * 1000 / n))
-    cols = ["set", "sigma_px", "method", "passes", "mpjpe", "pa_mpjpe", "ms_per_fit"]
+    cols = ["set", "sigma_px", "method", "passes", "mpjpe", "pa_mpjpe", "ms_per_fit"] + (
+        ["failed"] if any("failed" in r for r in rows) else [])
     md = (f"COCO-17 keypoints, {n} scenes per set, seed {seed}; {machine_note()}. `passes`: PLIKS passes "
           f"(L-BFGS: its iteration cap). Options: {KEYPOINT_PRESET}.\n\n" + markdown_table(rows, cols)
           + f"\n\nWhere PLIKS misses (exact pixels, {KEYPOINT_PRESET['iters']} passes; `breakdown`): bodies by the "
