@@ -28,6 +28,7 @@ from __future__ import annotations
 import copy
 import math
 import weakref
+from dataclasses import replace
 
 import torch
 
@@ -35,6 +36,7 @@ from .checks import BehindCameraError
 from .pliks import solve
 from .rotations import axis_angle_to_matrix
 from .skeleton import JOINT_NAMES, MIRROR_JOINTS
+from .system import PliksResult
 
 __all__ = ["COCO17_NAMES", "COCO17_JOINTS", "KEYPOINT_PRESET", "keypoint_model", "face_vertices",
            "coco17_definition", "keypoint_ids", "project_keypoints", "facing_start", "heading_starts",
@@ -314,7 +316,7 @@ def search_headings(model, uv: torch.Tensor, K: torch.Tensor, R_start: torch.Ten
     rank, final, pending = [0] * B, {}, list(range(B))
     while pending and iters > select_iters:  # the remaining passes; a heading that fails gives way to the next
         sel = torch.tensor(pending, device=uv.device)
-        first = _cat([rows[b * H + int(order[b, rank[b]])] for b in pending])
+        first = PliksResult.cat([rows[b * H + int(order[b, rank[b]])] for b in pending])
         outs = _solve_rows(model, uv[sel], K[sel], first.R_world, None if w is None else w[sel], first.betas,
                            vertex_ids, iters - select_iters, option_kw)
         retry = []
@@ -328,17 +330,11 @@ def search_headings(model, uv: torch.Tensor, K: torch.Tensor, R_start: torch.Ten
             else:  # no heading survives the remaining passes: the best selection fit, its residual carried on
                 f = rows[best[b]]
                 rank[b] = 0
-                final[b] = type(f)(**{**{k: getattr(f, k) for k in f.__dataclass_fields__},
-                                      "residuals": f.residuals[:, -1:].expand(1, iters - select_iters)})
+                final[b] = replace(f, residuals=f.residuals[:, -1:].expand(1, iters - select_iters))
         pending = retry
-    fit = _cat([final[b] for b in range(B)] if iters > select_iters else [rows[r] for r in best])
+    fit = PliksResult.cat([final[b] for b in range(B)] if iters > select_iters else [rows[r] for r in best])
     start = starts[torch.tensor([b * H + int(order[b, rank[b]]) for b in range(B)], device=uv.device)]
     return (fit, start) if return_start else fit
-
-
-def _cat(parts: list):
-    """One :class:`~pliks_ref.system.PliksResult` from single-body results."""
-    return type(parts[0])(**{f: torch.cat([getattr(p, f) for p in parts]) for f in parts[0].__dataclass_fields__})
 
 
 def _solve_rows(model, uv, K, R, w, betas, vertex_ids, iters, options: dict) -> dict:
@@ -357,14 +353,9 @@ def _solve_rows(model, uv, K, R, w, betas, vertex_ids, iters, options: dict) -> 
                 out[alive.pop(i)] = None
             continue
         for i, r in enumerate(alive):
-            out[r] = _cat_index(fit, i)
+            out[r] = fit.take(slice(i, i + 1))
         break
     return out
-
-
-def _cat_index(fit, i: int):
-    """Body ``i`` of a result, keeping the batch dimension."""
-    return type(fit)(**{f: getattr(fit, f)[i:i + 1] for f in fit.__dataclass_fields__})
 
 
 def solve_keypoints(model, uv: torch.Tensor, K: torch.Tensor, *, keypoints: str | list = "coco17",

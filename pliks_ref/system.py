@@ -55,6 +55,15 @@ class PliksResult:
     t: torch.Tensor
     residuals: torch.Tensor
 
+    @classmethod
+    def cat(cls, parts: list) -> "PliksResult":
+        """One result from the results of consecutive parts of a batch (every field concatenated on the batch)."""
+        return cls(**{f.name: torch.cat([getattr(p, f.name) for p in parts]) for f in fields(cls)})
+
+    def take(self, idx) -> "PliksResult":
+        """The bodies ``idx`` (a slice, or a ``[k]`` index tensor) of the batch, every field cut alike."""
+        return type(self)(**{f.name: getattr(self, f.name)[idx] for f in fields(self)})
+
 
 #: The options that may hold one value per body (``[B]`` weights, ``[B, nb]`` / ``[B]`` priors).
 PER_BODY = ("w_beta", "beta_prior", "w_pose", "depth_prior", "w_depth", "w_joint", "w_prior", "pose_prior")

@@ -237,3 +237,16 @@ def test_multiview_takes_its_options(toy64, scene):
         mv.solve(*args, options=MultiviewOptions(), iters=1)
     with pytest.raises(ValueError, match="does not support w_joint"):
         mv.solve(*args, w_joint=1.0)
+
+
+def test_result_take_and_cat_round_trip(toy64):
+    """``PliksResult.take`` cuts every field alike and ``PliksResult.cat`` puts the parts back together."""
+    from pliks_ref.system import PliksResult
+
+    s = make_scenes(toy64, 3, seed=2)
+    fit = pliks.solve(toy64, s.uv, s.K_crop, s.R_world, iters=2)
+    parts = [fit.take(slice(0, 1)), fit.take(torch.tensor([1, 2]))]
+    assert parts[1].verts.shape == (2, toy64.num_verts, 3) and parts[1].residuals.shape == (2, 2)
+    back = PliksResult.cat(parts)
+    for f in ("pose", "R_world", "betas", "transl", "verts", "joints", "t", "residuals"):
+        assert torch.equal(getattr(back, f), getattr(fit, f)), f

@@ -28,16 +28,15 @@ from pliks_ref import BodyModel
 from pliks_ref import multiview as mv
 from pliks_ref.camera import intrinsics_from_fov
 from pliks_ref.keypoints import keypoint_ids, project_keypoints
+from pliks_ref.learn.evaluate import zero_pose_oracle
 from pliks_ref.synth import make_scenes, make_sequence
 
 OUT = Path(__file__).resolve().parent.parent / "data_samples" / "fit_examples"
 
 
 def _oracle(model, pose, betas, transl) -> np.ndarray:
-    """Joints of the zero-pose oracle: the truth's root orientation, shape and translation, every other joint 0."""
-    p0 = torch.zeros_like(pose)
-    p0[:, 0] = pose[:, 0]
-    return model(betas=betas, pose=p0, transl=transl, pose_blendshapes=False).joints.numpy()
+    """Joints of the zero-pose oracle (:func:`pliks_ref.learn.evaluate.zero_pose_oracle`) as a numpy array."""
+    return zero_pose_oracle(model, pose, betas, transl).joints.numpy()
 
 
 def _noisy(x: torch.Tensor, sigma: float, seed: int) -> np.ndarray:

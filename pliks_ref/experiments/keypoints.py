@@ -25,6 +25,7 @@ import torch
 from ..are import world_to_relative
 from ..checks import BehindCameraError
 from ..keypoints import KEYPOINT_PRESET, keypoint_ids, keypoint_model, project_keypoints, solve_keypoints
+from ..learn.evaluate import zero_pose_oracle
 from ..metrics import mpjpe, pa_mpjpe
 from ..rotations import matrix_to_axis_angle
 from ..skeleton import JOINT_NAMES
@@ -74,12 +75,6 @@ def breakdown(fit, s) -> list[dict]:
                  facing_deg=float(facing[m].mean()) if m.any() else float("nan")) for g, m in groups]
 
 
-def _zero_pose(model, s) -> torch.Tensor:
-    p0 = torch.zeros_like(s.pose)
-    p0[:, 0] = s.pose[:, 0]
-    return model(betas=s.betas, pose=p0, transl=s.transl, pose_blendshapes=False).joints
-
-
 def run(n: int = 32, seed: int = 0, presets=PRESETS, sigmas=SIGMAS, passes=PASSES, lbfgs: bool = True,
         lbfgs_iters: int = LBFGS_ITERS) -> dict:
     """The study (module docstring); ``rows`` of dicts ``set, sigma_px, method, passes, mpjpe, pa_mpjpe, ms_per_fit``."""
@@ -93,7 +88,8 @@ def run(n: int = 32, seed: int = 0, presets=PRESETS, sigmas=SIGMAS, passes=PASSE
         s = make_scenes(model, n, seed=seed, preset=preset)
         uv0 = project_keypoints(model, s.verts, s.joints, s.K_crop, ids)
         rows.append(dict(set=preset, sigma_px="–", method="zero-pose oracle", passes=0,
-                         **_err(_zero_pose(model, s), s), ms_per_fit=float("nan")))
+                         **_err(zero_pose_oracle(model, s.pose, s.betas, s.transl).joints, s),
+                         ms_per_fit=float("nan")))
         for sigma in sigmas:
             g = torch.Generator().manual_seed(seed * 1000 + int(10 * sigma))
             uv = uv0 + sigma * torch.randn(uv0.shape, generator=g, dtype=uv0.dtype)

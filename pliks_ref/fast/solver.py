@@ -418,7 +418,7 @@ def solve_structured(model, uv, K, R_init, w=None, betas_init=None, *, vertex_id
             sl = slice(s, s + chunk)
             uv_s, K_s, R_s, w_s, b_s = (_split.cut(a, sl) for a in (uv, K, R_init, w, betas_init))
             parts.append(solve_structured(model, uv_s, K_s, R_s, w_s, b_s, vertex_ids=vertex_ids, options=o.rows(sl)))
-        return _split.cat(parts)
+        return PliksResult.cat(parts)
     uv_, K_, R, w_, beta0, oc = cast_inputs(o.solve_dtype, model.num_betas, uv=uv, K=K, R_init=R_init, w=w,
                                             betas_init=betas_init, options=o)
     inputs = dict(uv=uv_, K=K_, R=R, w=w_, beta0=beta0)  # per body: cut by split.solve_split

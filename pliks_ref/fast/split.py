@@ -9,23 +9,18 @@ from __future__ import annotations
 import os
 import threading
 from concurrent.futures import ThreadPoolExecutor
-from dataclasses import fields
 
 import torch
 
 from ..system import PliksResult
 
-__all__ = ["cut", "cat", "split_workers", "solve_split"]
+__all__ = ["cut", "split_workers", "solve_split"]
 
 
 def cut(a, sl: slice):
     """Rows ``sl`` of a per-body argument (tensors with a batch dimension); anything else as it is."""
     return a[sl] if isinstance(a, torch.Tensor) and a.dim() >= 1 else a
 
-
-def cat(parts: list) -> PliksResult:
-    """The :class:`PliksResult` of a batch from those of its consecutive parts."""
-    return PliksResult(**{f.name: torch.cat([getattr(p, f.name) for p in parts]) for f in fields(PliksResult)})
 
 
 _POOL: list = []  # [ThreadPoolExecutor, pid] of solve_split, created on first use
@@ -75,4 +70,4 @@ def solve_split(loop, model, inputs: dict, rest: dict):
             parts.append(f.result())
         except ValueError:
             failed = True
-    return None if failed else cat(parts)
+    return None if failed else PliksResult.cat(parts)

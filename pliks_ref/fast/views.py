@@ -31,7 +31,7 @@ from ..system import (J, MultiviewOptions, PliksResult, model_arrays, num_unknow
                       regulariser_rows, unpack)
 from .plan import _np, _plan
 from .posing import _pose
-from .split import cat as _cat, cut as _cut
+from .split import cut as _cut
 from .solver import (_assemble, _factor_solve, _moments, _refine_moments, _refine_solve,
                      _rhs_public, _tmaps, _use_fused, _xg, VB_BUDGET)
 
@@ -208,7 +208,7 @@ def solve_views_structured(model, uv, K, R_cam, t_cam, R_init, w=None, betas_ini
                                                     vertex_ids=vertex_ids, options=o.rows(sl), step=step))
             except RankDeficientError as e:  # name the batch elements of the whole batch
                 raise RankDeficientError([b + s for b in e.batch], e.cause) from None
-        return _cat(parts)
+        return PliksResult.cat(parts)
     dt, out_dtype, nb = o.solve_dtype, uv.dtype, model.num_betas
     uv_, K_, Rc, tc, R = uv.to(dt), K.to(dt), R_cam.to(dt), t_cam.to(dt), R_init.to(dt)
     w_ = None if w is None else w.to(dt)

@@ -32,6 +32,7 @@ from ..body_model import BodyModel
 from ..camera import backproject
 from ..keypoints import keypoint_ids, keypoint_model, search_headings, solve_keypoints
 from ..pliks import solve
+from ..system import PliksResult
 from .inputs import SCHEMA, FitInput, FitInputError, read_input
 
 __all__ = ["SCHEMA", "FitInputError", "FitSummary", "fit_input", "run"]
@@ -110,8 +111,7 @@ def fit_input(model, inp: FitInput, *, iters: int | None = None, headings: int =
             f = search_headings(model, u, k, _facing(u.shape[0], u.dtype), w=ww, vertex_ids=ids, headings=headings,
                                 select_iters=min(2, iters or 6), iters=iters or 6, **option_kw)
         fits.append(f)
-    fit = fits[0] if len(fits) == 1 else type(fits[0])(**{f: torch.cat([getattr(x, f) for x in fits])
-                                                        for f in fits[0].__dataclass_fields__})
+    fit = fits[0] if len(fits) == 1 else PliksResult.cat(fits)
     if inp.keypoints is not None:  # the fit's keypoints: its joints and face vertices, posed on the keypoint model
         full = keypoint_model(model)(betas=fit.betas, pose=fit.pose, transl=fit.transl, pose_blendshapes=False)
         return fit, full.verts[:, keypoint_ids(model, inp.keypoints)]

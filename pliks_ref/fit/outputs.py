@@ -6,22 +6,22 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from ..camera import project
 from ..export import body_mesh, save_mesh, save_params
 from ..export_anim import save_animated_glb, save_bvh
+from ..multiview import project_views
 
 __all__ = ["write_outputs", "overlay_figure", "project_fit"]
 
 
 def project_fit(X: torch.Tensor, K: torch.Tensor, R_cam: torch.Tensor | None = None,
                 t_cam: torch.Tensor | None = None) -> torch.Tensor:
-    r"""Pixels :math:`\pi(K(R_c X + t_c))` of points ``X [B, n, 3]``: ``K [B, 3, 3]`` (or, a rig, ``K [B, C, 3, 3]``,
-    ``R_cam [B, C, 3, 3]``, ``t_cam [B, C, 3]``: returns ``[B, C, n, 2]``); else ``[B, n, 2]``."""
+    r"""Pixels of points ``X [B, n, 3]``: :func:`pliks_ref.camera.project` with ``K [B, 3, 3]`` (``[B, n, 2]``), or in
+    every camera of a rig, :func:`pliks_ref.multiview.project_views` with ``K``, ``R_cam [B, C, 3, 3]``, ``t_cam [B, C,
+    3]`` (``[B, C, n, 2]``)."""
     if R_cam is not None:
-        X = X[:, None] @ R_cam.transpose(-1, -2) + t_cam[:, :, None]  # [B, C, n, 3]
-        p = X @ K.transpose(-1, -2)
-    else:
-        p = X @ K.transpose(-1, -2)
-    return p[..., :2] / p[..., 2:].clamp_min(1e-9)
+        return project_views(X, K, R_cam, t_cam)[0]
+    return project(X, K[:, None])
 
 
 def overlay_figure(inp, fit, points: torch.Tensor, max_panels: int = 8):
