@@ -13,6 +13,8 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from ..checks import check_rotations
+
 __all__ = ["SCHEMA", "FitInputError", "FitInput", "read_input", "default_intrinsics"]
 
 #: field -> what it is (shapes: n points, B bodies, T frames, C cameras).
@@ -142,11 +144,12 @@ def _lead(a: np.ndarray | None, B: int, tail: tuple, name: str, what: str) -> np
     raise FitInputError(f"{name} must have shape {list(tail)} or {[B] + list(tail)} ({what}); got {list(a.shape)}")
 
 
-def _check_rotations(R: np.ndarray, name: str) -> None:
-    err = np.abs(np.swapaxes(R, -1, -2) @ R - np.eye(3)).max(initial=0.0)
-    det = np.abs(np.linalg.det(R) - 1).max(initial=0.0)
-    if err > 1e-3 or det > 1e-3:
-        raise FitInputError(f"{name} must hold rotation matrices (R^T R = I, det R = +1); off by {max(err, det):.3g}")
+def _check_rotations(R: np.ndarray, name: str, item: str) -> None:
+    """:func:`pliks_ref.checks.check_rotations` on ``R [B, K, 3, 3]``, its error as a :class:`FitInputError`."""
+    try:
+        check_rotations(name, torch.as_tensor(R), item, hint="Give proper rotation matrices in the input file")
+    except ValueError as e:
+        raise FitInputError(f"{name} must hold rotation matrices: {e}") from None
 
 
 def read_input(path: str | Path, num_verts: int) -> FitInput:
@@ -268,14 +271,14 @@ def read_input(path: str | Path, num_verts: int) -> FitInput:
     R_init = _array(d, "R_init", (3, 4))
     if R_init is not None:
         R_init = _lead(R_init, B, (24, 3, 3), "R_init", "world rotations per segment")
-        _check_rotations(R_init, "R_init")
+        _check_rotations(R_init, "R_init", "joint")
     R_cam = t_cam = None
     if rig:
         if "R_cam" not in d or "t_cam" not in d:
             raise FitInputError("a rig needs both R_cam [C, 3, 3] and t_cam [C, 3]")
         R_cam = _lead(_array(d, "R_cam", (3, 4)), B, (C, 3, 3), "R_cam", "world-to-camera rotations per camera")
         t_cam = _lead(_array(d, "t_cam", (2, 3)), B, (C, 3), "t_cam", "world-to-camera translations per camera")
-        _check_rotations(R_cam, "R_cam")
+        _check_rotations(R_cam, "R_cam", "camera")
         if depth is None and R_init is None:
             raise FitInputError("a rig needs depth (per view, for ARE) or R_init to start from")
     if mode == "sequence" and depth is None and R_init is None:
