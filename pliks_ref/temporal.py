@@ -78,7 +78,7 @@ from .are import world_to_relative
 from .camera import check_intrinsics
 from .checks import (RankDeficientError, check_confidences, check_objective, check_pass_options, check_rotations,
                      check_tensor, check_vertex_ids, check_weight, rank_cause)
-from .fast import normal_equations
+from .fast import image_residual, normal_equations
 from .lbs import blend_shapes, rigid_transforms, vertices_to_joints
 from .rotations import axis_angle_to_matrix, matrix_to_axis_angle, skew
 from .system import (J, PliksResult, TemporalOptions, make_options, model_arrays, model_transl, positive,
@@ -257,9 +257,10 @@ def _fast_step(model, uv, K, R, b_lin, w, *, vertex_ids, options: TemporalOption
     loc, bsl = _local_index(nb, uv.device), slice(3 * J, 3 * J + nb)
     Nf, rf = normal_equations(model, uv, K, R, b_lin.expand(T, nb), w, vertex_ids=vertex_ids,
                               linear_model=o.linear_model, w_pose=o.w_pose)
-    if e is not None:  # rhs += A^T e
-        rf = rf + _image_residual(model, uv, K, R, b_lin.expand(T, nb), w, torch.zeros_like(rf), vertex_ids=vertex_ids,
-                                  linear_model=o.linear_model, e=e, quadratic=False)
+    ate = None if e is None else _image_residual(model, uv, K, R, b_lin.expand(T, nb), w, torch.zeros_like(rf),
+                                                 vertex_ids=vertex_ids, linear_model=o.linear_model, e=e,
+                                                 quadratic=False)  # A^T e: independent of x, formed once
+    rf = rf if ate is None else rf + ate
     om, tt = slice(0, 3 * J), slice(3 * J + nb, 6 * J + nb)
     A = torch.cat([torch.cat([Nf[:, om, om], Nf[:, om, tt]], 2), torch.cat([Nf[:, tt, om], Nf[:, tt, tt]], 2)], 1)
     # A [T, 144, 144]: the (omega, t) rows and columns (slices: index_select on dim 2 was 10x slower)
@@ -272,13 +273,23 @@ def _fast_step(model, uv, K, R, b_lin, w, *, vertex_ids, options: TemporalOption
     y, z = solve(rf[:, loc] + rs, rz)
     # one more refinement step with the image rows' residual formed per vertex (the assembled N's cancels digits)
     x = torch.cat([y[:, :3 * J], z.expand(T, nb), y[:, 3 * J:]], 1)  # [T, P] per frame, public order
-    img = _image_residual(model, uv, K, R, b_lin.expand(T, nb), w, x, vertex_ids=vertex_ids,
-                          linear_model=o.linear_model, e=e)  # [T, P]
+    if _needs_grad(uv, K, R, b_lin, w, x):  # autograd through the residual (differentiable weights, inputs)
+        img = _image_residual(model, uv, K, R, b_lin.expand(T, nb), w, x, vertex_ids=vertex_ids,
+                              linear_model=o.linear_model, e=e)  # [T, P]
+    else:  # the structured solver's per-vertex residual (numba when available), plus A^T e
+        img = image_residual(model, uv, K, R, x, b_lin.expand(T, nb), w, vertex_ids=vertex_ids,
+                             linear_model=o.linear_model)
+        img = img if ate is None else img + ate
     img[:, :3 * J] = img[:, :3 * J] - o.w_pose * y[:, :3 * J]  # the pose rows sqrt(w_pose) omega = 0
     sy = chain_matvec(Sd, off, torch.zeros_like(C), torch.zeros_like(D), y, z)[0]  # smoothness rows' N y
     dy, dz = solve(img[:, loc] + rs - sy, img[:, bsl].sum(0) + w_beta * (bprior - b_lin - z))
     y, z = y + dy, z + dz
     return y[:, :3 * J].reshape(T, J, 3), z, y[:, 3 * J:].reshape(T, J, 3)
+
+
+def _needs_grad(*tensors) -> bool:
+    """Whether autograd records an operation on any of ``tensors`` (None entries skipped)."""
+    return torch.is_grad_enabled() and any(t is not None and t.requires_grad for t in tensors)
 
 
 def _image_residual(model, uv, K, R, betas, w, x, *, vertex_ids, linear_model, e=None, quadratic: bool = True):

@@ -93,6 +93,19 @@ def test_normal_equations_match_dense_open_model(num_betas):
             assert _rel(x, xd) < 1e-10
 
 
+@pytest.mark.parametrize("linear_model", ["blended", "segment"])
+def test_image_residual_matches_dense(toy, linear_model):
+    """``image_residual`` (fused and torch) is the dense image rows' A^T (b - A x) at a random x."""
+    ids = torch.arange(1, toy.num_verts, 2)
+    s, uv, R, betas, w = _inputs(toy, 3, ids)
+    _, _, A, b = _dense(toy, uv, s.K_crop, R, betas, w, ids, linear_model)
+    x = 0.01 * torch.randn(3, A.shape[-1], generator=torch.Generator().manual_seed(3), dtype=f64)
+    ref = (A.transpose(1, 2) @ (b - (A @ x[..., None])[..., 0])[..., None])[..., 0]
+    for fused in FUSED_ON:
+        r = st.image_residual(toy, uv, s.K_crop, R, x, betas, w, ids, linear_model, fused=fused)
+        assert r.shape == ref.shape and _rel(r, ref) < 1e-10
+
+
 def test_fused_and_torch_moments_agree(toy):
     if not HAS_NUMBA:
         pytest.skip("numba not installed")

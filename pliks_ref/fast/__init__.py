@@ -1,8 +1,10 @@
 """The structured PLIKS solver: the normal equations from per-vertex moments, never building ``A`` (the default).
 
 One entry point, :func:`solve_structured`: what :func:`pliks_ref.pliks.solve` runs for ``method="structured"``
-(inputs validated there; same arguments, the options as one :class:`~pliks_ref.system.SolveOptions`). :func:`normal_equations` and :func:`solve_normal_equations` give one
-pass's :math:`A^\\top A, A^\\top b` and its solution, for comparison with :func:`pliks_ref.pliks.build_system`.
+(inputs validated there; same arguments, the options as one :class:`~pliks_ref.system.SolveOptions`).
+:func:`normal_equations`, :func:`solve_normal_equations` and :func:`image_residual` give one pass's
+:math:`A^\\top A, A^\\top b`, its solution and a solution's residual, for comparison with
+:func:`pliks_ref.pliks.build_system`.
 
 The room, in reading order:
 
@@ -21,8 +23,8 @@ The room, in reading order:
 Shared with the dense solver, and imported from there only: :mod:`pliks_ref.system` (the unknowns, the result, the
 options :class:`~pliks_ref.system.SolveOptions`, the regulariser rows) and :mod:`pliks_ref.checks`.
 """
-from .solver import normal_equations, solve_normal_equations, solve_structured
+from .solver import image_residual, normal_equations, solve_normal_equations, solve_structured
 from .views import rotate_unknowns, solve_views_structured, views_normal_equations
 
-__all__ = ["solve_structured", "normal_equations", "solve_normal_equations", "solve_views_structured",
-           "views_normal_equations", "rotate_unknowns"]
+__all__ = ["solve_structured", "normal_equations", "solve_normal_equations", "image_residual",
+           "solve_views_structured", "views_normal_equations", "rotate_unknowns"]

@@ -59,7 +59,7 @@ from .posing import _pose, _pose_residual
 from .reproj import add_joint_rows, chord_points, gauss_newton_inputs, joint_chord_residual, rotate, start_rows
 from .torch_moments import _linear_verts, _moments_torch, _rhs_moments_torch, _vertex_terms
 
-__all__ = ["normal_equations", "solve_normal_equations", "solve_structured", "FUSED"]
+__all__ = ["normal_equations", "solve_normal_equations", "image_residual", "solve_structured", "FUSED"]
 
 FUSED = os.environ.get("PLIKS_FUSED", "1") != "0"  # use the numba kernels when possible
 VB_BUDGET = 1 << 16  # pure-torch path: batch x vertices per chunk (~2.4 kB of temporaries each)
@@ -271,6 +271,22 @@ def solve_normal_equations(model, uv, K, R_world, betas=None, w=None, vertex_ids
                                      linear_model=linear_model, fused=fused)
     with one_torch_thread(fz):
         return _solve_ne(model, plan, uv, K, R, betas, w, options=options, fz=fz)
+
+
+def image_residual(model, uv, K, R_world, x, betas=None, w=None, vertex_ids=None, linear_model="blended",
+                   fused: bool | None = None) -> torch.Tensor:
+    r"""The image rows' residual :math:`A^\top (b - A x) = -\sum_i M_i^\top Q_i X_i(x)` ``[B, P]`` of ``x [B, P]``.
+
+    Formed per vertex from the linear model's vertices :math:`X_i(x)` (Eq. 6; the refinement of
+    :func:`solve_normal_equations`), never as :math:`A^\top b - N x` (which cancels digits). Same arguments as
+    :func:`normal_equations`; ``fused``: None = the numba kernel when no input needs a gradient, False = pure torch.
+    """
+    betas, K, R, plan, fz = _prepare(model, uv, K, R_world, betas, w, vertex_ids=vertex_ids,
+                                     linear_model=linear_model, fused=fused)
+    fz = fz and not (torch.is_grad_enabled() and x.requires_grad)
+    with one_torch_thread(fz):
+        U, ub = _refine_moments(plan, uv, K, R, betas, w, x.to(uv.dtype), fz, xg=_xg(plan, betas) if fz else None)
+        return _rhs_public(_tmaps(R), U, ub)
 
 
 def _prepare(model, uv, K, R_world, betas, w, *, vertex_ids, linear_model: str, fused):
