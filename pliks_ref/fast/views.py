@@ -16,24 +16,35 @@ and the refinement residual :math:`A^\top (b - A x) = \sum_c T_c^\top (\mathrm{r
 formed from the camera-frame vertices themselves (:mod:`.solver`'s refinement moments), not as a difference of
 sums (that cancels ~8 digits: :math:`A'^\top b'` and the :math:`t_c` term are each ~1e8 times the residual).
 :math:`e_c` (0 for weights summing to 1 exactly, and for ``linear_model="segment"``) is one pass over the
-vertices: numba (:mod:`.views_kernels`) or torch GEMMs.
+vertices (torch GEMMs).
+
+That reduction is the readable, differentiable path (pure torch; CPU and CUDA). The fused path (numba, CPU, no input
+needing a gradient) works in the world frame instead (:mod:`.views_kernels`): each vertex's rows of all views, summed,
+are three world-frame rows :math:`\ell_{ik}` with offsets :math:`\beta_{ik}` (the Cholesky factor of
+:math:`Q_i = \sum_c R_c^\top Q_{ci} R_c`), so one pass of the single-view moments over them gives :math:`N` and
+:math:`A^\top b` directly, without :math:`T_c`, :math:`s_c` or :math:`e_c`; the rows are formed once per solve,
+and the batch is split over the threads as the single-view solver's (:mod:`.split`). Both paths give the same
+numbers (tested to 1e-10 against the dense stacked system).
 """
 from __future__ import annotations
 
 from dataclasses import replace
 
+import numpy as np
 import torch
 
 from ..are import world_to_relative
 from ..checks import RankDeficientError
-from ..rotations import axis_angle_to_matrix, matrix_to_axis_angle
+from ..rotations import axis_angle_to_matrix, matrix_to_axis_angle, skew
 from ..system import (J, MultiviewOptions, PliksResult, model_arrays, num_unknowns, one_torch_thread,
                       regulariser_rows, unpack)
+from . import split as _split
 from .plan import _np, _plan
 from .posing import _pose
+from .reproj import rotate
 from .split import cut as _cut
-from .solver import (_assemble, _factor_solve, _moments, _refine_moments, _refine_solve,
-                     _rhs_public, _tmaps, _use_fused, _xg, VB_BUDGET)
+from .solver import (_assemble, _factor_solve, _moments, _refine_moments, _refine_solve, _rhs_public, _tmaps,
+                     _use_fused, _xg, SPLIT_MIN, VB_BUDGET)
 
 __all__ = ["views_normal_equations", "solve_views_structured", "rotate_unknowns", "VIEWS_CHUNK"]
 
@@ -59,15 +70,14 @@ def _shift(tc: torch.Tensor, nb: int) -> torch.Tensor:
     return s
 
 
-def _defect_rhs(model, plan, uv, K, Rv, beta, w, tc, *, vertex_ids, linear_model: str,
-                fz: bool) -> torch.Tensor | None:
+def _defect_rhs(model, plan, uv, K, Rv, beta, w, tc, *, vertex_ids, linear_model: str) -> torch.Tensor | None:
     r"""``[BC, P]``: :math:`-\sum_i M'^\top_i Q_i \delta_i t_c`, :math:`\delta_i = 1 - \sum_j \mathcal W_{ij}`, or None.
 
     The shifted unknowns :math:`t'_j = R_c t_j + t_c` put :math:`\sum_j \mathcal W_{ij} t_c` into vertex i, not
     :math:`t_c`; this term adds the difference back (float32 SMPL weights miss 1 by ~3e-8). With
     :math:`y_i = \delta_i Q_i t_c`: :math:`U_j = \sum_i \mathcal W_{ij}\, y_i \otimes h_i`,
-    :math:`u_\beta = \sum_i \mathbf B_i^\top \tilde R_{b,i}^\top y_i` (``fz``: the numba kernel
-    :func:`pliks_ref.fast.views_kernels.defect_moments`; else torch GEMMs over the vertices, chunked over the views).
+    :math:`u_\beta = \sum_i \mathbf B_i^\top \tilde R_{b,i}^\top y_i` (torch GEMMs over the vertices, chunked over
+    the views; the fused path has no such term, module docstring).
     """
     W = model_arrays(model, vertex_ids, linear_model, uv.dtype)[2].to(uv.device)  # [n, 24]
     defect = 1.0 - W.sum(1)  # [n]
@@ -75,13 +85,6 @@ def _defect_rhs(model, plan, uv, K, Rv, beta, w, tc, *, vertex_ids, linear_model
         return None
     BC, n = uv.shape[:2]
     nb = plan.sd.shape[-1]
-    if fz:
-        from .views_kernels import defect_moments
-        U, ub = torch.empty(BC, J, 3, 4, dtype=uv.dtype), torch.empty(BC, nb, dtype=uv.dtype)
-        w_ = torch.zeros(BC, 0, dtype=uv.dtype) if w is None else w  # [BC, 0]: all ones
-        defect_moments(plan.vptr, plan.vj, plan.vw, _np(defect), _np(plan.tmpl), _np(plan.sd), _np(beta), _np(uv),
-                       _np(w_), _np(K), _np(tc), _np(Rv), U.numpy(), ub.numpy())
-        return _rhs_public(_tmaps(Rv), U, ub)
     bc = max(1, 4 * VB_BUDGET // max(n, 1))
     parts = []
     for s in range(0, BC, bc):
@@ -134,23 +137,127 @@ def views_normal_equations(model, uv, K, R_cam, t_cam, R_world, betas=None, w=No
     dt, nb = uv.dtype, model.num_betas
     P = num_unknowns(nb)
     betas = torch.zeros(B, nb, dtype=dt, device=uv.device) if betas is None else betas.to(dt)
-    uvf, Kf, Rcf, tcf, wf, Rv, bv = _flat_views(uv, K.to(dt), R_cam.to(dt), t_cam.to(dt), w, R_world.to(dt), betas)
     plan = _plan(model, vertex_ids, linear_model, dt)
-    fz = _use_fused(uvf, Kf, Rv, bv, wf, tcf) if fused is None else fused
-    xg = _xg(plan, bv) if fz else None
-    Nv, rv = _assemble(plan, _moments(plan, uvf, Kf, Rv, bv, wf, fz, xg), Rv, fz)  # [BC, P, P], [BC, P]
+    K, R_cam, t_cam, R_world = K.to(dt), R_cam.to(dt), t_cam.to(dt), R_world.to(dt)
+    fz = _use_fused(uv, K, R_cam, t_cam, R_world, betas, w) if fused is None else fused
+    if fz:  # the world-frame rows (module docstring)
+        N, rhs, _ = _rows_system(plan, _view_rows(plan, uv, K, R_cam, t_cam, w), R_world, betas)
+        return N, rhs
+    uvf, Kf, Rcf, tcf, wf, Rv, bv = _flat_views(uv, K, R_cam, t_cam, w, R_world, betas)
+    xg = None
+    Nv, rv = _assemble(plan, _moments(plan, uvf, Kf, Rv, bv, wf, False), Rv, False)  # [BC, P, P], [BC, P]
     sv = _shift(tcf, nb)  # [BC, P]
-    ev = _defect_rhs(model, plan, uvf, Kf, Rv, bv, wf, tcf, vertex_ids=vertex_ids, linear_model=linear_model,
-                     fz=fz)  # [BC, P] or None
+    ev = _defect_rhs(model, plan, uvf, Kf, Rv, bv, wf, tcf, vertex_ids=vertex_ids,
+                     linear_model=linear_model)  # [BC, P] or None
     rv = rv - (Nv @ sv[..., None])[..., 0] + (0 if ev is None else ev)
     Nc = rotate_unknowns(Nv, Rcf, nb, True).transpose(1, 2)  # (T^T N')^T
     Nc = rotate_unknowns(Nc, Rcf, nb, True).transpose(1, 2)  # T^T N' T
     rhs = rotate_unknowns(rv[..., None], Rcf, nb, True)[..., 0]  # [BC, P]
     if _ctx is not None:  # what the refinement step reuses
-        _ctx.update(plan=plan, fz=fz, xg=xg, flat=(uvf, Kf, Rcf, tcf, wf, Rv, bv), sv=sv, ev=ev)
+        _ctx.update(plan=plan, xg=xg, flat=(uvf, Kf, Rcf, tcf, wf, Rv, bv), sv=sv, ev=ev)
     return Nc.view(B, C, P, P).sum(1), rhs.view(B, C, P).sum(1)
 
 
+# ---------------------------------------------------------------- the fused path: world-frame rows
+def _view_rows(plan, uv, K, R_cam, t_cam, w):
+    """``(L [B, 3, 3, n], bo [B, 3, n])``: every vertex's three world-frame rows and offsets, group order
+    (:func:`pliks_ref.fast.views_kernels.view_rows`)."""
+    from .views_kernels import view_rows
+
+    B, C, n = uv.shape[:3]
+    L, bo = torch.empty(B, 3, 3, n, dtype=uv.dtype), torch.empty(B, 3, n, dtype=uv.dtype)
+    w_ = torch.zeros(B, C, 0, dtype=uv.dtype) if w is None else w  # [B, C, 0]: all ones
+    view_rows(plan.groups[2], _np(uv), _np(w_), _np(K), _np(R_cam), _np(t_cam), L.numpy(), bo.numpy())
+    return L, bo
+
+
+def _rows_system(plan, rows, R, betas):
+    """``(N [B, P, P], rhs [B, P], xg)`` of the image rows from the world-frame ``rows`` (:func:`_view_rows`): the
+    moments of :func:`pliks_ref.fast.views_kernels.moments_rows`, assembled as the single-view ones."""
+    from .views_kernels import moments_rows
+
+    L, bo = rows
+    B, nb, dt = L.shape[0], plan.sd.shape[-1], L.dtype
+    z = lambda *sh: torch.zeros(*sh, dtype=dt)  # noqa: E731
+    S, VU, BB, ub = out = z(B, len(plan.pj), 60), z(B, J, 4, 3 * nb + 3), z(B, nb, nb), z(B, nb)
+    gr, xg = plan.groups, _xg(plan, betas)
+    moments_rows(_np(xg), gr[1], *gr[3:], L.numpy(), bo.numpy(), _np(R), *(o.numpy() for o in out))
+    V = VU[..., :3 * nb].reshape(B, J, 4, 3, nb).transpose(2, 3).contiguous()  # [B, 24, 3, 4, nb]
+    U = VU[..., 3 * nb:].transpose(2, 3).contiguous()  # [B, 24, 3, 4]
+    N, rhs = _assemble(plan, (S, V, BB, U, ub), R, True)
+    return N, rhs, xg
+
+
+def _rows_residual(plan, rows, R, betas, x, xg):
+    """``A^T (b - A x) [B, P]`` of the image rows at ``x [B, P]``, formed per vertex from the linear model's
+    vertices (:func:`pliks_ref.fast.views_kernels.refine_rows`; ``xg``: the shapes of :func:`_rows_system`)."""
+    from .views_kernels import refine_rows
+
+    L, bo = rows
+    B, n, nb = L.shape[0], L.shape[-1], plan.sd.shape[-1]
+    omega, dbeta, t = unpack(x, nb)
+    U, Y = torch.zeros(B, J, 3, 4, dtype=L.dtype), torch.empty(B, 3, n, dtype=L.dtype)
+    gr = plan.groups
+    refine_rows(_np(xg), _np(_xg(plan, dbeta, template=False)), gr[3], gr[4], gr[5], gr[10], gr[11], L.numpy(),
+                bo.numpy(), _np(R), _np(R + skew(omega) @ R), _np(R), _np(t), U.numpy(), Y.numpy())
+    return _rhs_public(_tmaps(R), U, Y.view(B, 3 * n) @ plan.xg[1].T)
+
+
+def _rows_pass(model, plan, rows, R, betas, *, options: MultiviewOptions) -> torch.Tensor:
+    """One fused pass's ``x [B, P]``: the rows' normal equations with the regulariser rows, Jacobi-scaled Cholesky,
+    one step of iterative refinement with the per-vertex residual."""
+    N, rhs, xg = _rows_system(plan, rows, R, betas)
+    Ar, br = regulariser_rows(model, R, betas, N.shape[-1], options=options)
+    if Ar is not None:
+        N = N + Ar.transpose(1, 2) @ Ar
+        rhs = rhs + (Ar.transpose(1, 2) @ br[..., None])[..., 0]
+    x, L, d = _factor_solve(N, rhs, True)
+    return _refine_solve(x, L, d, _rows_residual(plan, rows, R, betas, x, xg), True, Ar, br)
+
+
+def _fused_loop(model, uv, K, Rc, tc, R, w, beta0, *, vertex_ids, options: MultiviewOptions, out_dtype):
+    """The passes of :func:`solve_views_structured` on the fused path (inputs in the solve dtype; one part of a split
+    batch, :mod:`.split`): the rows once, then per pass :func:`_rows_pass`, the rotation update, the posed body and
+    the fit's report over the views (:func:`pliks_ref.fast.views_kernels.views_residual`)."""
+    from .views_kernels import views_residual
+
+    o, nb, dt = options, model.num_betas, uv.dtype
+    B, C, n = uv.shape[:3]
+    plan = _plan(model, vertex_ids, o.linear_model, dt)
+    rows = _view_rows(plan, uv, K, Rc, tc, w)
+    ids = np.arange(model.num_verts) if vertex_ids is None else vertex_ids.cpu().numpy().astype(np.int64)
+    w_ = torch.zeros(B, C, 0, dtype=dt) if w is None else w
+    betas, residuals = beta0, []
+    for _ in range(o.iters):
+        b_lin = betas if o.linearize == "current" else beta0
+        x = _rows_pass(model, plan, rows, R, b_lin, options=o)
+        omega, dbeta, t = unpack(x, nb)
+        R = rotate(R, omega, True)  # exact rotation update
+        betas = b_lin + dbeta
+        verts, joints, transl = _pose(model, R, betas, t[:, 0], dt, fused=True)
+        rms, zmin = torch.empty(B, dtype=dt), torch.empty(B, C, dtype=dt)
+        views_residual(_np(verts), ids, _np(uv), _np(w_), _np(K), _np(Rc), _np(tc), rms.numpy(), zmin.numpy())
+        if o.check_front and (zmin <= 0).any():
+            raise ValueError(_behind_message((zmin <= 0).nonzero().tolist()))
+        residuals.append(rms)
+    return _result(model, R, betas, transl, verts, joints, t, residuals, out_dtype)
+
+
+def _behind_message(bad) -> str:
+    """The error for vertices behind a camera at ``bad``: a list of (batch element, view)."""
+    return (f"the solved body has vertices with w > 0 behind a camera (z <= 0) at (batch element, view) {bad}: uv, "
+            f"K, R_cam, t_cam and R_init are inconsistent")
+
+
+def _result(model, R, betas, transl, verts, joints, t, residuals, out_dtype) -> PliksResult:
+    """The :class:`~pliks_ref.system.PliksResult` of the last pass, in ``out_dtype``."""
+    cast = lambda v: v.to(out_dtype)  # noqa: E731
+    return PliksResult(pose=cast(matrix_to_axis_angle(world_to_relative(R, model.parents))), R_world=cast(R),
+                       betas=cast(betas), transl=cast(transl), verts=cast(verts), joints=cast(joints), t=cast(t),
+                       residuals=cast(torch.stack(residuals, -1)))
+
+
+# ---------------------------------------------------------------- the reduction to single-view systems (torch)
 def _solve_pass(model, uv, K, R_cam, t_cam, R, betas, w, *, vertex_ids, options: MultiviewOptions):
     """One pass's ``x [B, P]``: Jacobi-scaled Cholesky of the structured N, one step of iterative refinement.
 
@@ -166,16 +273,15 @@ def _solve_pass(model, uv, K, R_cam, t_cam, R, betas, w, *, vertex_ids, options:
     if Ar is not None:
         N = N + Ar.transpose(1, 2) @ Ar
         rhs = rhs + (Ar.transpose(1, 2) @ br[..., None])[..., 0]
-    fz = ctx["fz"]
-    x, L, d = _factor_solve(N, rhs, fz)
+    x, L, d = _factor_solve(N, rhs, False)
     # refinement: A^T (b - A x) = sum_c T_c^T (A'^T (b' - A' (T_c x + s_c)) + e_c), the residual of the
     # camera-frame vertices X^c formed per vertex (summing A'^T b' and the t_c term apart would cancel ~8 digits)
     uvf, Kf, Rcf, tcf, wf, Rv, bv = ctx["flat"]
     xv = rotate_unknowns(x.repeat_interleave(C, 0)[..., None], Rcf, nb, False)[..., 0] + ctx["sv"]  # [BC, P]
-    U, ub = _refine_moments(ctx["plan"], uvf, Kf, Rv, bv, wf, xv, fz, xg=ctx["xg"])
+    U, ub = _refine_moments(ctx["plan"], uvf, Kf, Rv, bv, wf, xv, False, xg=ctx["xg"])
     rv = _rhs_public(_tmaps(Rv), U, ub) + (0 if ctx["ev"] is None else ctx["ev"])  # [BC, P]
     r = rotate_unknowns(rv[..., None], Rcf, nb, True)[..., 0].view(B, C, P).sum(1)
-    return _refine_solve(x, L, d, r, fz, Ar, br)
+    return _refine_solve(x, L, d, r, False, Ar, br)
 
 
 def solve_views_structured(model, uv, K, R_cam, t_cam, R_init, w=None, betas_init=None, *, vertex_ids=None,
@@ -220,9 +326,20 @@ def solve_views_structured(model, uv, K, R_cam, t_cam, R_init, w=None, betas_ini
             return _solve_pass(model, uv_, K_, Rc, tc, R, b_lin, w_, vertex_ids=vertex_ids, options=options)
     fz = _use_fused(uv, K, R_cam, t_cam, R_init, w, betas_init, *o.tensors()) if o.fused is None else o.fused
     o = replace(o, fused=fz)  # every pass and its normal equations take the same path (torch when a gradient is needed)
+    if fz and structured:
+        inputs = dict(uv=uv_, K=K_, Rc=Rc, tc=tc, R=R, w=w_, beta0=beta0)  # per body: cut by split.solve_split
+        rest = dict(vertex_ids=vertex_ids, options=o, out_dtype=out_dtype)
+        with one_torch_thread(True):
+            if B >= SPLIT_MIN and _split.split_workers() > 1:
+                _xg(_plan(model, vertex_ids, o.linear_model, dt), beta0[:1])  # the plans and GEMM operands, once
+                _plan(model, None, "blended", dt, weights="full")
+                out = _split.solve_split(_fused_loop, model, inputs, rest)
+                if out is not None:
+                    return out
+            return _fused_loop(model, **inputs, **rest)
     idx = slice(None) if vertex_ids is None else vertex_ids
     betas, residuals = beta0, []
-    with one_torch_thread(fz and structured):
+    with one_torch_thread(False):
         for _ in range(o.iters):
             b_lin = betas if o.linearize == "current" else beta0
             x = step(uv_, K_, Rc, tc, R, b_lin, w_, options=o)
@@ -234,14 +351,9 @@ def solve_views_structured(model, uv, K, R_cam, t_cam, R_init, w=None, betas_ini
             z = Xc[..., 2]
             seen = z <= 0 if w_ is None else (z <= 0) & (w_ > 0)
             if o.check_front and seen.any():
-                bad = seen.any(-1).nonzero().tolist()
-                raise ValueError(f"the solved body has vertices with w > 0 behind a camera (z <= 0) at (batch "
-                                 f"element, view) {bad}: uv, K, R_cam, t_cam and R_init are inconsistent")
+                raise ValueError(_behind_message(seen.any(-1).nonzero().tolist()))
             p = torch.einsum("bcij,bcnj->bcni", K_, Xc)  # [B, C, n, 3]
             err2 = ((p[..., :2] / z.abs().clamp_min(1e-12)[..., None] - uv_) ** 2).sum(-1)  # [B, C, n]
             ms = err2.mean((1, 2)) if w_ is None else (w_ * err2).sum((1, 2)) / w_.sum((1, 2))
             residuals.append(ms.clamp_min(1e-300).sqrt())
-    cast = lambda v: v.to(out_dtype)  # noqa: E731
-    return PliksResult(pose=cast(matrix_to_axis_angle(world_to_relative(R, model.parents))), R_world=cast(R),
-                       betas=cast(betas), transl=cast(transl), verts=cast(verts), joints=cast(joints), t=cast(t),
-                       residuals=cast(torch.stack(residuals, -1)))
+    return _result(model, R, betas, transl, verts, joints, t, residuals, out_dtype)

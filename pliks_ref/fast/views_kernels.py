@@ -1,64 +1,412 @@
-r"""Numba kernel of :mod:`pliks_ref.fast.views`: the multi-view skinning-weight defect term (CPU, no autograd).
+r"""Numba kernels of :mod:`pliks_ref.fast.views`: multi-view PLIKS in the world frame (CPU, float64, no autograd).
 
-Multi-view PLIKS shifts each view's translation unknowns, :math:`t'_j = R_c t_j + t_c`, which puts
-:math:`\sum_j \mathcal W_{ij} t_c` into vertex i instead of :math:`t_c`. With :math:`\delta_i = 1 - \sum_j
-\mathcal W_{ij}` (~3e-8 for float32 SMPL weights, 0 for one-hot segments) the difference is the right-hand side
-term :math:`-\sum_i M'^\top_i Q_i \delta_i t_c`, i.e. the moments (names of :mod:`pliks_ref.fast.solver`)
+View c's two DLT rows of vertex i, :math:`q_{cir}^\top (R_c X_i + t_c) = 0` with :math:`q_{cir} = w_{ci}(K_{c,r} -
+u_{cir} e_3)`, are :math:`g^\top X_i + o` in the world frame (:math:`g = R_c^\top q_{cir}`, :math:`o = q_{cir}^\top
+t_c`). Summed over the views and rows, vertex i's share of the objective is
 
 .. math::
-    U_j = \sum_i \mathcal W_{ij}\, y_i \otimes h_i, \qquad u_\beta = \sum_i \mathbf B_i^\top \tilde R_{b,i}^\top y_i,
-    \qquad y_i = \delta_i Q_i t_c = \delta_i w_i^2 \sum_r (K_r - u_{ir} e_3)\,(K_r - u_{ir} e_3)^\top t_c
+    \textstyle\sum_{cr} (g^\top X_i + o)^2 = X_i^\top Q_i X_i + 2\,l_i^\top X_i + \mathrm{const},\qquad
+    Q_i = \sum_{cr} g g^\top,\ l_i = \sum_{cr} g\,o,
 
-one pass over the vertices per view (``prange`` over the views). Kept out of :mod:`.numba_kernels` so that
-that file's on-disk cache stays valid. The pure-torch twin is ``pliks_ref.fast.views._defect_rhs``.
+and with the Cholesky factor :math:`Q_i = L_i L_i^\top` (columns :math:`\ell_{ik}`, :math:`k < 3`) and
+:math:`L_i \beta_i = l_i` (:math:`l_i` lies in the range of :math:`Q_i`) it is :math:`\sum_k (\ell_{ik}^\top X_i +
+\beta_{ik})^2`: three world-frame rows per vertex, however many views see it. :func:`view_rows` forms them, one pass
+over the views; :func:`moments_rows` and :func:`refine_rows` are :mod:`.numba_kernels`' ``moments`` and ``refine``
+with these rows (and their offsets :math:`\beta_{ik}` on the right-hand side) instead of a camera's two. The multi-view
+cost is then one single-view solve plus the pass over the views, instead of C single-view solves.
 """
 import numpy as np
 from numba import njit, prange
 
+FM = {"contract", "reassoc"}  # as numba_kernels: FMA contraction and reassociation, no nnan/ninf
+TILE = 64  # vertices per tile (SIMD lanes)
+PIVOT_TOL = 1e-13  # a pivot below this share of trace(Q) is a zero (rank < 3: a vertex seen by one view)
+
+
+@njit(parallel=True, cache=True, fastmath=FM, nogil=True)
+def view_rows(order, uv, w, K, Rc, tc, L, bo):  # pragma: no cover
+    r"""World-frame rows ``L [B, 3, 3, n]`` (row k, coordinate, vertex) and offsets ``bo [B, 3, n]`` (module docstring).
+
+    ``order [n]``: group position -> index into ``uv [B, C, n, 2]`` / ``w [B, C, n]`` (``[B, C, 0]``: all ones);
+    ``K``, ``Rc [B, C, 3, 3]``, ``tc [B, C, 3]``. Outputs in group order; a vertex no view sees has zero rows.
+    """
+    B, C, n = uv.shape[0], uv.shape[1], order.shape[0]
+    for b in prange(B):
+        for p in range(n):
+            vi = order[p]
+            q00 = q01 = q02 = q11 = q12 = q22 = 0.0
+            l0 = l1 = l2 = 0.0
+            for c in range(C):
+                wi = w[b, c, vi] if w.shape[2] else 1.0
+                if wi == 0.0:
+                    continue
+                for r in range(2):
+                    u = uv[b, c, vi, r]
+                    qa = wi * K[b, c, r, 0]
+                    qb = wi * K[b, c, r, 1]
+                    qc = wi * (K[b, c, r, 2] - u)
+                    g0 = Rc[b, c, 0, 0] * qa + Rc[b, c, 1, 0] * qb + Rc[b, c, 2, 0] * qc
+                    g1 = Rc[b, c, 0, 1] * qa + Rc[b, c, 1, 1] * qb + Rc[b, c, 2, 1] * qc
+                    g2 = Rc[b, c, 0, 2] * qa + Rc[b, c, 1, 2] * qb + Rc[b, c, 2, 2] * qc
+                    o = qa * tc[b, c, 0] + qb * tc[b, c, 1] + qc * tc[b, c, 2]
+                    q00 += g0 * g0
+                    q01 += g0 * g1
+                    q02 += g0 * g2
+                    q11 += g1 * g1
+                    q12 += g1 * g2
+                    q22 += g2 * g2
+                    l0 += g0 * o
+                    l1 += g1 * o
+                    l2 += g2 * o
+            tol = PIVOT_TOL * (q00 + q11 + q22)
+            a00 = a10 = a20 = a11 = a21 = a22 = 0.0  # L (lower): column k is row k of the output
+            b0 = b1 = b2 = 0.0
+            if q00 > tol:
+                a00 = np.sqrt(q00)
+                a10, a20 = q01 / a00, q02 / a00
+                b0 = l0 / a00
+            d1 = q11 - a10 * a10
+            if d1 > tol:
+                a11 = np.sqrt(d1)
+                a21 = (q12 - a20 * a10) / a11
+                b1 = (l1 - a10 * b0) / a11
+            d2 = q22 - a20 * a20 - a21 * a21
+            if d2 > tol:
+                a22 = np.sqrt(d2)
+                b2 = (l2 - a20 * b0 - a21 * b1) / a22
+            L[b, 0, 0, p], L[b, 0, 1, p], L[b, 0, 2, p] = a00, a10, a20
+            L[b, 1, 0, p], L[b, 1, 1, p], L[b, 1, 2, p] = 0.0, a11, a21
+            L[b, 2, 0, p], L[b, 2, 1, p], L[b, 2, 2, p] = 0.0, 0.0, a22
+            bo[b, 0, p], bo[b, 1, p], bo[b, 2, p] = b0, b1, b2
+
+
+@njit(inline="always")
+def _blend(R, b, Wf, woff_g, ng, t0g, gj, j0, k, m, Rb):  # pragma: no cover
+    """``Rb [9, m] = sum_j W_ij R_j`` over the tile's vertices (the group's k joints)."""
+    for e in range(9):
+        for i in range(m):
+            Rb[e, i] = 0.0
+    for a in range(k):
+        wo = woff_g + a * ng + t0g
+        j = gj[j0 + a]
+        for e in range(9):
+            rje = R[b, j, e // 3, e % 3]
+            for i in range(m):
+                Rb[e, i] += Wf[wo + i] * rje
+
+
+@njit(parallel=True, cache=True, fastmath=FM, nogil=True)
+def moments_rows(xg, sdT, gptr, gjptr, gj, gpptr, gpid, gpa, gpb, woff, Wf, L, bo, R, S, VU, BB, UB):  # pragma: no cover
+    r"""The moments of :mod:`.numba_kernels`' ``moments`` (same outputs, zeroed on entry) for the rows ``L`` and
+    offsets ``bo`` of :func:`view_rows` (group order, like ``xg [B, 3, n]``, ``sdT [3, nb, n]``).
+
+    Per vertex, with :math:`y_k = \tilde R_{b,i}^\top \ell_k`, :math:`a_k = \mathbf B_i^\top y_k` and
+    :math:`b_k = \ell_k^\top c_i + \beta_k`: ``[BB, UB] += sum_k [a_k; b_k][a_k; b_k]^T``, ``VU_j += W_ij h_i (x)
+    [sum_k l_k a_k^T, sum_k l_k b_k]`` and ``S_jl += W_ij W_il Q_i (x) h_i h_i^T`` with the 6 entries of
+    :math:`Q_i = \sum_k \ell_k \ell_k^\top` (so ``S`` needs no conversion: the assembly reads it as it is).
+    """
+    B, nb, G = L.shape[0], sdT.shape[1], gptr.shape[0] - 1
+    m3 = 3 * nb + 3
+    nA = (nb + 4) // 4 * 4  # rows of Ab ([a; b], nb + 1) padded to a multiple of 4 (zero rows)
+    T_ = TILE
+    for b in prange(B):
+        x = np.empty((4, T_))
+        lk = np.empty((3, 3, T_))
+        Rb = np.empty((9, T_))
+        c = np.empty((3, T_))
+        y = np.empty((3, 3, T_))
+        Ab = np.zeros((nA, 3, T_))
+        gq = np.empty((m3, T_))
+        Q6 = np.empty((6, T_))
+        Hu = np.empty((10, T_))
+        L6 = np.empty((6, T_))
+        L4 = np.empty((4, T_))
+        S6 = np.zeros((S.shape[1], 60))
+        ABl = np.zeros((nA, nA))
+        for g in range(G):
+            g0, ng, j0, k = gptr[g], gptr[g + 1] - gptr[g], gjptr[g], gjptr[g + 1] - gjptr[g]
+            for t0 in range(g0, g0 + ng, T_):
+                m = min(T_, g0 + ng - t0)
+                for a in range(3):
+                    for i in range(m):
+                        x[a, i] = xg[b, a, t0 + i]
+                for i in range(m):
+                    x[3, i] = 1.0
+                for r in range(3):
+                    for a in range(3):
+                        for i in range(m):
+                            lk[r, a, i] = L[b, r, a, t0 + i]
+                _blend(R, b, Wf, woff[g], ng, t0 - g0, gj, j0, k, m, Rb)
+                for a in range(3):
+                    for i in range(m):
+                        c[a, i] = Rb[3 * a, i] * x[0, i] + Rb[3 * a + 1, i] * x[1, i] + Rb[3 * a + 2, i] * x[2, i]
+                for r in range(3):
+                    for d in range(3):
+                        for i in range(m):
+                            y[r, d, i] = Rb[d, i] * lk[r, 0, i] + Rb[3 + d, i] * lk[r, 1, i] + Rb[6 + d, i] * lk[r, 2, i]
+                    for i in range(m):
+                        Ab[nb, r, i] = lk[r, 0, i] * c[0, i] + lk[r, 1, i] * c[1, i] + lk[r, 2, i] * c[2, i] \
+                            + bo[b, r, t0 + i]
+                for l in range(nb):
+                    for i in range(m):
+                        s0, s1, s2 = sdT[0, l, t0 + i], sdT[1, l, t0 + i], sdT[2, l, t0 + i]
+                        Ab[l, 0, i] = s0 * y[0, 0, i] + s1 * y[0, 1, i] + s2 * y[0, 2, i]
+                        Ab[l, 1, i] = s0 * y[1, 0, i] + s1 * y[1, 1, i] + s2 * y[1, 2, i]
+                        Ab[l, 2, i] = s0 * y[2, 0, i] + s1 * y[2, 1, i] + s2 * y[2, 2, i]
+                for a in range(3):  # gq = [sum_k l_k a_k^T (a, l), sum_k l_k b_k (a)]
+                    for l in range(nb + 1):
+                        o = a * nb + l if l < nb else 3 * nb + a
+                        for i in range(m):
+                            gq[o, i] = lk[0, a, i] * Ab[l, 0, i] + lk[1, a, i] * Ab[l, 1, i] \
+                                + lk[2, a, i] * Ab[l, 2, i]
+                for l0 in range(0, nA, 4):  # [BB, UB] += Ab Ab^T (upper 4 x 4 blocks)
+                    for l1 in range(l0, nA, 4):
+                        s00 = s01 = s02 = s03 = s10 = s11 = s12 = s13 = 0.0
+                        s20 = s21 = s22 = s23 = s30 = s31 = s32 = s33 = 0.0
+                        for r in range(3):
+                            for i in range(m):
+                                a0, a1, a2, a3 = Ab[l0, r, i], Ab[l0 + 1, r, i], Ab[l0 + 2, r, i], Ab[l0 + 3, r, i]
+                                c0, c1, c2, c3 = Ab[l1, r, i], Ab[l1 + 1, r, i], Ab[l1 + 2, r, i], Ab[l1 + 3, r, i]
+                                s00 += a0 * c0
+                                s01 += a0 * c1
+                                s02 += a0 * c2
+                                s03 += a0 * c3
+                                s10 += a1 * c0
+                                s11 += a1 * c1
+                                s12 += a1 * c2
+                                s13 += a1 * c3
+                                s20 += a2 * c0
+                                s21 += a2 * c1
+                                s22 += a2 * c2
+                                s23 += a2 * c3
+                                s30 += a3 * c0
+                                s31 += a3 * c1
+                                s32 += a3 * c2
+                                s33 += a3 * c3
+                        ABl[l0, l1] += s00
+                        ABl[l0, l1 + 1] += s01
+                        ABl[l0, l1 + 2] += s02
+                        ABl[l0, l1 + 3] += s03
+                        ABl[l0 + 1, l1] += s10
+                        ABl[l0 + 1, l1 + 1] += s11
+                        ABl[l0 + 1, l1 + 2] += s12
+                        ABl[l0 + 1, l1 + 3] += s13
+                        ABl[l0 + 2, l1] += s20
+                        ABl[l0 + 2, l1 + 1] += s21
+                        ABl[l0 + 2, l1 + 2] += s22
+                        ABl[l0 + 2, l1 + 3] += s23
+                        ABl[l0 + 3, l1] += s30
+                        ABl[l0 + 3, l1 + 1] += s31
+                        ABl[l0 + 3, l1 + 2] += s32
+                        ABl[l0 + 3, l1 + 3] += s33
+                kk = 0
+                for a in range(3):  # Q's 6 entries (the assembly's order) and h h^T's 10
+                    for a2 in range(a, 3):
+                        for i in range(m):
+                            Q6[kk, i] = lk[0, a, i] * lk[0, a2, i] + lk[1, a, i] * lk[1, a2, i] \
+                                + lk[2, a, i] * lk[2, a2, i]
+                        kk += 1
+                kk = 0
+                for e1 in range(4):
+                    for e2 in range(e1, 4):
+                        for i in range(m):
+                            Hu[kk, i] = x[e1, i] * x[e2, i]
+                        kk += 1
+                for pp in range(gpptr[g], gpptr[g + 1]):  # S_jl[s, t] += sum_i W_ij W_il Q_s Hu_t, 3 x 5 blocks
+                    wa, wb = woff[g] + gpa[pp] * ng + (t0 - g0), woff[g] + gpb[pp] * ng + (t0 - g0)
+                    for s6 in range(6):
+                        for i in range(m):
+                            L6[s6, i] = Wf[wa + i] * Wf[wb + i] * Q6[s6, i]
+                    Sp = S6[gpid[pp]]
+                    for s in range(0, 6, 3):
+                        for t in range(0, 10, 5):
+                            s00 = s01 = s02 = s03 = s04 = s10 = s11 = s12 = s13 = s14 = 0.0
+                            s20 = s21 = s22 = s23 = s24 = 0.0
+                            for i in range(m):
+                                a0, a1, a2 = L6[s, i], L6[s + 1, i], L6[s + 2, i]
+                                c0, c1, c2, c3, c4 = Hu[t, i], Hu[t + 1, i], Hu[t + 2, i], Hu[t + 3, i], Hu[t + 4, i]
+                                s00 += a0 * c0
+                                s01 += a0 * c1
+                                s02 += a0 * c2
+                                s03 += a0 * c3
+                                s04 += a0 * c4
+                                s10 += a1 * c0
+                                s11 += a1 * c1
+                                s12 += a1 * c2
+                                s13 += a1 * c3
+                                s14 += a1 * c4
+                                s20 += a2 * c0
+                                s21 += a2 * c1
+                                s22 += a2 * c2
+                                s23 += a2 * c3
+                                s24 += a2 * c4
+                            o = 10 * s + t
+                            Sp[o] += s00
+                            Sp[o + 1] += s01
+                            Sp[o + 2] += s02
+                            Sp[o + 3] += s03
+                            Sp[o + 4] += s04
+                            Sp[o + 10] += s10
+                            Sp[o + 11] += s11
+                            Sp[o + 12] += s12
+                            Sp[o + 13] += s13
+                            Sp[o + 14] += s14
+                            Sp[o + 20] += s20
+                            Sp[o + 21] += s21
+                            Sp[o + 22] += s22
+                            Sp[o + 23] += s23
+                            Sp[o + 24] += s24
+                for a in range(k):  # VU_j[f, kk] += sum_i W_ij h_f gq_kk: 4 x 3 blocks
+                    wo = woff[g] + a * ng + (t0 - g0)
+                    Vj = VU[b, gj[j0 + a]]
+                    for f in range(4):
+                        for i in range(m):
+                            L4[f, i] = Wf[wo + i] * x[f, i]
+                    for kk in range(0, m3, 3):
+                        s00 = s01 = s02 = s10 = s11 = s12 = s20 = s21 = s22 = s30 = s31 = s32 = 0.0
+                        for i in range(m):
+                            a0, a1, a2, a3 = L4[0, i], L4[1, i], L4[2, i], L4[3, i]
+                            c0, c1, c2 = gq[kk, i], gq[kk + 1, i], gq[kk + 2, i]
+                            s00 += a0 * c0
+                            s01 += a0 * c1
+                            s02 += a0 * c2
+                            s10 += a1 * c0
+                            s11 += a1 * c1
+                            s12 += a1 * c2
+                            s20 += a2 * c0
+                            s21 += a2 * c1
+                            s22 += a2 * c2
+                            s30 += a3 * c0
+                            s31 += a3 * c1
+                            s32 += a3 * c2
+                        Vj[0, kk] += s00
+                        Vj[0, kk + 1] += s01
+                        Vj[0, kk + 2] += s02
+                        Vj[1, kk] += s10
+                        Vj[1, kk + 1] += s11
+                        Vj[1, kk + 2] += s12
+                        Vj[2, kk] += s20
+                        Vj[2, kk + 1] += s21
+                        Vj[2, kk + 2] += s22
+                        Vj[3, kk] += s30
+                        Vj[3, kk + 1] += s31
+                        Vj[3, kk + 2] += s32
+        for l in range(nb):
+            UB[b, l] = ABl[l, nb]
+            for l2 in range(l, nb):
+                BB[b, l, l2] = BB[b, l2, l] = ABl[l, l2]
+        for p in range(S.shape[1]):
+            for e in range(60):
+                S[b, p, e] = S6[p, e]
+
+
+@njit(parallel=True, cache=True, fastmath=FM, nogil=True)
+def refine_rows(xg, sdbg, gptr, gjptr, gj, woff, Wf, L, bo, R, Rx, Rs, t, U, Y):  # pragma: no cover
+    r"""``U [B, 24, 3, 4]`` and ``Y [B, 3, n]`` of :mod:`.numba_kernels`' ``refine`` (the refinement residual) for the
+    rows of :func:`view_rows`: :math:`Q_i X_i + l_i = \sum_k \ell_k (\ell_k^\top X_i + \beta_k)` in place of a
+    camera's :math:`Q_i X_i`; the model vertices :math:`X_i(x)` as there (group order throughout)."""
+    B, G = L.shape[0], gptr.shape[0] - 1
+    T_ = TILE
+    for b in prange(B):
+        x = np.empty((3, T_))
+        sdb = np.empty((3, T_))
+        Rb = np.empty((9, T_))
+        X = np.empty((3, T_))
+        QX = np.empty((3, T_))
+        Ub = np.zeros((24, 3, 4))
+        for g in range(G):
+            g0, ng, j0, k = gptr[g], gptr[g + 1] - gptr[g], gjptr[g], gjptr[g + 1] - gjptr[g]
+            for t0 in range(g0, g0 + ng, T_):
+                m = min(T_, g0 + ng - t0)
+                for a in range(3):
+                    for i in range(m):
+                        x[a, i] = xg[b, a, t0 + i]
+                        sdb[a, i] = sdbg[b, a, t0 + i]
+                        X[a, i] = 0.0
+                        QX[a, i] = 0.0
+                _blend(R, b, Wf, woff[g], ng, t0 - g0, gj, j0, k, m, Rb)
+                for a in range(k):  # X = sum_j W_ij (Rx_j x + Rs_j B dbeta + t_j)
+                    wo = woff[g] + a * ng + (t0 - g0)
+                    j = gj[j0 + a]
+                    for cc in range(3):
+                        r0, r1, r2 = Rx[b, j, cc, 0], Rx[b, j, cc, 1], Rx[b, j, cc, 2]
+                        s0, s1, s2, tc = Rs[b, j, cc, 0], Rs[b, j, cc, 1], Rs[b, j, cc, 2], t[b, j, cc]
+                        for i in range(m):
+                            X[cc, i] += Wf[wo + i] * (r0 * x[0, i] + r1 * x[1, i] + r2 * x[2, i]
+                                                      + s0 * sdb[0, i] + s1 * sdb[1, i] + s2 * sdb[2, i] + tc)
+                for r in range(3):
+                    for i in range(m):
+                        l0, l1, l2 = L[b, r, 0, t0 + i], L[b, r, 1, t0 + i], L[b, r, 2, t0 + i]
+                        rho = l0 * X[0, i] + l1 * X[1, i] + l2 * X[2, i] + bo[b, r, t0 + i]
+                        QX[0, i] += l0 * rho
+                        QX[1, i] += l1 * rho
+                        QX[2, i] += l2 * rho
+                for d in range(3):  # y = Rb^T QX (u_beta: one GEMM over Y afterwards)
+                    for i in range(m):
+                        Y[b, d, t0 + i] = Rb[d, i] * QX[0, i] + Rb[3 + d, i] * QX[1, i] + Rb[6 + d, i] * QX[2, i]
+                for a in range(k):  # U_j[c, f] += sum_i W_ij QX_c h_f
+                    wo = woff[g] + a * ng + (t0 - g0)
+                    j = gj[j0 + a]
+                    s00 = s01 = s02 = s03 = s10 = s11 = s12 = s13 = s20 = s21 = s22 = s23 = 0.0
+                    for i in range(m):
+                        ww = Wf[wo + i]
+                        h0, h1, h2 = x[0, i], x[1, i], x[2, i]
+                        c0, c1, c2 = ww * QX[0, i], ww * QX[1, i], ww * QX[2, i]
+                        s00 += c0 * h0
+                        s01 += c0 * h1
+                        s02 += c0 * h2
+                        s03 += c0
+                        s10 += c1 * h0
+                        s11 += c1 * h1
+                        s12 += c1 * h2
+                        s13 += c1
+                        s20 += c2 * h0
+                        s21 += c2 * h1
+                        s22 += c2 * h2
+                        s23 += c2
+                    Ub[j, 0, 0] += s00
+                    Ub[j, 0, 1] += s01
+                    Ub[j, 0, 2] += s02
+                    Ub[j, 0, 3] += s03
+                    Ub[j, 1, 0] += s10
+                    Ub[j, 1, 1] += s11
+                    Ub[j, 1, 2] += s12
+                    Ub[j, 1, 3] += s13
+                    Ub[j, 2, 0] += s20
+                    Ub[j, 2, 1] += s21
+                    Ub[j, 2, 2] += s22
+                    Ub[j, 2, 3] += s23
+        for j in range(24):
+            for cc in range(3):
+                for f in range(4):
+                    U[b, j, cc, f] = Ub[j, cc, f]
+
 
 @njit(parallel=True, cache=True, nogil=True)
-def defect_moments(vptr, vj, vw, defect, tmpl, sd, beta, uv, w, K, tc, R, U, UB):  # pragma: no cover
-    """``U [BC, 24, 3, 4]`` and ``UB [BC, nb]`` (zeroed here) of the points :math:`X_i = \\delta_i t_c`.
+def views_residual(verts, ids, uv, w, K, Rc, tc, res, zmin):  # pragma: no cover
+    r"""The fit's report over the views: ``res [B]`` the w-weighted RMS pixel error over every (view, vertex), and
+    ``zmin [B, C]`` the least camera depth of the vertices with ``w > 0`` (all of them for ``w [B, C, 0]``).
 
-    ``vptr/vj/vw``: CSR rows of the (used vertices') skinning weights; ``defect [n]``; ``tmpl [n, 3]``,
-    ``sd [n, 3, nb]``; ``beta [BC, nb]``; ``uv [BC, n, 2]``; ``w [BC, n]`` or ``[BC, 0]`` (ones);
-    ``K [BC, 3, 3]``; ``tc [BC, 3]``; ``R [BC, 24, 3, 3]`` the view's rotations :math:`R_c \\tilde R_j`.
+    ``verts [B, N, 3]`` world vertices, ``ids [n]`` the used ones; ``uv [B, C, n, 2]``; ``K``, ``Rc [B, C, 3, 3]``,
+    ``tc [B, C, 3]``.
     """
-    BC, n, nb = uv.shape[0], uv.shape[1], sd.shape[2]
-    for b in prange(BC):
-        U[b] = 0.0
-        UB[b] = 0.0
-        kt0 = K[b, 0, 0] * tc[b, 0] + K[b, 0, 1] * tc[b, 1] + K[b, 0, 2] * tc[b, 2]
-        kt1 = K[b, 1, 0] * tc[b, 0] + K[b, 1, 1] * tc[b, 1] + K[b, 1, 2] * tc[b, 2]
-        y = np.empty(3)
-        x = np.empty(3)
-        z = np.empty(3)
-        for i in range(n):
-            if defect[i] == 0.0:
-                continue
-            s = defect[i]
-            if w.shape[1]:
-                s *= w[b, i] * w[b, i]
-            u0, u1 = uv[b, i, 0], uv[b, i, 1]
-            q0 = kt0 - u0 * tc[b, 2]  # (K_0 - u e3)^T t_c
-            q1 = kt1 - u1 * tc[b, 2]
-            for a in range(3):
-                y[a] = s * (K[b, 0, a] * q0 + K[b, 1, a] * q1)
-            y[2] -= s * (u0 * q0 + u1 * q1)
-            for c in range(3):
-                v = tmpl[i, c]
-                for l in range(nb):
-                    v += sd[i, c, l] * beta[b, l]
-                x[c] = v
-                z[c] = 0.0
-            for k in range(vptr[i], vptr[i + 1]):
-                j, wk = vj[k], vw[k]
-                for a in range(3):
-                    wy = wk * y[a]
-                    for e in range(3):
-                        U[b, j, a, e] += wy * x[e]
-                    U[b, j, a, 3] += wy
-                for c in range(3):
-                    z[c] += wk * (R[b, j, 0, c] * y[0] + R[b, j, 1, c] * y[1] + R[b, j, 2, c] * y[2])
-            for l in range(nb):
-                UB[b, l] += sd[i, 0, l] * z[0] + sd[i, 1, l] * z[1] + sd[i, 2, l] * z[2]
+    B, C, n = uv.shape[0], uv.shape[1], ids.shape[0]
+    for b in prange(B):
+        se, sw = 0.0, 0.0
+        for c in range(C):
+            zm = np.inf
+            for k in range(n):
+                wk = w[b, c, k] if w.shape[2] else 1.0
+                X0, X1, X2 = verts[b, ids[k], 0], verts[b, ids[k], 1], verts[b, ids[k], 2]
+                Y0 = Rc[b, c, 0, 0] * X0 + Rc[b, c, 0, 1] * X1 + Rc[b, c, 0, 2] * X2 + tc[b, c, 0]
+                Y1 = Rc[b, c, 1, 0] * X0 + Rc[b, c, 1, 1] * X1 + Rc[b, c, 1, 2] * X2 + tc[b, c, 1]
+                Y2 = Rc[b, c, 2, 0] * X0 + Rc[b, c, 2, 1] * X1 + Rc[b, c, 2, 2] * X2 + tc[b, c, 2]
+                if wk > 0.0 or not w.shape[2]:
+                    zm = min(zm, Y2)
+                z = max(abs(Y2), 1e-12)
+                du = (K[b, c, 0, 0] * Y0 + K[b, c, 0, 1] * Y1 + K[b, c, 0, 2] * Y2) / z - uv[b, c, k, 0]
+                dv = (K[b, c, 1, 0] * Y0 + K[b, c, 1, 1] * Y1 + K[b, c, 1, 2] * Y2) / z - uv[b, c, k, 1]
+                se += wk * (du * du + dv * dv)
+                sw += wk
+            zmin[b, c] = zm
+        res[b] = np.sqrt(max(se / sw, 1e-300))
