@@ -17,22 +17,24 @@ from .cholesky import chol_resolve, chol_solve, padded  # noqa: F401  (the fused
 FM = {"contract", "reassoc"}  # FMA contraction and reassociation (vectorised sums); no nnan/ninf
 
 
-TILE = 64  # vertices per tile (the SIMD lanes of moments)
+TILE = 128  # vertices per tile (the SIMD lanes of moments; 128 measured ~7 % faster than 64 on AVX2)
 
 
 @njit(cache=True)
-def _tmaps(R, b, T):  # pragma: no cover
-    """``T [24, 6, 12]`` of body ``b`` (``solver._tmaps``): omega rows eps_abc R_be, t rows delta_ac at e = 3."""
-    T[:, :, :] = 0.0
+def _tcompact(R, b, Tk, Tv):  # pragma: no cover
+    """The omega rows of body ``b``'s maps ``T_j`` (``solver._tmaps``: eps_abc R_be at k = 4c + e) by their 6 nonzeros:
+    indices ``Tk [24, 3, 6]`` and values ``Tv [24, 3, 6]``; a t row ``3 + a`` is the single 1 at k = 4a + 3."""
     for j in range(R.shape[1]):
         for a in range(3):
+            n = 0
             for c in range(3):
                 if a != c:
                     bb = 3 - a - c
                     sgn = (bb - a) * (c - a) * (c - bb) / 2.0  # Levi-Civita eps_{a bb c}
                     for e in range(3):
-                        T[j, a, c * 4 + e] = sgn * R[b, j, bb, e]
-            T[j, 3 + a, a * 4 + 3] = 1.0
+                        Tk[j, a, n] = c * 4 + e
+                        Tv[j, a, n] = sgn * R[b, j, bb, e]
+                        n += 1
 
 
 @njit(inline="always")
@@ -54,12 +56,15 @@ def _tile_rows(order, w, uv, K, b, t0, m, x, q, Rb):  # pragma: no cover
 
 @njit(parallel=True, cache=True, nogil=True)
 def assemble(S, V, BB, U, UB, R, pj, pl, u3, u4, N, rhs):  # pragma: no cover
-    """``N [B,P,P]``, ``rhs [B,P]`` (public order ``[omega, dbeta, t]``) from the moments (``solver._assemble``)."""
+    """``N [B,P,P]``, ``rhs [B,P]`` (public order ``[omega, dbeta, t]``) from the moments (``solver._assemble``).
+
+    ``T_j S_jl T_l^T`` per joint pair with the maps' sparsity (:func:`_tcompact`: 6 nonzeros per omega row, one per
+    t row), a quarter of the dense products' multiply-adds."""
     B, nb, npair = BB.shape[0], BB.shape[1], pj.shape[0]
     o_t = 72 + nb
     for b in prange(B):
-        T = np.empty((24, 6, 12))
-        _tmaps(R, b, T)
+        Tk, Tv = np.empty((24, 3, 6), dtype=np.int64), np.empty((24, 3, 6))
+        _tcompact(R, b, Tk, Tv)
         Sf = np.empty((12, 12))
         Z = np.empty((6, 12))
         for p in range(npair):
@@ -67,34 +72,47 @@ def assemble(S, V, BB, U, UB, R, pj, pl, u3, u4, N, rhs):  # pragma: no cover
             for k in range(12):
                 for k2 in range(12):
                     Sf[k, k2] = S[b, p, u3[k // 4, k2 // 4] * 10 + u4[k % 4, k2 % 4]]
-            for x in range(6):
+            for x in range(6):  # Z = T_j Sf
                 for k2 in range(12):
-                    s = 0.0
-                    for k in range(12):
-                        s += T[j, x, k] * Sf[k, k2]
-                    Z[x, k2] = s
-            for x in range(6):
+                    if x < 3:
+                        s = 0.0
+                        for n in range(6):
+                            s += Tv[j, x, n] * Sf[Tk[j, x, n], k2]
+                        Z[x, k2] = s
+                    else:
+                        Z[x, k2] = Sf[4 * (x - 3) + 3, k2]
+            for x in range(6):  # Z T_l^T
                 r = 3 * j + x if x < 3 else o_t + 3 * j + x - 3
                 for y in range(6):
-                    s = 0.0
-                    for k2 in range(12):
-                        s += Z[x, k2] * T[l, y, k2]
+                    if y < 3:
+                        s = 0.0
+                        for n in range(6):
+                            s += Z[x, Tk[l, y, n]] * Tv[l, y, n]
+                    else:
+                        s = Z[x, 4 * (y - 3) + 3]
                     cidx = 3 * l + y if y < 3 else o_t + 3 * l + y - 3
                     N[b, r, cidx] = s
                     N[b, cidx, r] = s
         for j in range(24):
             for x in range(6):
                 r = 3 * j + x if x < 3 else o_t + 3 * j + x - 3
-                s = 0.0
-                for k in range(12):
-                    s += T[j, x, k] * U[b, j, k // 4, k % 4]
-                rhs[b, r] = -s
-                for m in range(nb):
+                if x < 3:
                     s = 0.0
-                    for k in range(12):
-                        s += T[j, x, k] * V[b, j, k // 4, k % 4, m]
-                    N[b, r, 72 + m] = s
-                    N[b, 72 + m, r] = s
+                    for n in range(6):
+                        k = Tk[j, x, n]
+                        s += Tv[j, x, n] * U[b, j, k // 4, k % 4]
+                    rhs[b, r] = -s
+                    for m in range(nb):
+                        s = 0.0
+                        for n in range(6):
+                            k = Tk[j, x, n]
+                            s += Tv[j, x, n] * V[b, j, k // 4, k % 4, m]
+                        N[b, r, 72 + m] = s
+                        N[b, 72 + m, r] = s
+                else:
+                    rhs[b, r] = -U[b, j, x - 3, 3]
+                    for m in range(nb):
+                        N[b, r, 72 + m] = N[b, 72 + m, r] = V[b, j, x - 3, 3, m]
         for m in range(nb):
             rhs[b, 72 + m] = -UB[b, m]
             for m2 in range(nb):
@@ -115,10 +133,11 @@ def moments(xg, sdT, order, gptr, gjptr, gj, gpptr, gpid, gpa, gpb, woff, Wf, uv
     (its dbeta entries), ``b_r = q_r . c``; ``QG = sum_r q_r a_r^T``, ``Qc = sum_r q_r b_r``.
 
     Every tile's sums are small matrix products over its vertices (the SIMD lanes), register-blocked:
-    ``[BB, UB] += Ab Ab^T`` with ``Ab = [a; b] [nb+1, 2m]`` in 4 x 4 blocks, ``VU_j += (W_j h) gq^T``
+    ``[BB, UB] += Ab Ab^T`` with ``Ab = [a; b] [nb+1, 2m]`` in 2 x 4 blocks, ``VU_j += (W_j h) gq^T``
     (``[4, m] x [m, 3nb+3]``) in 4 x 3 blocks and ``S4_jl += (W_j W_l Mo) Hu^T`` (``[4, m] x [m, 10]``,
-    ``Mo`` the 4 monomials of ``Q``, ``Hu`` the 10 of ``h h^T``) in 4 x 5 blocks: each loaded lane
-    feeds 3-5 multiply-adds instead of one. ``D [B, 3, n]`` (group order, like ``xg``), or ``[B, 0, 0]`` for none, is
+    ``Mo`` the 4 monomials of ``Q``, ``Hu`` the 10 of ``h h^T``) in 4 x 2 blocks: each loaded lane
+    feeds 2-4 multiply-adds instead of one, with at most 12 accumulators (AVX2 has 16 vector registers; the larger
+    blocks measured for AVX-512 spill there). ``D [B, 3, n]`` (group order, like ``xg``), or ``[B, 0, 0]`` for none, is
     added to every :math:`c_i` of the right-hand side (``U``, ``UB``): the reprojection objective's shifted points.
     """
     B, nb, G = uv.shape[0], sdT.shape[1], gptr.shape[0] - 1
@@ -178,15 +197,15 @@ def moments(xg, sdT, order, gptr, gjptr, gj, gpptr, gpid, gpa, gpb, woff, Wf, uv
                             gq[a * nb + l, i] = q[0, a, i] * Ab[l, 0, i] + q[1, a, i] * Ab[l, 1, i]
                     for i in range(m):
                         gq[3 * nb + a, i] = q[0, a, i] * Ab[nb, 0, i] + q[1, a, i] * Ab[nb, 1, i]
-                # [BB, UB] += Ab Ab^T (upper 4 x 4 blocks; rows nb + 1.. are zero)
-                for l0 in range(0, nA, 4):
-                    for l1 in range(l0, nA, 4):
+                # [BB, UB] += Ab Ab^T (upper blocks of 2 x 4; rows nb + 1.. are zero): 8 accumulators, as many as
+                # AVX2's 16 vector registers hold beside the operands
+                for l0 in range(0, nA, 2):
+                    for l1 in range(l0 // 4 * 4, nA, 4):
                         s00 = s01 = s02 = s03 = s10 = s11 = s12 = s13 = 0.0
-                        s20 = s21 = s22 = s23 = s30 = s31 = s32 = s33 = 0.0
                         for r in range(2):
                             for i in range(m):
-                                a0, a1, a2, a3 = Ab[l0, r, i], Ab[l0 + 1, r, i], Ab[l0 + 2, r, i], Ab[l0 + 3, r, i]
-                                c0, c1, c2, c3 = Ab[l1, r, i], Ab[l1 + 1, r, i], Ab[l1 + 2, r, i], Ab[l1 + 3, r, i]
+                                a0, a1 = Ab[l0 + 0, r, i], Ab[l0 + 1, r, i]
+                                c0, c1, c2, c3 = Ab[l1 + 0, r, i], Ab[l1 + 1, r, i], Ab[l1 + 2, r, i], Ab[l1 + 3, r, i]
                                 s00 += a0 * c0
                                 s01 += a0 * c1
                                 s02 += a0 * c2
@@ -195,30 +214,14 @@ def moments(xg, sdT, order, gptr, gjptr, gj, gpptr, gpid, gpa, gpb, woff, Wf, uv
                                 s11 += a1 * c1
                                 s12 += a1 * c2
                                 s13 += a1 * c3
-                                s20 += a2 * c0
-                                s21 += a2 * c1
-                                s22 += a2 * c2
-                                s23 += a2 * c3
-                                s30 += a3 * c0
-                                s31 += a3 * c1
-                                s32 += a3 * c2
-                                s33 += a3 * c3
-                        ABl[l0, l1] += s00
-                        ABl[l0, l1 + 1] += s01
-                        ABl[l0, l1 + 2] += s02
-                        ABl[l0, l1 + 3] += s03
-                        ABl[l0 + 1, l1] += s10
+                        ABl[l0 + 0, l1 + 0] += s00
+                        ABl[l0 + 0, l1 + 1] += s01
+                        ABl[l0 + 0, l1 + 2] += s02
+                        ABl[l0 + 0, l1 + 3] += s03
+                        ABl[l0 + 1, l1 + 0] += s10
                         ABl[l0 + 1, l1 + 1] += s11
                         ABl[l0 + 1, l1 + 2] += s12
                         ABl[l0 + 1, l1 + 3] += s13
-                        ABl[l0 + 2, l1] += s20
-                        ABl[l0 + 2, l1 + 1] += s21
-                        ABl[l0 + 2, l1 + 2] += s22
-                        ABl[l0 + 2, l1 + 3] += s23
-                        ABl[l0 + 3, l1] += s30
-                        ABl[l0 + 3, l1 + 1] += s31
-                        ABl[l0 + 3, l1 + 2] += s32
-                        ABl[l0 + 3, l1 + 3] += s33
                 for i in range(m):
                     vi = order[t0 + i]
                     wi = w[b, vi] if w.shape[1] else 1.0
@@ -242,52 +245,27 @@ def moments(xg, sdT, order, gptr, gjptr, gj, gpptr, gpid, gpa, gpb, woff, Wf, uv
                         for i in range(m):
                             L4[s4, i] = wh[i] * Mo[s4, i]
                     Sp = S4[gpid[pp]]
-                    for t in range(0, 10, 5):
-                        s00 = s01 = s02 = s03 = s04 = s10 = s11 = s12 = s13 = s14 = 0.0
-                        s20 = s21 = s22 = s23 = s24 = s30 = s31 = s32 = s33 = s34 = 0.0
+                    for t in range(0, 10, 2):  # 4 x 2 blocks
+                        s00 = s01 = s10 = s11 = s20 = s21 = s30 = s31 = 0.0
                         for i in range(m):
                             a0, a1, a2, a3 = L4[0, i], L4[1, i], L4[2, i], L4[3, i]
-                            c0, c1, c2, c3, c4 = Hu[t, i], Hu[t + 1, i], Hu[t + 2, i], Hu[t + 3, i], Hu[t + 4, i]
+                            c0, c1 = Hu[t + 0, i], Hu[t + 1, i]
                             s00 += a0 * c0
                             s01 += a0 * c1
-                            s02 += a0 * c2
-                            s03 += a0 * c3
-                            s04 += a0 * c4
                             s10 += a1 * c0
                             s11 += a1 * c1
-                            s12 += a1 * c2
-                            s13 += a1 * c3
-                            s14 += a1 * c4
                             s20 += a2 * c0
                             s21 += a2 * c1
-                            s22 += a2 * c2
-                            s23 += a2 * c3
-                            s24 += a2 * c4
                             s30 += a3 * c0
                             s31 += a3 * c1
-                            s32 += a3 * c2
-                            s33 += a3 * c3
-                            s34 += a3 * c4
-                        Sp[t] += s00
-                        Sp[t + 1] += s01
-                        Sp[t + 2] += s02
-                        Sp[t + 3] += s03
-                        Sp[t + 4] += s04
-                        Sp[10 + t] += s10
-                        Sp[11 + t] += s11
-                        Sp[12 + t] += s12
-                        Sp[13 + t] += s13
-                        Sp[14 + t] += s14
-                        Sp[20 + t] += s20
-                        Sp[21 + t] += s21
-                        Sp[22 + t] += s22
-                        Sp[23 + t] += s23
-                        Sp[24 + t] += s24
-                        Sp[30 + t] += s30
-                        Sp[31 + t] += s31
-                        Sp[32 + t] += s32
-                        Sp[33 + t] += s33
-                        Sp[34 + t] += s34
+                        Sp[0 + t + 0] += s00
+                        Sp[0 + t + 1] += s01
+                        Sp[10 + t + 0] += s10
+                        Sp[10 + t + 1] += s11
+                        Sp[20 + t + 0] += s20
+                        Sp[20 + t + 1] += s21
+                        Sp[30 + t + 0] += s30
+                        Sp[30 + t + 1] += s31
                 for a in range(k):  # VU_j[f, kk] += sum_i W_ij h_f gq_kk, gq = [QG, Qc]
                     wo = woff[g] + a * ng + (t0 - g0)
                     Vj = VU[b, gj[j0 + a]]

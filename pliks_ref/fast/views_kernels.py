@@ -19,7 +19,7 @@ import numpy as np
 from numba import njit, prange
 
 FM = {"contract", "reassoc"}  # as numba_kernels: FMA contraction and reassociation, no nnan/ninf
-TILE = 64  # vertices per tile (SIMD lanes)
+TILE = 128  # vertices per tile (SIMD lanes), as numba_kernels
 PIVOT_TOL = 1e-13  # a pivot below this share of trace(Q) is a zero (rank < 3: a vertex seen by one view)
 
 
@@ -159,14 +159,13 @@ def moments_rows(xg, sdT, gptr, gjptr, gj, gpptr, gpid, gpa, gpb, woff, Wf, L, b
                         for i in range(m):
                             gq[o, i] = lk[0, a, i] * Ab[l, 0, i] + lk[1, a, i] * Ab[l, 1, i] \
                                 + lk[2, a, i] * Ab[l, 2, i]
-                for l0 in range(0, nA, 4):  # [BB, UB] += Ab Ab^T (upper 4 x 4 blocks)
-                    for l1 in range(l0, nA, 4):
+                for l0 in range(0, nA, 2):  # [BB, UB] += Ab Ab^T (upper 2 x 4 blocks, as in moments)
+                    for l1 in range(l0 // 4 * 4, nA, 4):
                         s00 = s01 = s02 = s03 = s10 = s11 = s12 = s13 = 0.0
-                        s20 = s21 = s22 = s23 = s30 = s31 = s32 = s33 = 0.0
                         for r in range(3):
                             for i in range(m):
-                                a0, a1, a2, a3 = Ab[l0, r, i], Ab[l0 + 1, r, i], Ab[l0 + 2, r, i], Ab[l0 + 3, r, i]
-                                c0, c1, c2, c3 = Ab[l1, r, i], Ab[l1 + 1, r, i], Ab[l1 + 2, r, i], Ab[l1 + 3, r, i]
+                                a0, a1 = Ab[l0 + 0, r, i], Ab[l0 + 1, r, i]
+                                c0, c1, c2, c3 = Ab[l1 + 0, r, i], Ab[l1 + 1, r, i], Ab[l1 + 2, r, i], Ab[l1 + 3, r, i]
                                 s00 += a0 * c0
                                 s01 += a0 * c1
                                 s02 += a0 * c2
@@ -175,30 +174,14 @@ def moments_rows(xg, sdT, gptr, gjptr, gj, gpptr, gpid, gpa, gpb, woff, Wf, L, b
                                 s11 += a1 * c1
                                 s12 += a1 * c2
                                 s13 += a1 * c3
-                                s20 += a2 * c0
-                                s21 += a2 * c1
-                                s22 += a2 * c2
-                                s23 += a2 * c3
-                                s30 += a3 * c0
-                                s31 += a3 * c1
-                                s32 += a3 * c2
-                                s33 += a3 * c3
-                        ABl[l0, l1] += s00
-                        ABl[l0, l1 + 1] += s01
-                        ABl[l0, l1 + 2] += s02
-                        ABl[l0, l1 + 3] += s03
-                        ABl[l0 + 1, l1] += s10
+                        ABl[l0 + 0, l1 + 0] += s00
+                        ABl[l0 + 0, l1 + 1] += s01
+                        ABl[l0 + 0, l1 + 2] += s02
+                        ABl[l0 + 0, l1 + 3] += s03
+                        ABl[l0 + 1, l1 + 0] += s10
                         ABl[l0 + 1, l1 + 1] += s11
                         ABl[l0 + 1, l1 + 2] += s12
                         ABl[l0 + 1, l1 + 3] += s13
-                        ABl[l0 + 2, l1] += s20
-                        ABl[l0 + 2, l1 + 1] += s21
-                        ABl[l0 + 2, l1 + 2] += s22
-                        ABl[l0 + 2, l1 + 3] += s23
-                        ABl[l0 + 3, l1] += s30
-                        ABl[l0 + 3, l1 + 1] += s31
-                        ABl[l0 + 3, l1 + 2] += s32
-                        ABl[l0 + 3, l1 + 3] += s33
                 kk = 0
                 for a in range(3):  # Q's 6 entries (the assembly's order) and h h^T's 10
                     for a2 in range(a, 3):
@@ -212,50 +195,30 @@ def moments_rows(xg, sdT, gptr, gjptr, gj, gpptr, gpid, gpa, gpb, woff, Wf, L, b
                         for i in range(m):
                             Hu[kk, i] = x[e1, i] * x[e2, i]
                         kk += 1
-                for pp in range(gpptr[g], gpptr[g + 1]):  # S_jl[s, t] += sum_i W_ij W_il Q_s Hu_t, 3 x 5 blocks
+                for pp in range(gpptr[g], gpptr[g + 1]):  # S_jl[s, t] += sum_i W_ij W_il Q_s Hu_t, 3 x 2 blocks
                     wa, wb = woff[g] + gpa[pp] * ng + (t0 - g0), woff[g] + gpb[pp] * ng + (t0 - g0)
                     for s6 in range(6):
                         for i in range(m):
                             L6[s6, i] = Wf[wa + i] * Wf[wb + i] * Q6[s6, i]
                     Sp = S6[gpid[pp]]
                     for s in range(0, 6, 3):
-                        for t in range(0, 10, 5):
-                            s00 = s01 = s02 = s03 = s04 = s10 = s11 = s12 = s13 = s14 = 0.0
-                            s20 = s21 = s22 = s23 = s24 = 0.0
+                        for t in range(0, 10, 2):
+                            s00 = s01 = s10 = s11 = s20 = s21 = 0.0
                             for i in range(m):
-                                a0, a1, a2 = L6[s, i], L6[s + 1, i], L6[s + 2, i]
-                                c0, c1, c2, c3, c4 = Hu[t, i], Hu[t + 1, i], Hu[t + 2, i], Hu[t + 3, i], Hu[t + 4, i]
+                                a0, a1, a2 = L6[s + 0, i], L6[s + 1, i], L6[s + 2, i]
+                                c0, c1 = Hu[t + 0, i], Hu[t + 1, i]
                                 s00 += a0 * c0
                                 s01 += a0 * c1
-                                s02 += a0 * c2
-                                s03 += a0 * c3
-                                s04 += a0 * c4
                                 s10 += a1 * c0
                                 s11 += a1 * c1
-                                s12 += a1 * c2
-                                s13 += a1 * c3
-                                s14 += a1 * c4
                                 s20 += a2 * c0
                                 s21 += a2 * c1
-                                s22 += a2 * c2
-                                s23 += a2 * c3
-                                s24 += a2 * c4
-                            o = 10 * s + t
-                            Sp[o] += s00
-                            Sp[o + 1] += s01
-                            Sp[o + 2] += s02
-                            Sp[o + 3] += s03
-                            Sp[o + 4] += s04
-                            Sp[o + 10] += s10
-                            Sp[o + 11] += s11
-                            Sp[o + 12] += s12
-                            Sp[o + 13] += s13
-                            Sp[o + 14] += s14
-                            Sp[o + 20] += s20
-                            Sp[o + 21] += s21
-                            Sp[o + 22] += s22
-                            Sp[o + 23] += s23
-                            Sp[o + 24] += s24
+                            Sp[(s + 0) * 10 + t + 0] += s00
+                            Sp[(s + 0) * 10 + t + 1] += s01
+                            Sp[(s + 1) * 10 + t + 0] += s10
+                            Sp[(s + 1) * 10 + t + 1] += s11
+                            Sp[(s + 2) * 10 + t + 0] += s20
+                            Sp[(s + 2) * 10 + t + 1] += s21
                 for a in range(k):  # VU_j[f, kk] += sum_i W_ij h_f gq_kk: 4 x 3 blocks
                     wo = woff[g] + a * ng + (t0 - g0)
                     Vj = VU[b, gj[j0 + a]]
