@@ -78,7 +78,7 @@ from .are import world_to_relative
 from .camera import check_intrinsics
 from .checks import (RankDeficientError, check_confidences, check_objective, check_pass_options, check_rotations,
                      check_tensor, check_vertex_ids, check_weight, rank_cause)
-from .fast import image_residual, normal_equations
+from .fast import chain_ops, image_residual, normal_equations, pose_report, use_fused
 from .lbs import blend_shapes, rigid_transforms, vertices_to_joints
 from .rotations import axis_angle_to_matrix, matrix_to_axis_angle, skew
 from .system import (J, PliksResult, TemporalOptions, make_options, model_arrays, model_transl, positive,
@@ -269,7 +269,7 @@ def _fast_step(model, uv, K, R, b_lin, w, *, vertex_ids, options: TemporalOption
     rz = rf[:, bsl].sum(0) + w_beta * (bprior - b_lin)
     diag, off, rs = smoothness_blocks(R, o.lambda_pose, o.lambda_transl, o.transl_joints)
     Sd = _blockdiag(diag)
-    solve = chain_factor(A + Sd, off, C, D)
+    solve = chain_factor(A + Sd, off, C, D, ops=chain_ops(A, off, C, D, Sd))  # numba when nothing needs a gradient
     y, z = solve(rf[:, loc] + rs, rz)
     # one more refinement step with the image rows' residual formed per vertex (the assembled N's cancels digits)
     x = torch.cat([y[:, :3 * J], z.expand(T, nb), y[:, 3 * J:]], 1)  # [T, P] per frame, public order
@@ -418,17 +418,23 @@ def _run(model, uv, K, R_init, w, betas_init, *, vertex_ids, options: TemporalOp
                                                              "definite")) from None
         R = axis_angle_to_matrix(omega) @ R  # exact rotation update
         beta = b_lin + dbeta
-        verts, joints, transl, R_rel = _pose(model, R, beta, t[:, 0], dt)
+        if use_fused(R, beta, t, uv_, K_, w_):  # posing and report in one numba pass
+            verts, joints, transl, rms, zmin = pose_report(model, R, beta.expand(T, nb), t[:, 0], vertex_ids, uv_,
+                                                           w_, K_)
+            R_rel = world_to_relative(R, model.parents)
+        else:
+            verts, joints, transl, R_rel = _pose(model, R, beta, t[:, 0], dt)
+            z = verts[:, idx, 2]
+            uv_hat = (K_[:, None, :2] @ verts[:, idx, :, None])[..., 0] / z.abs().clamp_min(1e-12)[..., None]
+            err2 = ((uv_hat - uv_) ** 2).sum(-1)  # [T, n]
+            ms = err2.mean(-1) if w_ is None else (w_ * err2).sum(-1) / w_.sum(-1)
+            rms, zmin = ms.clamp_min(1e-300).sqrt(), z.amin(-1)
         Xv = verts[:, idx]  # [T, n, 3]
-        z = Xv[..., 2]
-        if o.check_front and (z <= 0).any():
-            bad = (z <= 0).any(-1).nonzero().flatten().tolist()
+        if o.check_front and (zmin <= 0).any():
+            bad = (zmin <= 0).nonzero().flatten().tolist()
             raise ValueError(f"the solved body has vertices behind the camera (z <= 0) in frames {bad}: uv, K and "
                              f"R_init are inconsistent")
-        uv_hat = (K_[:, None, :2] @ Xv[..., None])[..., 0] / z.abs().clamp_min(1e-12)[..., None]  # [T, n, 2]
-        err2 = ((uv_hat - uv_) ** 2).sum(-1)  # [T, n]
-        ms = err2.mean(-1) if w_ is None else (w_ * err2).sum(-1) / w_.sum(-1)
-        residuals.append(ms.clamp_min(1e-300).sqrt())
+        residuals.append(rms)
     cast = lambda x: x.to(out_dtype)  # noqa: E731
     return TemporalResult(pose=cast(matrix_to_axis_angle(R_rel)), R_world=cast(R), betas=cast(beta.expand(T, nb)),
                           transl=cast(transl), verts=cast(verts), joints=cast(joints), t=cast(t),

@@ -109,10 +109,12 @@ def chain_solve(A, Bb, C, D, r, rz):
     return chain_factor(A, Bb, C, D)(r, rz)
 
 
-def chain_factor(A, Bb, C, D):
+def chain_factor(A, Bb, C, D, ops=None):
     """Jacobi-scale and factor :func:`chain_solve`'s matrix; returns ``solve(r, rz) -> (y, z)`` (one refinement step).
 
-    Raises ``RankDeficientError`` (cause None: the caller diagnoses) for a zero diagonal or a failed pivot.
+    ``ops``: ``(factor, apply)`` in place of :func:`_factor` and :func:`_chain_apply` (the same maths, not
+    differentiable: :func:`pliks_ref.fast.chain_ops`), or None. Raises ``RankDeficientError`` (cause None: the caller
+    diagnoses) for a zero diagonal or a failed pivot.
     """
     T, m = A.shape[:2]
     dy = torch.diagonal(A, dim1=-2, dim2=-1)  # [T, m]
@@ -125,15 +127,18 @@ def chain_factor(A, Bb, C, D):
     Bs = Bb / (dk[1:, :, :, None] * dk[:-1, :, None, :])
     Cs = C / (dy[:, :, None] * dz)
     Ds = D / (dz[:, None] * dz)
-    factors = _factor(As, Bs, Cs, Ds)
+    fac, app = (_factor, _chain_apply) if ops is None else ops
+    factors = fac(As, Bs, Cs, Ds)
+    if factors[3] and ops is not None:  # a failed pivot: the torch twin names every failing frame
+        factors = _factor(As, Bs, Cs, Ds)
     if factors[3] or factors[4]:
         raise RankDeficientError(factors[3] or [0], None if factors[3] else "the shared-shape Schur complement is "
                                  "singular (use w_beta > 0 for a shape space that holds rigid motions)")
 
     def solve(r, rz):
-        y, z = _chain_apply(factors, Bs, r / dy, rz / dz)
+        y, z = app(factors, Bs, r / dy, rz / dz)
         ry, rzz = chain_matvec(As, Bs, Cs, Ds, y, z)
-        y2, z2 = _chain_apply(factors, Bs, r / dy - ry, rz / dz - rzz)
+        y2, z2 = app(factors, Bs, r / dy - ry, rz / dz - rzz)
         y, z = (y + y2) / dy, (z + z2) / dz
         if not (torch.isfinite(y).all() and torch.isfinite(z).all()):
             raise RankDeficientError((~torch.isfinite(y)).any(-1).nonzero().flatten().tolist() or [0])

@@ -107,14 +107,14 @@ def test_positional_checker_flags_a_long_call():
     """A synthetic 9-positional call to a solver function fails; a kernel call, 8 positional or keywords do not."""
     src = {
         "fast/solver.py": "def _solve_loop(model, uv, K, R, w, beta0, *, options=None):\n    pass\n"
-                          "def _use_fused(*tensors):\n    pass\n",
+                          "def use_fused(*tensors):\n    pass\n",
         "fast/numba_kernels.py": "def moments(a, b, c, d, e, f, g, h, i, j):\n    pass\n",
         "pliks.py": "@numba.njit\ndef tiny(a, b, c, d, e, f, g, h, i):\n    pass\n"
                     "def solve():\n"
                     "    _solve_loop(m, uv, K, R, w, b0, ids, opts, fz)\n"  # 9: flagged
                     "    _solve_loop(m, uv, K, R, w, b0, ids, opts)\n"  # 8: fine
                     "    _solve_loop(m, *args)\n"  # hidden count: flagged
-                    "    _use_fused(uv, *rest)\n"  # a varargs function: fine
+                    "    use_fused(uv, *rest)\n"  # a varargs function: fine
                     "    moments(1, 2, 3, 4, 5, 6, 7, 8, 9, 10)\n"  # kernel: exempt
                     "    tiny(1, 2, 3, 4, 5, 6, 7, 8, 9)\n"  # njit: exempt
                     "    torch.einsum('a', 1, 2, 3, 4, 5, 6, 7, 8, 9)\n",  # not a solver function

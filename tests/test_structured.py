@@ -119,7 +119,7 @@ def test_fused_and_torch_moments_agree(toy):
     for a, b in zip(st._refine_moments(plan, uv, s.K_crop, R, betas, w, x, True),
                     st._refine_moments(plan, uv, s.K_crop, R, betas, w, x, False)):
         assert _rel(a, b) < 1e-13
-    verts, joints, transl, rms, zmin = st._pose_residual(toy, R, betas, s.t_joint[:, 0], ids, uv, w, s.K_crop)
+    verts, joints, transl, rms, zmin = st.pose_report(toy, R, betas, s.t_joint[:, 0], ids, uv, w, s.K_crop)
     for a, b in zip((verts, joints, transl), st._pose(toy, R, betas, s.t_joint[:, 0], f64)):
         assert _rel(a, b) < 1e-13
     X = verts[:, ids]

@@ -6,8 +6,11 @@ import torch
 
 from pliks_ref import pliks
 from pliks_ref import temporal as tp
+from pliks_ref.checks import RankDeficientError
+from pliks_ref.fast import chain_ops
 from pliks_ref.rotations import random_rotations
 from pliks_ref.synth import make_scenes
+from pliks_ref.temporal_chain import chain_factor
 
 f64 = torch.float64
 
@@ -123,6 +126,18 @@ def test_chain_solve_equals_dense_inverse():
     y, z = tp.chain_solve(A, B, C, N[T * m:, T * m:], r[:T * m].view(T, m), r[T * m:])
     x = torch.linalg.solve(N, r)
     assert _rel(torch.cat([y.reshape(-1), z]), x) < 1e-12
+    ops = chain_ops(A)
+    if ops is not None:  # the numba chain (pliks_ref.fast.chain): the same solution
+        yf, zf = chain_factor(A, B, C, N[T * m:, T * m:], ops=ops)(r[:T * m].view(T, m), r[T * m:])
+        assert _rel(torch.cat([yf.reshape(-1), zf]), x) < 1e-12
+        bad = A.clone()
+        bad[1, 0, 1] = bad[1, 1, 0] = 10 * (bad[1, 0, 0] * bad[1, 1, 1]).sqrt()  # frame 1's pivot is indefinite
+        named = []
+        for o in (None, ops):
+            with pytest.raises(RankDeficientError) as e:
+                chain_factor(bad, B, C, N[T * m:, T * m:], ops=o)
+            named.append(e.value.batch)
+        assert named[0] == named[1] and 1 in named[0]
 
 
 def test_rotation_rows_match_the_cross_product():

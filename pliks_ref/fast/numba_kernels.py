@@ -357,7 +357,7 @@ def pose_residual(Jt, Jsd, parents, vptr, vj, vw, Rw, beta, t0, ids, uv, w, K, v
     r"""Pose the full mesh from world rotations and report the fit (``solver._pose`` + the residual of ``solve``).
 
     ``verts [B, N, 3]`` holds the shaped rest vertices :math:`\bar x + \mathbf B\beta` on entry (one GEMM,
-    ``solver._pose_residual``) and the posed ones on exit, skinned with the transforms of :func:`skin_transforms`
+    ``posing.pose_report``) and the posed ones on exit, skinned with the transforms of :func:`skin_transforms`
     (root translation ``t0 [B, 3]``); then for the used vertices ``ids`` (``uv [B,n,2]``, ``w [B,n]`` or ``[B,0]``):
     the w-weighted RMS pixel error ``res [B]`` and the least depth ``zmin [B]``.
     """

@@ -1,6 +1,6 @@
 """Posing a structured solution: the skinned model (no pose blend shapes) of world rotations, shape and root translation.
 
-:func:`_pose` is :func:`pliks_ref.pliks.pose_from_solution` with sparse skinning (torch); :func:`_pose_residual` the
+:func:`_pose` is :func:`pliks_ref.pliks.pose_from_solution` with sparse skinning (torch); :func:`pose_report` the
 same fused in numba with the fit's report (the RMS reprojection error and the nearest depth) in the same pass.
 """
 from __future__ import annotations
@@ -59,8 +59,19 @@ class Skin(torch.autograd.Function):
         return None, gT, gv
 
 
-def _pose_residual(model, R_world, betas, t0, vertex_ids, uv, w, K):
-    """Fused posing + fit report ``(verts, joints, transl, rms [B], zmin [B])`` (numba ``pose_residual``)."""
+def pose_report(model, R_world, betas, t0, vertex_ids, uv, w, K):
+    r"""The posed model of a solution and the fit's report, fused (numba ``pose_residual``; no autograd).
+
+    :math:`v_i = \sum_j \mathcal W_{ij} T_j [\bar x_i + \mathbf B_i\beta; 1]` for all N vertices, then over the
+    used ones the w-weighted RMS pixel error and the least depth.
+
+    Args:
+        model: body model; R_world: ``[B, 24, 3, 3]``; betas: ``[B, nb]``; t0: ``[B, 3]`` the root's translation
+        unknown; vertex_ids: ``[n]`` or None (all); uv: ``[B, n, 2]``; w: ``[B, n]`` or None; K: ``[B, 3, 3]``.
+
+    Returns:
+        ``(verts [B, N, 3], joints [B, 24, 3], transl [B, 3], rms [B], zmin [B])``.
+    """
     from . import numba_kernels
 
     B, dt = R_world.shape[0], R_world.dtype

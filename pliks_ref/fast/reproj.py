@@ -33,16 +33,16 @@ def start_rows(model, plan, R: torch.Tensor, beta: torch.Tensor, vertex_ids, uv:
 
     Fused (outputs in group order, as :func:`gauss_newton_inputs`'s) with ``skin_groups`` (``plan``, the used vertices',
     has the skinning weights: ``linear_model="blended"``): one numba kernel (``gn_kernels.start_rows``) on the shaped
-    rest vertices ``xg`` (``solver._xg(plan, beta)``). Else posed (``posing._pose_residual`` fused, ``posing._pose``
+    rest vertices ``xg`` (``solver._xg(plan, beta)``). Else posed (``posing.pose_report`` fused, ``posing._pose``
     not), then :func:`~pliks_ref.reprojection.rigid_solve` and :func:`gauss_newton_inputs`. Same numbers up to
     rounding.
     """
-    from .posing import _pose, _pose_residual
+    from .posing import _pose, pose_report
 
     B, n = uv.shape[:2]
     if not (fused and skin_groups):
         z = torch.zeros(B, 3, dtype=R.dtype)
-        P = (_pose_residual(model, R, beta, z, vertex_ids, uv, w, K) if fused else _pose(model, R, beta, z, R.dtype))[0]
+        P = (pose_report(model, R, beta, z, vertex_ids, uv, w, K) if fused else _pose(model, R, beta, z, R.dtype))[0]
         P = P if vertex_ids is None else P[:, vertex_ids]
         return gauss_newton_inputs(P, uv, K, w, fused, plan.groups[2] if fused else None,
                                    offset=rigid_solve(K, *rigid_moments(P, uv, w)))

@@ -55,7 +55,7 @@ from . import split as _split
 from . import implicit, warmup
 from .implicit import detached, implicit_step
 from .plan import _ident, _np, _plan
-from .posing import _pose, _pose_residual
+from .posing import _pose, pose_report
 from .reproj import add_joint_rows, chord_points, gauss_newton_inputs, joint_chord_residual, rotate, start_rows
 from .torch_moments import _linear_verts, _moments_torch, _rhs_moments_torch, _vertex_terms
 
@@ -92,7 +92,7 @@ def _fused_available(*tensors) -> bool:
     return _kernels() is not None and warmup.ready()
 
 
-def _use_fused(*tensors) -> bool:
+def use_fused(*tensors) -> bool:
     """The fully fused path: :func:`_fused_available` and no tensor needs a gradient."""
     if torch.is_grad_enabled() and any(t.requires_grad for t in tensors if t is not None):
         return False
@@ -296,7 +296,7 @@ def _prepare(model, uv, K, R_world, betas, w, *, vertex_ids, linear_model: str, 
     betas = torch.zeros(B, model.num_betas, dtype=dtype, device=uv.device) if betas is None else betas.to(dtype)
     K, R = K.to(dtype), R_world.to(dtype)
     plan = _plan(model, vertex_ids, linear_model, dtype)
-    return betas, K, R, plan, (_use_fused(uv, K, R, betas, w) if fused is None else fused)
+    return betas, K, R, plan, (use_fused(uv, K, R, betas, w) if fused is None else fused)
 
 
 def _system(model, plan, uv, K, R, betas, w, *, options: SolveOptions, fz: bool, xg=None, D=None):
@@ -426,7 +426,7 @@ def solve_structured(model, uv, K, R_init, w=None, betas_init=None, *, vertex_id
     """
     o = SolveOptions() if options is None else options
     B = uv.shape[0]
-    fz = _use_fused(uv, K, R_init, w, betas_init, *o.tensors())
+    fz = use_fused(uv, K, R_init, w, betas_init, *o.tensors())
     chunk = FUSED_CHUNK if fz else BATCH_CHUNK
     if B > chunk:
         parts = []
@@ -483,7 +483,7 @@ def _solve_loop(model, uv, K, R, w, beta0, *, vertex_ids, options: SolveOptions,
         R = rotate(R, omega, fz)  # exact rotation update
         betas = b_lin + dbeta
         if fz:  # posing, residual and depth check in one kernel
-            verts, joints, transl, rms, zmin = _pose_residual(model, R, betas, t[:, 0], vertex_ids, uv, w, K)
+            verts, joints, transl, rms, zmin = pose_report(model, R, betas, t[:, 0], vertex_ids, uv, w, K)
             Xv = verts[:, idx]
         else:
             verts, joints, transl = _pose(model, R, betas, t[:, 0], dt, fused=fs)

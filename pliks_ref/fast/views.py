@@ -44,7 +44,7 @@ from .posing import _pose
 from .reproj import rotate
 from .split import cut as _cut
 from .solver import (_assemble, _factor_solve, _moments, _refine_moments, _refine_solve, _rhs_public, _tmaps,
-                     _use_fused, _xg, SPLIT_MIN, VB_BUDGET)
+                     use_fused, _xg, SPLIT_MIN, VB_BUDGET)
 
 __all__ = ["views_normal_equations", "solve_views_structured", "rotate_unknowns", "VIEWS_CHUNK"]
 
@@ -139,7 +139,7 @@ def views_normal_equations(model, uv, K, R_cam, t_cam, R_world, betas=None, w=No
     betas = torch.zeros(B, nb, dtype=dt, device=uv.device) if betas is None else betas.to(dt)
     plan = _plan(model, vertex_ids, linear_model, dt)
     K, R_cam, t_cam, R_world = K.to(dt), R_cam.to(dt), t_cam.to(dt), R_world.to(dt)
-    fz = _use_fused(uv, K, R_cam, t_cam, R_world, betas, w) if fused is None else fused
+    fz = use_fused(uv, K, R_cam, t_cam, R_world, betas, w) if fused is None else fused
     if fz:  # the world-frame rows (module docstring)
         N, rhs, _ = _rows_system(plan, _view_rows(plan, uv, K, R_cam, t_cam, w), R_world, betas)
         return N, rhs
@@ -240,7 +240,7 @@ def _fused_loop(model, uv, K, Rc, tc, R, w, beta0, *, vertex_ids, options: Multi
         if o.check_front and (zmin <= 0).any():
             raise ValueError(_behind_message((zmin <= 0).nonzero().tolist()))
         residuals.append(rms)
-    return _result(model, R, betas, transl, verts, joints, t, residuals, out_dtype)
+    return _result(model, R, betas, t, (verts, joints, transl), residuals, out_dtype=out_dtype)
 
 
 def _behind_message(bad) -> str:
@@ -249,8 +249,10 @@ def _behind_message(bad) -> str:
             f"K, R_cam, t_cam and R_init are inconsistent")
 
 
-def _result(model, R, betas, transl, verts, joints, t, residuals, out_dtype) -> PliksResult:
-    """The :class:`~pliks_ref.system.PliksResult` of the last pass, in ``out_dtype``."""
+def _result(model, R, betas, t, posed, residuals, *, out_dtype) -> PliksResult:
+    """The :class:`~pliks_ref.system.PliksResult` of the last pass (``posed``: its verts, joints, transl), in
+    ``out_dtype``."""
+    verts, joints, transl = posed
     cast = lambda v: v.to(out_dtype)  # noqa: E731
     return PliksResult(pose=cast(matrix_to_axis_angle(world_to_relative(R, model.parents))), R_world=cast(R),
                        betas=cast(betas), transl=cast(transl), verts=cast(verts), joints=cast(joints), t=cast(t),
@@ -324,7 +326,7 @@ def solve_views_structured(model, uv, K, R_cam, t_cam, R_init, w=None, betas_ini
     if structured:
         def step(uv_, K_, Rc, tc, R, b_lin, w_, options):  # noqa: F811
             return _solve_pass(model, uv_, K_, Rc, tc, R, b_lin, w_, vertex_ids=vertex_ids, options=options)
-    fz = _use_fused(uv, K, R_cam, t_cam, R_init, w, betas_init, *o.tensors()) if o.fused is None else o.fused
+    fz = use_fused(uv, K, R_cam, t_cam, R_init, w, betas_init, *o.tensors()) if o.fused is None else o.fused
     o = replace(o, fused=fz)  # every pass and its normal equations take the same path (torch when a gradient is needed)
     if fz and structured:
         inputs = dict(uv=uv_, K=K_, Rc=Rc, tc=tc, R=R, w=w_, beta0=beta0)  # per body: cut by split.solve_split
@@ -356,4 +358,4 @@ def solve_views_structured(model, uv, K, R_cam, t_cam, R_init, w=None, betas_ini
             err2 = ((p[..., :2] / z.abs().clamp_min(1e-12)[..., None] - uv_) ** 2).sum(-1)  # [B, C, n]
             ms = err2.mean((1, 2)) if w_ is None else (w_ * err2).sum((1, 2)) / w_.sum((1, 2))
             residuals.append(ms.clamp_min(1e-300).sqrt())
-    return _result(model, R, betas, transl, verts, joints, t, residuals, out_dtype)
+    return _result(model, R, betas, t, (verts, joints, transl), residuals, out_dtype=out_dtype)
