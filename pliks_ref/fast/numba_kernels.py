@@ -359,7 +359,7 @@ def pose_residual(Jt, Jsd, parents, vptr, vj, vw, Rw, beta, t0, ids, uv, w, K, v
     ``verts [B, N, 3]`` holds the shaped rest vertices :math:`\bar x + \mathbf B\beta` on entry (one GEMM,
     ``posing.pose_report``) and the posed ones on exit, skinned with the transforms of :func:`skin_transforms`
     (root translation ``t0 [B, 3]``); then for the used vertices ``ids`` (``uv [B,n,2]``, ``w [B,n]`` or ``[B,0]``):
-    the w-weighted RMS pixel error ``res [B]`` and the least depth ``zmin [B]``.
+    the w-weighted RMS pixel error ``res [B]`` and the least depth ``zmin [B]`` (0 and inf for no ``ids``).
     """
     B, N, nj = beta.shape[0], verts.shape[1], Jt.shape[0]
     for b in prange(B):
@@ -374,6 +374,9 @@ def pose_residual(Jt, Jsd, parents, vptr, vj, vw, Rw, beta, t0, ids, uv, w, K, v
                 o1 += ww * (Rw[b, j, 1, 0] * v0 + Rw[b, j, 1, 1] * v1 + Rw[b, j, 1, 2] * v2 + Tt[j, 1])
                 o2 += ww * (Rw[b, j, 2, 0] * v0 + Rw[b, j, 2, 1] * v1 + Rw[b, j, 2, 2] * v2 + Tt[j, 2])
             verts[b, i, 0], verts[b, i, 1], verts[b, i, 2] = o0, o1, o2
+        if ids.shape[0] == 0:  # posing only (posing.pose_fused)
+            res[b], zmin[b] = 0.0, np.inf
+            continue
         se, sw, zm = 0.0, 0.0, np.inf
         for k in range(ids.shape[0]):
             X0, X1, X2 = verts[b, ids[k], 0], verts[b, ids[k], 1], verts[b, ids[k], 2]

@@ -85,3 +85,12 @@ def pose_report(model, R_world, betas, t0, vertex_ids, uv, w, K):
                              _np(betas), _np(t0), ids, _np(uv), _np(w) if w is not None else np.zeros((B, 0)), _np(K),
                              verts.numpy(), joints.numpy(), transl.numpy(), rms.numpy(), zmin.numpy())
     return verts, joints, transl, rms, zmin
+
+
+def pose_fused(model, R_world, betas, t0):
+    """:func:`pose_report`'s posing alone: ``(verts [B, N, 3], joints [B, 24, 3], transl [B, 3])`` (no autograd)."""
+    B, dt = R_world.shape[0], R_world.dtype
+    none = torch.zeros(0, dtype=torch.long)
+    verts, joints, transl, _, _ = pose_report(model, R_world, betas, t0, none, torch.zeros(B, 0, 2, dtype=dt), None,
+                                              torch.zeros(B, 3, 3, dtype=dt))
+    return verts, joints, transl

@@ -40,7 +40,7 @@ from ..system import (J, MultiviewOptions, PliksResult, model_arrays, num_unknow
                       regulariser_rows, unpack)
 from . import split as _split
 from .plan import _np, _plan
-from .posing import _pose
+from .posing import _pose, pose_fused
 from .reproj import rotate
 from .split import cut as _cut
 from .solver import (_assemble, _factor_solve, _moments, _refine_moments, _refine_solve, _rhs_public, _tmaps,
@@ -234,7 +234,7 @@ def _fused_loop(model, uv, K, Rc, tc, R, w, beta0, *, vertex_ids, options: Multi
         omega, dbeta, t = unpack(x, nb)
         R = rotate(R, omega, True)  # exact rotation update
         betas = b_lin + dbeta
-        verts, joints, transl = _pose(model, R, betas, t[:, 0], dt, fused=True)
+        verts, joints, transl = pose_fused(model, R, betas, t[:, 0])
         rms, zmin = torch.empty(B, dtype=dt), torch.empty(B, C, dtype=dt)
         views_residual(_np(verts), ids, _np(uv), _np(w_), _np(K), _np(Rc), _np(tc), rms.numpy(), zmin.numpy())
         if o.check_front and (zmin <= 0).any():

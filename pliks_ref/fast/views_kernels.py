@@ -28,53 +28,54 @@ def view_rows(order, uv, w, K, Rc, tc, L, bo):  # pragma: no cover
     r"""World-frame rows ``L [B, 3, 3, n]`` (row k, coordinate, vertex) and offsets ``bo [B, 3, n]`` (module docstring).
 
     ``order [n]``: group position -> index into ``uv [B, C, n, 2]`` / ``w [B, C, n]`` (``[B, C, 0]``: all ones);
-    ``K``, ``Rc [B, C, 3, 3]``, ``tc [B, C, 3]``. Outputs in group order; a vertex no view sees has zero rows.
+    ``K``, ``Rc [B, C, 3, 3]``, ``tc [B, C, 3]``. Outputs in group order; a vertex no view sees has zero rows. The sums
+    over the views run over all vertices at once (SIMD over the vertices), then the 3 x 3 factorisations.
     """
     B, C, n = uv.shape[0], uv.shape[1], order.shape[0]
     for b in prange(B):
-        for p in range(n):
-            vi = order[p]
-            q00 = q01 = q02 = q11 = q12 = q22 = 0.0
-            l0 = l1 = l2 = 0.0
-            for c in range(C):
-                wi = w[b, c, vi] if w.shape[2] else 1.0
-                if wi == 0.0:
-                    continue
-                for r in range(2):
-                    u = uv[b, c, vi, r]
-                    qa = wi * K[b, c, r, 0]
-                    qb = wi * K[b, c, r, 1]
-                    qc = wi * (K[b, c, r, 2] - u)
+        A = np.zeros((9, n))  # Q (6 entries) and l (3) per vertex
+        U = np.empty((2, n))  # one view's pixels and confidences in group order (contiguous: SIMD below)
+        Wv = np.ones(n)
+        for c in range(C):
+            for p in range(n):
+                vi = order[p]
+                U[0, p], U[1, p] = uv[b, c, vi, 0], uv[b, c, vi, 1]
+                if w.shape[2]:
+                    Wv[p] = w[b, c, vi]
+            for r in range(2):
+                k0, k1, k2 = K[b, c, r, 0], K[b, c, r, 1], K[b, c, r, 2]
+                t0, t1, t2 = tc[b, c, 0], tc[b, c, 1], tc[b, c, 2]
+                for p in range(n):
+                    wi = Wv[p]
+                    qa, qb, qc = wi * k0, wi * k1, wi * (k2 - U[r, p])
                     g0 = Rc[b, c, 0, 0] * qa + Rc[b, c, 1, 0] * qb + Rc[b, c, 2, 0] * qc
                     g1 = Rc[b, c, 0, 1] * qa + Rc[b, c, 1, 1] * qb + Rc[b, c, 2, 1] * qc
                     g2 = Rc[b, c, 0, 2] * qa + Rc[b, c, 1, 2] * qb + Rc[b, c, 2, 2] * qc
-                    o = qa * tc[b, c, 0] + qb * tc[b, c, 1] + qc * tc[b, c, 2]
-                    q00 += g0 * g0
-                    q01 += g0 * g1
-                    q02 += g0 * g2
-                    q11 += g1 * g1
-                    q12 += g1 * g2
-                    q22 += g2 * g2
-                    l0 += g0 * o
-                    l1 += g1 * o
-                    l2 += g2 * o
+                    o = qa * t0 + qb * t1 + qc * t2
+                    A[0, p] += g0 * g0
+                    A[1, p] += g0 * g1
+                    A[2, p] += g0 * g2
+                    A[3, p] += g1 * g1
+                    A[4, p] += g1 * g2
+                    A[5, p] += g2 * g2
+                    A[6, p] += g0 * o
+                    A[7, p] += g1 * o
+                    A[8, p] += g2 * o
+        for p in range(n):  # Q = L L^T (lower), L beta = l; a pivot below tol is a zero (its column and offset 0)
+            q00, q01, q02, q11, q12, q22 = A[0, p], A[1, p], A[2, p], A[3, p], A[4, p], A[5, p]
             tol = PIVOT_TOL * (q00 + q11 + q22)
-            a00 = a10 = a20 = a11 = a21 = a22 = 0.0  # L (lower): column k is row k of the output
-            b0 = b1 = b2 = 0.0
-            if q00 > tol:
-                a00 = np.sqrt(q00)
-                a10, a20 = q01 / a00, q02 / a00
-                b0 = l0 / a00
+            a00 = np.sqrt(q00) if q00 > tol else 0.0
+            i0 = 1.0 / a00 if a00 > 0.0 else 0.0
+            a10, a20, b0 = q01 * i0, q02 * i0, A[6, p] * i0
             d1 = q11 - a10 * a10
-            if d1 > tol:
-                a11 = np.sqrt(d1)
-                a21 = (q12 - a20 * a10) / a11
-                b1 = (l1 - a10 * b0) / a11
+            a11 = np.sqrt(d1) if d1 > tol else 0.0
+            i1 = 1.0 / a11 if a11 > 0.0 else 0.0
+            a21, b1 = (q12 - a20 * a10) * i1, (A[7, p] - a10 * b0) * i1
             d2 = q22 - a20 * a20 - a21 * a21
-            if d2 > tol:
-                a22 = np.sqrt(d2)
-                b2 = (l2 - a20 * b0 - a21 * b1) / a22
-            L[b, 0, 0, p], L[b, 0, 1, p], L[b, 0, 2, p] = a00, a10, a20
+            a22 = np.sqrt(d2) if d2 > tol else 0.0
+            i2 = 1.0 / a22 if a22 > 0.0 else 0.0
+            b2 = (A[8, p] - a20 * b0 - a21 * b1) * i2
+            L[b, 0, 0, p], L[b, 0, 1, p], L[b, 0, 2, p] = a00, a10, a20  # column k of L is row k here
             L[b, 1, 0, p], L[b, 1, 1, p], L[b, 1, 2, p] = 0.0, a11, a21
             L[b, 2, 0, p], L[b, 2, 1, p], L[b, 2, 2, p] = 0.0, 0.0, a22
             bo[b, 0, p], bo[b, 1, p], bo[b, 2, p] = b0, b1, b2
