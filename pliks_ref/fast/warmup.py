@@ -27,12 +27,14 @@ _STATE: dict = {}  # "state": None | "compiling" | "ready"; "proc": the child
 
 
 def _dispatchers() -> list:
-    from . import cholesky, gn_kernels, numba_kernels, skin_kernels
+    from . import chain_kernels, cholesky, gn_kernels, numba_kernels, skin_kernels, views_kernels
 
     return [numba_kernels.moments, numba_kernels.refine, numba_kernels.assemble, numba_kernels.pose_residual,
             cholesky.chol_solve, cholesky.chol_resolve, gn_kernels.start_rows, gn_kernels.gn_rows,
             gn_kernels.joint_blocks, gn_kernels.add_blocks, gn_kernels.joint_chord, gn_kernels.rotate,
-            gn_kernels.chord_limit, skin_kernels.skin, skin_kernels.skin_grad]
+            gn_kernels.chord_limit, skin_kernels.skin, skin_kernels.skin_grad, views_kernels.view_rows,
+            views_kernels.moments_rows, views_kernels.refine_rows, views_kernels.views_residual,
+            chain_kernels.factor_kernel, chain_kernels.apply_kernel]
 
 
 def cache_is_warm() -> bool:
