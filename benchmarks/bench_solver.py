@@ -323,7 +323,9 @@ def _machine() -> str:
         nb = f"numba {numba.__version__}"
     except ImportError:
         nb = "no numba (pure-torch structured path)"
-    return (f"Machine: {cpu} (AVX-512), {os.cpu_count()} cores ({torch.get_num_threads()} torch threads), "
+    flags = next((ln.split(":", 1)[1].split() for ln in open("/proc/cpuinfo") if ln.startswith("flags")), [])
+    simd = "AVX-512" if "avx512f" in flags else "AVX2" if "avx2" in flags else "no AVX2"
+    return (f"Machine: {cpu} ({simd}), {os.cpu_count()} cores ({torch.get_num_threads()} torch threads), "
             f"{os.sysconf('SC_PAGE_SIZE') * os.sysconf('SC_PHYS_PAGES') / 2**30:.0f} GB RAM, Python "
             f"{platform.python_version()}, torch {torch.__version__}, {nb}, float64. "
             f"Load average when the table was written: {os.getloadavg()[0]:.1f}.")

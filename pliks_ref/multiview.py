@@ -26,15 +26,21 @@ single-view one around the rotations :math:`R'_j = R_c \tilde R_j` with unknowns
     N = \sum_c T_c^\top A'^\top_c A'_c T_c, \quad
     A^\top b = \sum_c T_c^\top \big(A'^\top_c b'_c - \textstyle\sum_i M'^\top_i Q_{ci} t_c\big)
 
-so the structured solver's moments and assembly (:mod:`pliks_ref.fast`, fused numba or pure torch) run
-unchanged on the ``B*C`` single-view systems, and :math:`T_c` (3x3 blocks, exact) is applied to their
-normal equations. The :math:`t_c` term is split for accuracy (:mod:`pliks_ref.fast.views`): the single-view
-unknowns are shifted, :math:`t'_j = R_c t_j + t_c` (so the refinement step's residual is formed from the
-camera-frame vertices, with no cancellation), and the few-ulp remainder :math:`(1 - \sum_j \mathcal W_{ij}) t_c`
-(float32 SMPL weights miss 1 by 3e-8) is added back exactly. The stacked :math:`A` is never built;
-:func:`build_system` builds it (:func:`pliks_ref.pliks.build_system` per view, then :math:`A'_c T_c`) for the
-reference :func:`solve_naive`. Cost (open model, 16 bodies x 4 views, 3 passes, 2 loaded cores): ~36 ms per
-body, ~9 ms per body and view (single-view ``pliks.solve``: ~5 ms per body).
+so the structured solver's moments and assembly (:mod:`pliks_ref.fast`, pure torch) run unchanged on the
+``B*C`` single-view systems, and :math:`T_c` (3x3 blocks, exact) is applied to their normal equations. The
+:math:`t_c` term is split for accuracy (:mod:`pliks_ref.fast.views`): the single-view unknowns are shifted,
+:math:`t'_j = R_c t_j + t_c` (so the refinement step's residual is formed from the camera-frame vertices, with no
+cancellation), and the few-ulp remainder :math:`(1 - \sum_j \mathcal W_{ij}) t_c` (float32 SMPL weights miss 1 by
+3e-8) is added back exactly. That is the differentiable path.
+
+**The world-frame rows** (the fused numba path, :mod:`pliks_ref.fast.views_kernels`). View c's rows of vertex i are
+:math:`g^\top X_i + o` in the world frame (:math:`g = R_c^\top q_{cir}`, :math:`o = q_{cir}^\top t_c`); summed over
+the views they are :math:`X_i^\top Q_i X_i + 2 l_i^\top X_i` + const, which the Cholesky factor of
+:math:`Q_i = \sum g g^\top` turns into three rows with offsets. One pass of the single-view moments over those rows
+gives :math:`N` and :math:`A^\top b` directly, so C views cost about one single-view solve plus a pass over the
+views (4 views, batch 64: 543–736 fits/s against 671–1,046 for single-view ``pliks.solve`` on 2 cores,
+``benchmarks/bench_multiview.py``). The stacked :math:`A` is never built; :func:`build_system` builds it
+(:func:`pliks_ref.pliks.build_system` per view, then :math:`A'_c T_c`) for the reference :func:`solve_naive`.
 
 **Not supported**: the depth prior / depth constraint of single-view ``solve`` (``w_depth``,
 ``depth_prior``) is camera-specific and C >= 2 calibrated views fix the depth already: passing it

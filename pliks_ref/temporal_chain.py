@@ -8,7 +8,9 @@ The normal matrix of T frames with one shared shape (derived in :mod:`pliks_ref.
 
 with dense frame blocks :math:`A_f [m, m]`, block-diagonal couplings :math:`B_f` (3x3 blocks) and the dense
 border :math:`C_f [m, n_\beta]`, :math:`D`. :func:`chain_solve` solves :math:`N [y; z] = [r; r_z]` in
-:math:`O(T m^3)` without forming :math:`N`; every step is a torch op (differentiable).
+:math:`O(T m^3)` without forming :math:`N`; every step is a torch op (differentiable). When nothing needs a
+gradient, :func:`pliks_ref.temporal.solve` passes the same elimination in numba (:mod:`pliks_ref.fast.chain`,
+``chain_factor(..., ops=)``).
 """
 from __future__ import annotations
 
