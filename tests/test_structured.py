@@ -106,6 +106,17 @@ def test_image_residual_matches_dense(toy, linear_model):
         assert r.shape == ref.shape and _rel(r, ref) < 1e-10
 
 
+def test_split_cat_joins_consecutive_views_without_a_copy():
+    """The parts of a preallocated output come back as one view of it; other pieces are concatenated."""
+    buf = torch.arange(24.0, dtype=f64).view(6, 4)
+    joined = sp._joined([buf[:2], buf[2:5], buf[5:]])
+    assert joined.data_ptr() == buf.data_ptr() and torch.equal(joined, buf)
+    gap = sp._joined([buf[:2], buf[3:]])  # not consecutive: a copy
+    assert gap.data_ptr() != buf.data_ptr() and torch.equal(gap, torch.cat([buf[:2], buf[3:]]))
+    other = sp._joined([buf[:2], buf[2:].clone()])  # another tensor's rows: a copy
+    assert torch.equal(other, buf) and other.data_ptr() != buf.data_ptr()
+
+
 def test_fused_and_torch_moments_agree(toy):
     if not HAS_NUMBA:
         pytest.skip("numba not installed")

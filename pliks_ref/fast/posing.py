@@ -59,7 +59,7 @@ class Skin(torch.autograd.Function):
         return None, gT, gv
 
 
-def pose_report(model, R_world, betas, t0, vertex_ids, uv, w, K):
+def pose_report(model, R_world, betas, t0, vertex_ids, uv, w, K, *, out=None):
     r"""The posed model of a solution and the fit's report, fused (numba ``pose_residual``; no autograd).
 
     :math:`v_i = \sum_j \mathcal W_{ij} T_j [\bar x_i + \mathbf B_i\beta; 1]` for all N vertices, then over the
@@ -67,7 +67,8 @@ def pose_report(model, R_world, betas, t0, vertex_ids, uv, w, K):
 
     Args:
         model: body model; R_world: ``[B, 24, 3, 3]``; betas: ``[B, nb]``; t0: ``[B, 3]`` the root's translation
-        unknown; vertex_ids: ``[n]`` or None (all); uv: ``[B, n, 2]``; w: ``[B, n]`` or None; K: ``[B, 3, 3]``.
+        unknown; vertex_ids: ``[n]`` or None (all); uv: ``[B, n, 2]``; w: ``[B, n]`` or None; K: ``[B, 3, 3]``;
+        out: a contiguous ``[B, N, 3]`` tensor of R_world's dtype to write ``verts`` into, or None.
 
     Returns:
         ``(verts [B, N, 3], joints [B, 24, 3], transl [B, 3], rms [B], zmin [B])``.
@@ -76,7 +77,8 @@ def pose_report(model, R_world, betas, t0, vertex_ids, uv, w, K):
 
     B, dt = R_world.shape[0], R_world.dtype
     plan = _plan(model, None, "blended", dt, weights="full")
-    verts, joints = torch.empty(B, model.num_verts, 3, dtype=dt), torch.empty(B, J, 3, dtype=dt)
+    verts = torch.empty(B, model.num_verts, 3, dtype=dt) if out is None else out
+    joints = torch.empty(B, J, 3, dtype=dt)
     transl, rms, zmin = torch.empty(B, 3, dtype=dt), torch.empty(B, dtype=dt), torch.empty(B, dtype=dt)
     ids = np.arange(model.num_verts) if vertex_ids is None else vertex_ids.cpu().numpy().astype(np.int64)
     n3 = plan.tmpl.numel()

@@ -416,28 +416,32 @@ def _solve_ne_implicit(model, plan, uv, K, R, betas, w, *, options: SolveOptions
 
 # ---------------------------------------------------------------- the solver
 def solve_structured(model, uv, K, R_init, w=None, betas_init=None, *, vertex_ids=None,
-                     options: SolveOptions | None = None) -> PliksResult:
+                     options: SolveOptions | None = None, verts_out=None) -> PliksResult:
     """:func:`~pliks_ref.pliks.solve` with ``method="structured"`` (inputs already validated there; same arguments).
 
     ``uv [B, n, 2]``, ``K [B, 3, 3]``, ``R_init [B, 24, 3, 3]``, ``w [B, n]``, ``betas_init [B, nb]``, ``vertex_ids
     [n]`` as there; ``options``: its :class:`~pliks_ref.system.SolveOptions` (None: the defaults). Returns the
     :class:`~pliks_ref.system.PliksResult`; the batch is processed in chunks of :data:`BATCH_CHUNK` bodies
-    (:data:`FUSED_CHUNK` on the fused path).
+    (:data:`FUSED_CHUNK` on the fused path, every chunk posing its bodies into one preallocated ``verts``, or into
+    ``verts_out``, so that no copy joins them).
     """
     o = SolveOptions() if options is None else options
     B = uv.shape[0]
     fz = use_fused(uv, K, R_init, w, betas_init, *o.tensors())
     chunk = FUSED_CHUNK if fz else BATCH_CHUNK
+    if fz and verts_out is None and o.solve_dtype == uv.dtype:
+        verts_out = torch.empty(B, model.num_verts, 3, dtype=uv.dtype)  # written in place by every chunk and part
     if B > chunk:
         parts = []
         for s in range(0, B, chunk):
             sl = slice(s, s + chunk)
             uv_s, K_s, R_s, w_s, b_s = (_split.cut(a, sl) for a in (uv, K, R_init, w, betas_init))
-            parts.append(solve_structured(model, uv_s, K_s, R_s, w_s, b_s, vertex_ids=vertex_ids, options=o.rows(sl)))
-        return PliksResult.cat(parts)
+            parts.append(solve_structured(model, uv_s, K_s, R_s, w_s, b_s, vertex_ids=vertex_ids, options=o.rows(sl),
+                                          verts_out=_split.cut(verts_out, sl)))
+        return _split.cat(parts)
     uv_, K_, R, w_, beta0, oc = cast_inputs(o.solve_dtype, model.num_betas, uv=uv, K=K, R_init=R_init, w=w,
                                             betas_init=betas_init, options=o)
-    inputs = dict(uv=uv_, K=K_, R=R, w=w_, beta0=beta0)  # per body: cut by split.solve_split
+    inputs = dict(uv=uv_, K=K_, R=R, w=w_, beta0=beta0, verts_out=verts_out)  # per body: cut by split.solve_split
     fs = not fz and _use_fused_solve(o, uv, K, R_init, w, betas_init, *o.tensors())
     rest = dict(vertex_ids=vertex_ids, options=oc, fz=fz, fs=fs, out_dtype=uv.dtype)
     with one_torch_thread(fz):
@@ -451,10 +455,11 @@ def solve_structured(model, uv, K, R_init, w=None, betas_init=None, *, vertex_id
         return _solve_loop(model, **inputs, **rest)
 
 
-def _solve_loop(model, uv, K, R, w, beta0, *, vertex_ids, options: SolveOptions, fz: bool, out_dtype, fs=False):
+def _solve_loop(model, uv, K, R, w, beta0, *, vertex_ids, options: SolveOptions, fz: bool, out_dtype, fs=False,
+                verts_out=None):
     """The Gauss-Newton passes of :func:`solve_structured`: ``uv, K, R, w, beta0`` and the ``options``' priors in the
     solve dtype (:func:`~pliks_ref.system.cast_inputs`); ``fz``: the numba kernels; ``fs``: the differentiable fused
-    solve (:func:`_solve_ne`); ``out_dtype``: the result's."""
+    solve (:func:`_solve_ne`); ``out_dtype``: the result's; ``verts_out``: where the fused posing writes ``verts``."""
     o, nb, dt = options, model.num_betas, uv.dtype
     idx = slice(None) if vertex_ids is None else vertex_ids
     plan = _plan(model, vertex_ids, o.linear_model, dt)
@@ -483,7 +488,8 @@ def _solve_loop(model, uv, K, R, w, beta0, *, vertex_ids, options: SolveOptions,
         R = rotate(R, omega, fz)  # exact rotation update
         betas = b_lin + dbeta
         if fz:  # posing, residual and depth check in one kernel
-            verts, joints, transl, rms, zmin = pose_report(model, R, betas, t[:, 0], vertex_ids, uv, w, K)
+            verts, joints, transl, rms, zmin = pose_report(model, R, betas, t[:, 0], vertex_ids, uv, w, K,
+                                                           out=verts_out)
             Xv = verts[:, idx]
         else:
             verts, joints, transl = _pose(model, R, betas, t[:, 0], dt, fused=fs)

@@ -9,17 +9,37 @@ from __future__ import annotations
 import os
 import threading
 from concurrent.futures import ThreadPoolExecutor
+from dataclasses import fields
 
 import torch
 
-from ..system import PliksResult
-
-__all__ = ["cut", "split_workers", "solve_split"]
+__all__ = ["cut", "cat", "split_workers", "solve_split"]
 
 
 def cut(a, sl: slice):
     """Rows ``sl`` of a per-body argument (tensors with a batch dimension); anything else as it is."""
     return a[sl] if isinstance(a, torch.Tensor) and a.dim() >= 1 else a
+
+
+def _joined(ts: list) -> torch.Tensor:
+    """``torch.cat(ts)``, or, when the pieces are consecutive contiguous rows of one tensor (a preallocated output
+    written part by part), the view of them all: no copy."""
+    a = ts[0]
+    if len(ts) > 1 and a.dim() and all(t.is_contiguous() and t.shape[1:] == a.shape[1:] and t.dtype == a.dtype
+                                       and t.untyped_storage().data_ptr() == a.untyped_storage().data_ptr() for t in ts):
+        row, ptr = a[0:1].numel() * a.element_size(), a.data_ptr()
+        for t in ts:
+            if t.data_ptr() != ptr:
+                return torch.cat(ts)
+            ptr += t.shape[0] * row
+        return a.as_strided((sum(t.shape[0] for t in ts),) + tuple(a.shape[1:]), a.stride())
+    return torch.cat(ts)
+
+
+def cat(parts: list):
+    """:meth:`~pliks_ref.system.PliksResult.cat` of consecutive parts, without copying a field that the parts wrote
+    into one preallocated tensor (the fused path's ``verts``)."""
+    return type(parts[0])(**{f.name: _joined([getattr(p, f.name) for p in parts]) for f in fields(parts[0])})
 
 
 
@@ -70,4 +90,4 @@ def solve_split(loop, model, inputs: dict, rest: dict):
             parts.append(f.result())
         except ValueError:
             failed = True
-    return None if failed else PliksResult.cat(parts)
+    return None if failed else cat(parts)
