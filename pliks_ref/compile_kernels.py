@@ -1,6 +1,6 @@
 """Compile the fused PLIKS kernels into numba's cache: ``python -m pliks_ref.compile_kernels``.
 
-A few solves that compile (and cache) every main kernel of :mod:`pliks_ref.fast` (~90 s on 2 cores; later processes
+A few solves that compile (and cache) every main kernel of :mod:`pliks_ref.fast` (~3 min on 2 cores; later processes
 load them in about a second). :mod:`pliks_ref.fast.warmup` runs it in a child process when a solve meets a cold
 cache; run it yourself to prepare an environment ahead of use (an image build, a fresh machine).
 """

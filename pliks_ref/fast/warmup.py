@@ -1,11 +1,12 @@
-"""The fused kernels' first compile, in the background: a cold start in a second, not a minute and a half.
+"""The fused kernels' first compile, in the background: a cold start in a second, not minutes.
 
 numba compiles the fused kernels on first use and caches them (``cache=True``): later processes load them in about
 a second. In a fresh environment (a new clone, a new machine, an empty ``NUMBA_CACHE_DIR``) that first compile
-takes ~90 s on 2 cores, most of it the moments and refinement kernels. So, when the cache is cold, the first fused
-call starts ``python -m pliks_ref.compile_kernels`` in a child process, which compiles the kernels into the cache by
-running a few solves, says so once on stderr, and lets :func:`ready` answer False: until the child is done every
-solve takes the pure-torch path (the same numbers up to rounding, slower), then the fused one, loaded from the cache.
+takes ~3 min on 2 cores, most of it the moments and refinement kernels (single-view and multi-view). So, when the
+cache is cold, the first fused call starts ``python -m pliks_ref.compile_kernels`` in a child process, which
+compiles the kernels into the cache by running a few solves, says so once on stderr, and lets :func:`ready` answer
+False: until the child is done every solve takes the pure-torch path (the same numbers up to rounding, slower), then
+the fused one, loaded from the cache.
 
 ``PLIKS_COMPILE=foreground`` compiles in the calling process instead, on first use, as numba does by itself (the
 tests do this, so that every run takes the same path); ``background`` is the default. One child at a time per cache
@@ -85,7 +86,7 @@ def ready() -> bool:
             return True
         _STATE.update(state="compiling", proc=proc, t0=time.time())
         print("pliks_ref: compiling the fast PLIKS kernels (numba) in the background, once per environment "
-              "(~90 s on 2 cores); until then solve runs on the pure-torch path", file=sys.stderr, flush=True)
+              "(~3 min on 2 cores); until then solve runs on the pure-torch path", file=sys.stderr, flush=True)
         return False
     proc = _STATE["proc"]
     if proc is not None and proc.poll() is None:
