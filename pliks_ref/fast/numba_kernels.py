@@ -54,6 +54,70 @@ def _tile_rows(order, w, uv, K, b, t0, m, x, q, Rb):  # pragma: no cover
             Rb[e, i] = 0.0
 
 
+@njit(inline="always")
+def _gram_upper(Ab, nA, R, m, ABl):  # pragma: no cover
+    """``ABl += Ab Ab^T`` over ``R`` rows and ``m`` lanes of ``Ab [nA, R, TILE]`` (``nA`` a multiple of 4): the upper
+    blocks of 2 x 4, 8 accumulators (as many as AVX2's 16 vector registers hold beside the operands)."""
+    for l0 in range(0, nA, 2):
+        for l1 in range(l0 // 4 * 4, nA, 4):
+            s00 = s01 = s02 = s03 = s10 = s11 = s12 = s13 = 0.0
+            for r in range(R):
+                for i in range(m):
+                    a0, a1 = Ab[l0 + 0, r, i], Ab[l0 + 1, r, i]
+                    c0, c1, c2, c3 = Ab[l1 + 0, r, i], Ab[l1 + 1, r, i], Ab[l1 + 2, r, i], Ab[l1 + 3, r, i]
+                    s00 += a0 * c0
+                    s01 += a0 * c1
+                    s02 += a0 * c2
+                    s03 += a0 * c3
+                    s10 += a1 * c0
+                    s11 += a1 * c1
+                    s12 += a1 * c2
+                    s13 += a1 * c3
+            ABl[l0 + 0, l1 + 0] += s00
+            ABl[l0 + 0, l1 + 1] += s01
+            ABl[l0 + 0, l1 + 2] += s02
+            ABl[l0 + 0, l1 + 3] += s03
+            ABl[l0 + 1, l1 + 0] += s10
+            ABl[l0 + 1, l1 + 1] += s11
+            ABl[l0 + 1, l1 + 2] += s12
+            ABl[l0 + 1, l1 + 3] += s13
+
+
+@njit(inline="always")
+def _outer_4x3(Vj, L4, gq, m3, m):  # pragma: no cover
+    """``Vj[f, kk] += sum_i L4[f, i] gq[kk, i]`` for ``f < 4``, ``kk < m3`` (a multiple of 3), over ``m`` lanes: 4 x 3
+    register blocks."""
+    for kk in range(0, m3, 3):
+        s00 = s01 = s02 = s10 = s11 = s12 = s20 = s21 = s22 = s30 = s31 = s32 = 0.0
+        for i in range(m):
+            a0, a1, a2, a3 = L4[0, i], L4[1, i], L4[2, i], L4[3, i]
+            c0, c1, c2 = gq[kk, i], gq[kk + 1, i], gq[kk + 2, i]
+            s00 += a0 * c0
+            s01 += a0 * c1
+            s02 += a0 * c2
+            s10 += a1 * c0
+            s11 += a1 * c1
+            s12 += a1 * c2
+            s20 += a2 * c0
+            s21 += a2 * c1
+            s22 += a2 * c2
+            s30 += a3 * c0
+            s31 += a3 * c1
+            s32 += a3 * c2
+        Vj[0, kk] += s00
+        Vj[0, kk + 1] += s01
+        Vj[0, kk + 2] += s02
+        Vj[1, kk] += s10
+        Vj[1, kk + 1] += s11
+        Vj[1, kk + 2] += s12
+        Vj[2, kk] += s20
+        Vj[2, kk + 1] += s21
+        Vj[2, kk + 2] += s22
+        Vj[3, kk] += s30
+        Vj[3, kk + 1] += s31
+        Vj[3, kk + 2] += s32
+
+
 @njit(parallel=True, cache=True, nogil=True)
 def assemble(S, V, BB, U, UB, R, pj, pl, u3, u4, N, rhs):  # pragma: no cover
     """``N [B,P,P]``, ``rhs [B,P]`` (public order ``[omega, dbeta, t]``) from the moments (``solver._assemble``).
@@ -197,31 +261,7 @@ def moments(xg, sdT, order, gptr, gjptr, gj, gpptr, gpid, gpa, gpb, woff, Wf, uv
                             gq[a * nb + l, i] = q[0, a, i] * Ab[l, 0, i] + q[1, a, i] * Ab[l, 1, i]
                     for i in range(m):
                         gq[3 * nb + a, i] = q[0, a, i] * Ab[nb, 0, i] + q[1, a, i] * Ab[nb, 1, i]
-                # [BB, UB] += Ab Ab^T (upper blocks of 2 x 4; rows nb + 1.. are zero): 8 accumulators, as many as
-                # AVX2's 16 vector registers hold beside the operands
-                for l0 in range(0, nA, 2):
-                    for l1 in range(l0 // 4 * 4, nA, 4):
-                        s00 = s01 = s02 = s03 = s10 = s11 = s12 = s13 = 0.0
-                        for r in range(2):
-                            for i in range(m):
-                                a0, a1 = Ab[l0 + 0, r, i], Ab[l0 + 1, r, i]
-                                c0, c1, c2, c3 = Ab[l1 + 0, r, i], Ab[l1 + 1, r, i], Ab[l1 + 2, r, i], Ab[l1 + 3, r, i]
-                                s00 += a0 * c0
-                                s01 += a0 * c1
-                                s02 += a0 * c2
-                                s03 += a0 * c3
-                                s10 += a1 * c0
-                                s11 += a1 * c1
-                                s12 += a1 * c2
-                                s13 += a1 * c3
-                        ABl[l0 + 0, l1 + 0] += s00
-                        ABl[l0 + 0, l1 + 1] += s01
-                        ABl[l0 + 0, l1 + 2] += s02
-                        ABl[l0 + 0, l1 + 3] += s03
-                        ABl[l0 + 1, l1 + 0] += s10
-                        ABl[l0 + 1, l1 + 1] += s11
-                        ABl[l0 + 1, l1 + 2] += s12
-                        ABl[l0 + 1, l1 + 3] += s13
+                _gram_upper(Ab, nA, 2, m, ABl)  # [BB, UB] += Ab Ab^T (rows nb + 1.. are zero)
                 for i in range(m):
                     vi = order[t0 + i]
                     wi = w[b, vi] if w.shape[1] else 1.0
@@ -272,35 +312,7 @@ def moments(xg, sdT, order, gptr, gjptr, gj, gpptr, gpid, gpa, gpb, woff, Wf, uv
                     for f in range(4):
                         for i in range(m):
                             L4[f, i] = Wf[wo + i] * x[f, i]
-                    for kk in range(0, m3, 3):
-                        s00 = s01 = s02 = s10 = s11 = s12 = s20 = s21 = s22 = s30 = s31 = s32 = 0.0
-                        for i in range(m):
-                            a0, a1, a2, a3 = L4[0, i], L4[1, i], L4[2, i], L4[3, i]
-                            c0, c1, c2 = gq[kk, i], gq[kk + 1, i], gq[kk + 2, i]
-                            s00 += a0 * c0
-                            s01 += a0 * c1
-                            s02 += a0 * c2
-                            s10 += a1 * c0
-                            s11 += a1 * c1
-                            s12 += a1 * c2
-                            s20 += a2 * c0
-                            s21 += a2 * c1
-                            s22 += a2 * c2
-                            s30 += a3 * c0
-                            s31 += a3 * c1
-                            s32 += a3 * c2
-                        Vj[0, kk] += s00
-                        Vj[0, kk + 1] += s01
-                        Vj[0, kk + 2] += s02
-                        Vj[1, kk] += s10
-                        Vj[1, kk + 1] += s11
-                        Vj[1, kk + 2] += s12
-                        Vj[2, kk] += s20
-                        Vj[2, kk + 1] += s21
-                        Vj[2, kk + 2] += s22
-                        Vj[3, kk] += s30
-                        Vj[3, kk + 1] += s31
-                        Vj[3, kk + 2] += s32
+                    _outer_4x3(Vj, L4, gq, m3, m)
         for l in range(nb):
             UB[b, l] = ABl[l, nb]
             for l2 in range(l, nb):

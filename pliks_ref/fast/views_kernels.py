@@ -18,6 +18,8 @@ cost is then one single-view solve plus the pass over the views, instead of C si
 import numpy as np
 from numba import njit, prange
 
+from .numba_kernels import _gram_upper, _outer_4x3  # the register-blocked products, shared
+
 FM = {"contract", "reassoc"}  # as numba_kernels: FMA contraction and reassociation, no nnan/ninf
 TILE = 128  # vertices per tile (SIMD lanes), as numba_kernels
 PIVOT_TOL = 1e-13  # a pivot below this share of trace(Q) is a zero (rank < 3: a vertex seen by one view)
@@ -160,29 +162,7 @@ def moments_rows(xg, sdT, gptr, gjptr, gj, gpptr, gpid, gpa, gpb, woff, Wf, L, b
                         for i in range(m):
                             gq[o, i] = lk[0, a, i] * Ab[l, 0, i] + lk[1, a, i] * Ab[l, 1, i] \
                                 + lk[2, a, i] * Ab[l, 2, i]
-                for l0 in range(0, nA, 2):  # [BB, UB] += Ab Ab^T (upper 2 x 4 blocks, as in moments)
-                    for l1 in range(l0 // 4 * 4, nA, 4):
-                        s00 = s01 = s02 = s03 = s10 = s11 = s12 = s13 = 0.0
-                        for r in range(3):
-                            for i in range(m):
-                                a0, a1 = Ab[l0 + 0, r, i], Ab[l0 + 1, r, i]
-                                c0, c1, c2, c3 = Ab[l1 + 0, r, i], Ab[l1 + 1, r, i], Ab[l1 + 2, r, i], Ab[l1 + 3, r, i]
-                                s00 += a0 * c0
-                                s01 += a0 * c1
-                                s02 += a0 * c2
-                                s03 += a0 * c3
-                                s10 += a1 * c0
-                                s11 += a1 * c1
-                                s12 += a1 * c2
-                                s13 += a1 * c3
-                        ABl[l0 + 0, l1 + 0] += s00
-                        ABl[l0 + 0, l1 + 1] += s01
-                        ABl[l0 + 0, l1 + 2] += s02
-                        ABl[l0 + 0, l1 + 3] += s03
-                        ABl[l0 + 1, l1 + 0] += s10
-                        ABl[l0 + 1, l1 + 1] += s11
-                        ABl[l0 + 1, l1 + 2] += s12
-                        ABl[l0 + 1, l1 + 3] += s13
+                _gram_upper(Ab, nA, 3, m, ABl)  # [BB, UB] += Ab Ab^T (numba_kernels' blocks)
                 kk = 0
                 for a in range(3):  # Q's 6 entries (the assembly's order) and h h^T's 10
                     for a2 in range(a, 3):
@@ -226,35 +206,7 @@ def moments_rows(xg, sdT, gptr, gjptr, gj, gpptr, gpid, gpa, gpb, woff, Wf, L, b
                     for f in range(4):
                         for i in range(m):
                             L4[f, i] = Wf[wo + i] * x[f, i]
-                    for kk in range(0, m3, 3):
-                        s00 = s01 = s02 = s10 = s11 = s12 = s20 = s21 = s22 = s30 = s31 = s32 = 0.0
-                        for i in range(m):
-                            a0, a1, a2, a3 = L4[0, i], L4[1, i], L4[2, i], L4[3, i]
-                            c0, c1, c2 = gq[kk, i], gq[kk + 1, i], gq[kk + 2, i]
-                            s00 += a0 * c0
-                            s01 += a0 * c1
-                            s02 += a0 * c2
-                            s10 += a1 * c0
-                            s11 += a1 * c1
-                            s12 += a1 * c2
-                            s20 += a2 * c0
-                            s21 += a2 * c1
-                            s22 += a2 * c2
-                            s30 += a3 * c0
-                            s31 += a3 * c1
-                            s32 += a3 * c2
-                        Vj[0, kk] += s00
-                        Vj[0, kk + 1] += s01
-                        Vj[0, kk + 2] += s02
-                        Vj[1, kk] += s10
-                        Vj[1, kk + 1] += s11
-                        Vj[1, kk + 2] += s12
-                        Vj[2, kk] += s20
-                        Vj[2, kk + 1] += s21
-                        Vj[2, kk + 2] += s22
-                        Vj[3, kk] += s30
-                        Vj[3, kk + 1] += s31
-                        Vj[3, kk + 2] += s32
+                    _outer_4x3(Vj, L4, gq, m3, m)
         for l in range(nb):
             UB[b, l] = ABl[l, nb]
             for l2 in range(l, nb):
