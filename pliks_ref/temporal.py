@@ -80,12 +80,12 @@ from .are import world_to_relative
 from .camera import check_intrinsics
 from .checks import (RankDeficientError, check_confidences, check_objective, check_pass_options, check_rotations,
                      check_tensor, check_vertex_ids, check_weight, rank_cause)
-from .fast import chain_ops, image_residual, normal_equations, pose_report, use_fused
+from .fast import chain_frames, image_residual, normal_equations, pose_report, use_fused
 from .lbs import blend_shapes, rigid_transforms, vertices_to_joints
 from .rotations import axis_angle_to_matrix, matrix_to_axis_angle, skew
 from .system import (J, PliksResult, TemporalOptions, make_options, model_arrays, model_transl, positive,
                      root_rest_joint)
-from .temporal_chain import chain_factor, chain_matvec, chain_solve
+from .temporal_chain import chain_factor, chain_solve
 
 __all__ = ["solve", "solve_naive", "rotation_rows", "smoothness_blocks", "chain_solve", "validate_inputs",
            "TemporalResult", "TemporalOptions"]
@@ -165,6 +165,18 @@ def smoothness_blocks(R: torch.Tensor, lambda_pose: float, lambda_transl: float,
     rhs[1:, :J] += lp * (G[1:].transpose(-1, -2) @ d[..., None])[..., 0]
     rhs[:-1, :J] -= lp * (G[:-1].transpose(-1, -2) @ d[..., None])[..., 0]
     return diag, off, rhs.reshape(T, NL)
+
+
+def smoothness_matvec(diag: torch.Tensor, off: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
+    """The smoothness terms' normal matrix times ``y [T, 144]`` (:func:`smoothness_blocks`' ``diag``, ``off``): per
+    frame ``diag_f y_f + off_f y_{f-1} + off_{f+1}^T y_{f+1}`` ``[T, 144]``."""
+    T = y.shape[0]
+    yb = y.view(T, 2 * J, 3, 1)
+    out = (diag @ yb)[..., 0]  # [T, 48, 3]
+    if T > 1:
+        out = out + torch.cat([torch.zeros_like(out[:1]), (off @ yb[:-1])[..., 0]])
+        out = out + torch.cat([(off.transpose(-1, -2) @ yb[1:])[..., 0], torch.zeros_like(out[:1])])
+    return out.reshape(T, NL)
 
 
 def _blockdiag(blocks: torch.Tensor) -> torch.Tensor:
@@ -263,15 +275,15 @@ def _fast_step(model, uv, K, R, b_lin, w, *, vertex_ids, options: TemporalOption
                                                  vertex_ids=vertex_ids, linear_model=o.linear_model, e=e,
                                                  quadratic=False)  # A^T e: independent of x, formed once
     rf = rf if ate is None else rf + ate
-    om, tt = slice(0, 3 * J), slice(3 * J + nb, 6 * J + nb)
-    A = torch.cat([torch.cat([Nf[:, om, om], Nf[:, om, tt]], 2), torch.cat([Nf[:, tt, om], Nf[:, tt, tt]], 2)], 1)
-    # A [T, 144, 144]: the (omega, t) rows and columns (slices: index_select on dim 2 was 10x slower)
-    C = Nf[:, loc, bsl]  # [T, 144, nb]: the border
     D = Nf[:, bsl, bsl].sum(0) + w_beta * torch.eye(nb, dtype=uv.dtype, device=uv.device)
     rz = rf[:, bsl].sum(0) + w_beta * (bprior - b_lin)
     diag, off, rs = smoothness_blocks(R, o.lambda_pose, o.lambda_transl, o.transl_joints)
-    Sd = _blockdiag(diag)
-    solve = chain_factor(A + Sd, off, C, D, ops=chain_ops(A, off, C, D, Sd))  # numba when nothing needs a gradient
+    solve = chain_frames(Nf, loc, diag, off, D) if use_fused(Nf, diag, off, D) else None  # numba, no dense blocks
+    if solve is None:  # the torch twin (differentiable; it also names the frames of a failed pivot)
+        om, tt = slice(0, 3 * J), slice(3 * J + nb, 6 * J + nb)
+        A = torch.cat([torch.cat([Nf[:, om, om], Nf[:, om, tt]], 2), torch.cat([Nf[:, tt, om], Nf[:, tt, tt]], 2)], 1)
+        # A [T, 144, 144]: the (omega, t) rows and columns (slices: index_select on dim 2 was 10x slower)
+        solve = chain_factor(A + _blockdiag(diag), off, Nf[:, loc, bsl], D)  # border C [T, 144, nb]
     y, z = solve(rf[:, loc] + rs, rz)
     # one more refinement step with the image rows' residual formed per vertex (the assembled N's cancels digits)
     x = torch.cat([y[:, :3 * J], z.expand(T, nb), y[:, 3 * J:]], 1)  # [T, P] per frame, public order
@@ -283,7 +295,7 @@ def _fast_step(model, uv, K, R, b_lin, w, *, vertex_ids, options: TemporalOption
                              linear_model=o.linear_model)
         img = img if ate is None else img + ate
     img[:, :3 * J] = img[:, :3 * J] - o.w_pose * y[:, :3 * J]  # the pose rows sqrt(w_pose) omega = 0
-    sy = chain_matvec(Sd, off, torch.zeros_like(C), torch.zeros_like(D), y, z)[0]  # smoothness rows' N y
+    sy = smoothness_matvec(diag, off, y)  # the smoothness rows' N y
     dy, dz = solve(img[:, loc] + rs - sy, img[:, bsl].sum(0) + w_beta * (bprior - b_lin - z))
     y, z = y + dy, z + dz
     return y[:, :3 * J].reshape(T, J, 3), z, y[:, 3 * J:].reshape(T, J, 3)

@@ -9,8 +9,7 @@ The normal matrix of T frames with one shared shape (derived in :mod:`pliks_ref.
 with dense frame blocks :math:`A_f [m, m]`, block-diagonal couplings :math:`B_f` (3x3 blocks) and the dense
 border :math:`C_f [m, n_\beta]`, :math:`D`. :func:`chain_solve` solves :math:`N [y; z] = [r; r_z]` in
 :math:`O(T m^3)` without forming :math:`N`; every step is a torch op (differentiable). When nothing needs a
-gradient, :func:`pliks_ref.temporal.solve` passes the same elimination in numba (:mod:`pliks_ref.fast.chain`,
-``chain_factor(..., ops=)``).
+gradient, :func:`pliks_ref.temporal.solve` runs the same solve in numba (:func:`pliks_ref.fast.chain.chain_frames`).
 """
 from __future__ import annotations
 
@@ -111,38 +110,49 @@ def chain_solve(A, Bb, C, D, r, rz):
     return chain_factor(A, Bb, C, D)(r, rz)
 
 
-def chain_factor(A, Bb, C, D, ops=None):
+def jacobi_scales(dy2: torch.Tensor, dz2: torch.Tensor):
+    """The Jacobi scales ``(sqrt(dy2) [T, m], sqrt(dz2) [nb])`` of the diagonal ``dy2`` of the frames' blocks and
+    ``dz2`` of the shape's; raises ``RankDeficientError`` naming the frames with a zero (or negative) diagonal."""
+    if (dy2 <= 0).any() or (dz2 <= 0).any():
+        raise RankDeficientError((dy2 <= 0).any(-1).nonzero().flatten().tolist() or [0])
+    return dy2.sqrt(), dz2.sqrt()
+
+
+def schur_error() -> RankDeficientError:
+    """The error of a singular shared-shape Schur complement."""
+    return RankDeficientError([0], "the shared-shape Schur complement is singular (use w_beta > 0 for a shape space "
+                              "that holds rigid motions)")
+
+
+def check_finite(y: torch.Tensor, z: torch.Tensor):
+    """``(y, z)``, or ``RankDeficientError`` naming the frames whose solution is not finite."""
+    if not (torch.isfinite(y).all() and torch.isfinite(z).all()):
+        raise RankDeficientError((~torch.isfinite(y)).any(-1).nonzero().flatten().tolist() or [0])
+    return y, z
+
+
+def chain_factor(A, Bb, C, D):
     """Jacobi-scale and factor :func:`chain_solve`'s matrix; returns ``solve(r, rz) -> (y, z)`` (one refinement step).
 
-    ``ops``: ``(factor, apply)`` in place of :func:`_factor` and :func:`_chain_apply` (the same maths, not
-    differentiable: :func:`pliks_ref.fast.chain_ops`), or None. Raises ``RankDeficientError`` (cause None: the caller
-    diagnoses) for a zero diagonal or a failed pivot.
+    Raises ``RankDeficientError`` (cause None: the caller diagnoses) for a zero diagonal or a failed pivot. The same
+    solve in numba, without the dense blocks: :func:`pliks_ref.fast.chain.chain_frames`.
     """
     T, m = A.shape[:2]
-    dy = torch.diagonal(A, dim1=-2, dim2=-1)  # [T, m]
-    dz = torch.diagonal(D)
-    if (dy <= 0).any() or (dz <= 0).any():
-        raise RankDeficientError((dy <= 0).any(-1).nonzero().flatten().tolist() or [0])
-    dy, dz = dy.sqrt(), dz.sqrt()
+    dy, dz = jacobi_scales(torch.diagonal(A, dim1=-2, dim2=-1), torch.diagonal(D))
     As = A / (dy[:, :, None] * dy[:, None, :])
     dk = dy.view(T, m // 3, 3)  # [T, k, 3]
     Bs = Bb / (dk[1:, :, :, None] * dk[:-1, :, None, :])
     Cs = C / (dy[:, :, None] * dz)
     Ds = D / (dz[:, None] * dz)
-    fac, app = (_factor, _chain_apply) if ops is None else ops
-    factors = fac(As, Bs, Cs, Ds)
-    if factors[3] and ops is not None:  # a failed pivot: the torch twin names every failing frame
-        factors = _factor(As, Bs, Cs, Ds)
-    if factors[3] or factors[4]:
-        raise RankDeficientError(factors[3] or [0], None if factors[3] else "the shared-shape Schur complement is "
-                                 "singular (use w_beta > 0 for a shape space that holds rigid motions)")
+    factors = _factor(As, Bs, Cs, Ds)
+    if factors[3]:
+        raise RankDeficientError(factors[3])
+    if factors[4]:
+        raise schur_error()
 
     def solve(r, rz):
-        y, z = app(factors, Bs, r / dy, rz / dz)
+        y, z = _chain_apply(factors, Bs, r / dy, rz / dz)
         ry, rzz = chain_matvec(As, Bs, Cs, Ds, y, z)
-        y2, z2 = app(factors, Bs, r / dy - ry, rz / dz - rzz)
-        y, z = (y + y2) / dy, (z + z2) / dz
-        if not (torch.isfinite(y).all() and torch.isfinite(z).all()):
-            raise RankDeficientError((~torch.isfinite(y)).any(-1).nonzero().flatten().tolist() or [0])
-        return y, z
+        y2, z2 = _chain_apply(factors, Bs, r / dy - ry, rz / dz - rzz)
+        return check_finite((y + y2) / dy, (z + z2) / dz)
     return solve

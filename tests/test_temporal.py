@@ -7,7 +7,7 @@ import torch
 from pliks_ref import pliks
 from pliks_ref import temporal as tp
 from pliks_ref.checks import RankDeficientError
-from pliks_ref.fast import chain_ops
+from pliks_ref.fast import chain_frames, use_fused
 from pliks_ref.rotations import random_rotations
 from pliks_ref.synth import make_scenes
 from pliks_ref.temporal_chain import chain_factor
@@ -126,18 +126,35 @@ def test_chain_solve_equals_dense_inverse():
     y, z = tp.chain_solve(A, B, C, N[T * m:, T * m:], r[:T * m].view(T, m), r[T * m:])
     x = torch.linalg.solve(N, r)
     assert _rel(torch.cat([y.reshape(-1), z]), x) < 1e-12
-    ops = chain_ops(A)
-    if ops is not None:  # the numba chain (pliks_ref.fast.chain): the same solution
-        yf, zf = chain_factor(A, B, C, N[T * m:, T * m:], ops=ops)(r[:T * m].view(T, m), r[T * m:])
+    if use_fused(A):  # the numba chain (pliks_ref.fast.chain_frames) on the frames' full normal matrices
+        P1 = m + nb  # each frame's public order [omega, beta, t], its shape block D / T
+        loc = torch.cat([torch.arange(72), torch.arange(72 + nb, P1)])
+        diag = torch.zeros(T, m // 3, 3, 3, dtype=f64)  # half of the diagonal 3x3 blocks as the smoothness terms
+        k = torch.arange(m // 3)
+        for f in range(T):
+            diag[f] = 0.5 * A[f].reshape(m // 3, 3, m // 3, 3)[k, :, k, :]
+
+        def frames(A):
+            Nf = torch.zeros(T, P1, P1, dtype=f64)
+            Nf[:, loc[:, None], loc] = A - torch.stack([torch.block_diag(*d) for d in diag])
+            Nf[:, loc, 72:72 + nb], Nf[:, 72:72 + nb, loc] = C, C.transpose(1, 2)
+            return Nf
+        D = N[T * m:, T * m:]
+        yf, zf = chain_frames(frames(A), loc, diag, B, D)(r[:T * m].view(T, m), r[T * m:])
         assert _rel(torch.cat([yf.reshape(-1), zf]), x) < 1e-12
-        bad = A.clone()
-        bad[1, 0, 1] = bad[1, 1, 0] = 10 * (bad[1, 0, 0] * bad[1, 1, 1]).sqrt()  # frame 1's pivot is indefinite
-        named = []
-        for o in (None, ops):
-            with pytest.raises(RankDeficientError) as e:
-                chain_factor(bad, B, C, N[T * m:, T * m:], ops=o)
-            named.append(e.value.batch)
-        assert named[0] == named[1] and 1 in named[0]
+        for T_ in (1, 2, 3):  # the twist at either end
+            Nt = N[:T_ * m, :T_ * m]
+            Nt = torch.cat([torch.cat([Nt, N[:T_ * m, T * m:]], 1), torch.cat([N[T * m:, :T_ * m], D], 1)])
+            rt = torch.cat([r[:T_ * m], r[T * m:]])
+            yt, zt = chain_frames(frames(A)[:T_], loc, diag[:T_], B[:T_ - 1], D)(rt[:T_ * m].view(T_, m), rt[T_ * m:])
+            assert _rel(torch.cat([yt.reshape(-1), zt]), torch.linalg.solve(Nt, rt)) < 1e-12, T_
+        for f in range(T):  # an indefinite pivot in any frame: None (the torch twin names it, below)
+            bad = A.clone()
+            bad[f, 0, 1] = bad[f, 1, 0] = 10 * (bad[f, 0, 0] * bad[f, 1, 1]).sqrt()
+            assert chain_frames(frames(bad), loc, diag, B, D) is None, f
+        with pytest.raises(RankDeficientError) as e:
+            chain_factor(bad, B, C, D)
+        assert T - 1 in e.value.batch
 
 
 def test_rotation_rows_match_the_cross_product():

@@ -20,17 +20,17 @@ The room, in reading order:
 * :mod:`.views` (+ its numba kernel :mod:`.views_kernels`) – multi-view PLIKS (:mod:`pliks_ref.multiview`): the C
   views' single-view moments rotated into one world system and summed (torch), or every vertex's rows of all views as
   three world-frame rows (numba); :func:`solve_views_structured`;
-* :mod:`.chain` (+ :mod:`.chain_kernels`) – the temporal solver's block elimination in time, in numba
-  (:func:`chain_ops`).
+* :mod:`.chain` (+ :mod:`.chain_kernels`) – the temporal solver's block elimination in time, twisted over two
+  threads, in numba (:func:`chain_frames`).
 
 Shared with the dense solver, and imported from there only: :mod:`pliks_ref.system` (the unknowns, the result, the
 options :class:`~pliks_ref.system.SolveOptions`, the regulariser rows) and :mod:`pliks_ref.checks`.
 """
-from .chain import chain_ops
+from .chain import chain_frames
 from .posing import pose_report
 from .solver import image_residual, normal_equations, solve_normal_equations, solve_structured, use_fused
 from .views import rotate_unknowns, solve_views_structured, views_normal_equations
 
 __all__ = ["solve_structured", "normal_equations", "solve_normal_equations", "image_residual",
-           "solve_views_structured", "views_normal_equations", "rotate_unknowns", "chain_ops", "pose_report",
+           "solve_views_structured", "views_normal_equations", "rotate_unknowns", "chain_frames", "pose_report",
            "use_fused"]

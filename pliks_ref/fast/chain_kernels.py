@@ -1,90 +1,199 @@
-r"""Numba kernels of :mod:`pliks_ref.fast.chain`: the temporal chain's elimination and solve (CPU, float64).
+r"""Numba kernels of :mod:`pliks_ref.fast.chain`: the temporal chain's twisted elimination and solve (CPU, float64).
 
-:func:`factor_kernel` runs the recursions of :func:`pliks_ref.temporal_chain._factor` frame by frame (the pivot
-blocks by LAPACK's Cholesky and the factor's triangular inverse), :func:`apply_kernel` those of ``_chain_apply``.
+Frame ``f``'s scaled blocks are read straight from the frames' normal matrices ``Nf [T, P, P]`` (public order; rows
+``loc [m]`` the (omega, t) unknowns, from column ``o_b`` the ``nb`` shape ones), the smoothness blocks ``diag [T, k,
+3, 3]`` and ``off [T-1, k, 3, 3]`` (``off[f-1]``: frame f rows, f-1 columns) and the Jacobi scales ``dy [T, m]``,
+``dz [nb]``: no [T, m, m] copy of them is formed. A frame is eliminated after its already eliminated neighbours
+``p`` (one in a sweep, two at the twist frame):
+
+.. math::
+    S_f = A_f - \textstyle\sum_p N_{fp} S_p^{-1} N_{pf},\quad \hat C_f = C_f - \sum_p N_{fp} S_p^{-1} \hat C_p,\quad
+    \hat D \mathrel{-}= \hat C_f^\top S_f^{-1} \hat C_f
+
+(:math:`N_{fp}` block diagonal in 3 x 3 blocks; :math:`S_f^{-1}` from LAPACK's Cholesky and the factor's triangular
+inverse). The right-hand side and the back substitution run the same sweeps.
 """
 import numpy as np
-from numba import njit
+from numba import njit, prange
+
+from .cholesky import FM, factor_blocked, inverse_from_factor
 
 
-@njit(cache=True, nogil=True)
-def factor_kernel(A, Bb, C, D, Sinv, Ch, Dh, bad):  # pragma: no cover
-    """``Sinv [T, m, m]``, ``Ch [T, m, nb]``, ``Dh [nb, nb]`` of the scaled blocks; ``bad [T]`` 1 where a pivot
-    block is not positive definite (then the elimination stops there)."""
-    T, m, nb = C.shape
-    k = m // 3
-    X = np.empty((m, m))
-    S = np.empty((m, m))
-    Dh[:, :] = D
-    for f in range(T):
-        S[:, :] = A[f]
-        if f:
-            P = Sinv[f - 1]
-            for kk in range(k):  # X = B_f S_{f-1}^{-1}
-                for a in range(3):
-                    b0, b1, b2 = Bb[f - 1, kk, a, 0], Bb[f - 1, kk, a, 1], Bb[f - 1, kk, a, 2]
-                    for c in range(m):
-                        X[3 * kk + a, c] = b0 * P[3 * kk, c] + b1 * P[3 * kk + 1, c] + b2 * P[3 * kk + 2, c]
-            for r in range(m):  # S -= X B_f^T
-                for ll in range(k):
-                    x0, x1, x2 = X[r, 3 * ll], X[r, 3 * ll + 1], X[r, 3 * ll + 2]
-                    for d in range(3):
-                        S[r, 3 * ll + d] -= x0 * Bb[f - 1, ll, d, 0] + x1 * Bb[f - 1, ll, d, 1] \
-                            + x2 * Bb[f - 1, ll, d, 2]
-            Ch[f] = C[f] - X @ Ch[f - 1]
-        else:
-            Ch[0] = C[0]
-        try:
-            L = np.linalg.cholesky(S)  # LAPACK
-        except Exception:  # not positive definite: stop, the caller names the frames
+@njit(inline="always")
+def _cpl(off, dy, f, p, kk, a, c):  # pragma: no cover
+    """Entry ``(3 kk + a, 3 kk + c)`` of the scaled coupling block :math:`N_{fp}` of neighbouring frames f, p."""
+    v = off[f - 1, kk, a, c] if p == f - 1 else off[f, kk, c, a]
+    return v / (dy[f, 3 * kk + a] * dy[p, 3 * kk + c])
+
+
+@njit(inline="always")
+def _mv(A, x, out, acc=0.0):  # pragma: no cover
+    """``out = A x`` (``A [r, c]``, contiguous rows), or ``out += acc A x`` for ``acc != 0``."""
+    for r in range(A.shape[0]):
+        s = 0.0
+        for c in range(A.shape[1]):
+            s += A[r, c] * x[c]
+        out[r] = s if acc == 0.0 else out[r] + acc * s
+
+
+@njit(inline="always")
+def _border(Sinv, Ch, f, v, w, g):  # pragma: no cover
+    """``g -= Ch_f^T S_f^-1 v`` (``w [m]``: scratch)."""
+    _mv(Sinv[f], v, w)
+    _mv(Ch[f], w, g, -1.0)
+
+
+@njit(cache=True, fastmath=FM, nogil=True)
+def _pivot(Nf, loc, o_b, diag, off, dy, dz, f, p1, p2, Sinv, Ch, Dh, X, S):  # pragma: no cover
+    """Eliminate frame ``f`` after its neighbours ``p1``, ``p2`` (-1: none): ``Sinv[f]``, ``Ch[f]``, ``Dh -= ...``.
+    Returns False (and leaves them) when the pivot block is not positive definite."""
+    m, nb, k = loc.shape[0], Ch.shape[1], loc.shape[0] // 3
+    Li, iy = np.empty((m, m)), np.empty(m)
+    for r in range(m):
+        iy[r] = 1.0 / dy[f, r]
+    for r in range(m):
+        for c in range(m):
+            S[r, c] = Nf[f, loc[r], loc[c]] * (iy[r] * iy[c])
+    for l in range(nb):
+        for r in range(m):
+            Ch[f, l, r] = Nf[f, o_b + l, loc[r]] * (iy[r] / dz[l])
+    for kk in range(k):
+        for a in range(3):
+            for c in range(3):
+                S[3 * kk + a, 3 * kk + c] += diag[f, kk, a, c] / (dy[f, 3 * kk + a] * dy[f, 3 * kk + c])
+    for p in (p1, p2):
+        if p < 0:
+            continue
+        P = Sinv[p]
+        for kk in range(k):  # X = N_fp S_p^-1
+            for a in range(3):
+                g0, g1, g2 = _cpl(off, dy, f, p, kk, a, 0), _cpl(off, dy, f, p, kk, a, 1), _cpl(off, dy, f, p, kk, a, 2)
+                for c in range(m):
+                    X[3 * kk + a, c] = g0 * P[3 * kk, c] + g1 * P[3 * kk + 1, c] + g2 * P[3 * kk + 2, c]
+        for ll in range(k):  # S -= X N_pf (N_pf = N_fp^T)
+            for d in range(3):
+                g0, g1, g2 = _cpl(off, dy, f, p, ll, d, 0), _cpl(off, dy, f, p, ll, d, 1), _cpl(off, dy, f, p, ll, d, 2)
+                for r in range(m):
+                    S[r, 3 * ll + d] -= X[r, 3 * ll] * g0 + X[r, 3 * ll + 1] * g1 + X[r, 3 * ll + 2] * g2
+        for l in range(nb):  # Ch_f -= X Ch_p (transposed: dot products of contiguous rows)
+            for r in range(m):
+                sv = 0.0
+                for c in range(m):
+                    sv += X[r, c] * Ch[p, l, c]
+                Ch[f, l, r] -= sv
+    if factor_blocked(S, m):  # in place; not positive definite: the caller names the frames
+        return False
+    P = Sinv[f]
+    inverse_from_factor(S, Li, P, m)
+    for l in range(nb):  # Dh -= Ch_f^T S_f^-1 Ch_f: X[l] = S_f^-1 Ch_f[l] (S_f^-1 symmetric: row dot products)
+        _mv(P, Ch[f, l], X[l])
+    for l in range(nb):
+        for l2 in range(nb):
+            sv = 0.0
+            for r in range(m):
+                sv += Ch[f, l, r] * X[l2, r]
+            Dh[l, l2] -= sv
+    return True
+
+
+@njit(cache=True, fastmath=FM, nogil=True)
+def factor_sweep(Nf, loc, o_b, diag, off, dy, dz, f0, f1, Sinv, Ch, Dh, bad):  # pragma: no cover
+    """Eliminate frames ``f0, f0 +- 1, ...`` up to ``f1`` (excluded), each after the one before; ``bad[f] = 1`` at a
+    pivot block that is not positive definite (the sweep stops there). ``f0 == f1``: nothing."""
+    m = loc.shape[0]
+    X, S = np.empty((m, m)), np.empty((m, m))
+    step = 1 if f1 > f0 else -1
+    prev = -1
+    for f in range(f0, f1, step):
+        if not _pivot(Nf, loc, o_b, diag, off, dy, dz, f, prev, -1, Sinv, Ch, Dh, X, S):
             bad[f] = 1
             return
-        Li = np.zeros((m, m))  # L^-1 by forward substitution on I, row axpys (contiguous)
-        for i in range(m):
-            Li[i, i] = 1.0
-            for q in range(i):
-                lq = L[i, q]
-                for c in range(q + 1):
-                    Li[i, c] -= lq * Li[q, c]
-            inv = 1.0 / L[i, i]
-            for c in range(i + 1):
-                Li[i, c] *= inv
-        Sinv[f] = Li.T @ Li
-        Dh -= Ch[f].T @ (Sinv[f] @ Ch[f])
+        prev = f
 
 
-@njit(cache=True, nogil=True)
-def apply_kernel(Sinv, Ch, LD, Bb, r, rz, y, z):  # pragma: no cover
-    """``y [T, m]``, ``z [nb]`` of the factors (``LD``: lower Cholesky factor of the Schur complement)."""
-    T, m = r.shape
-    k = m // 3
-    rh = np.empty((T, m))
-    rh[0] = r[0]
-    for f in range(1, T):  # r^_f = r_f - B_f S_{f-1}^-1 r^_{f-1}
-        v = Sinv[f - 1] @ rh[f - 1]
-        for kk in range(k):
-            for a in range(3):
-                rh[f, 3 * kk + a] = r[f, 3 * kk + a] - (Bb[f - 1, kk, a, 0] * v[3 * kk] + Bb[f - 1, kk, a, 1]
-                                                        * v[3 * kk + 1] + Bb[f - 1, kk, a, 2] * v[3 * kk + 2])
-    g = rz.copy()
-    for f in range(T):
-        g -= Ch[f].T @ (Sinv[f] @ rh[f])
-    nb = g.shape[0]
-    for i in range(nb):  # z = LD^-T LD^-1 g
-        s = g[i]
-        for q in range(i):
-            s -= LD[i, q] * z[q]
-        z[i] = s / LD[i, i]
-    for i in range(nb - 1, -1, -1):
-        s = z[i]
-        for q in range(i + 1, nb):
-            s -= LD[q, i] * z[q]
-        z[i] = s / LD[i, i]
-    for f in range(T - 1, -1, -1):  # y_f = S_f^-1 (u_f - B_{f+1}^T y_{f+1}), u_f = r^_f - C^_f z
-        u = rh[f] - Ch[f] @ z
-        if f < T - 1:
-            for kk in range(k):
-                for a in range(3):
-                    u[3 * kk + a] -= Bb[f, kk, 0, a] * y[f + 1, 3 * kk] + Bb[f, kk, 1, a] * y[f + 1, 3 * kk + 1] \
-                        + Bb[f, kk, 2, a] * y[f + 1, 3 * kk + 2]
-        y[f] = Sinv[f] @ u
+@njit(cache=True, fastmath=FM, nogil=True)
+def factor_twist(Nf, loc, o_b, diag, off, dy, dz, f, Sinv, Ch, Dh, bad):  # pragma: no cover
+    """The twist frame ``f``: eliminated after both neighbours (each already eliminated by its sweep)."""
+    m, T = loc.shape[0], Nf.shape[0]
+    if not _pivot(Nf, loc, o_b, diag, off, dy, dz, f, f - 1, f + 1 if f + 1 < T else -1, Sinv, Ch, Dh,
+                  np.empty((m, m)), np.empty((m, m))):
+        bad[f] = 1
+
+
+@njit(inline="always")
+def _coupled(off, dy, f, p, v, out):  # pragma: no cover
+    """``out -= N_fp v`` (``v [m]``: frame p's vector)."""
+    for kk in range(v.shape[0] // 3):
+        for a in range(3):
+            out[3 * kk + a] -= (_cpl(off, dy, f, p, kk, a, 0) * v[3 * kk] + _cpl(off, dy, f, p, kk, a, 1)
+                                * v[3 * kk + 1] + _cpl(off, dy, f, p, kk, a, 2) * v[3 * kk + 2])
+
+
+@njit(cache=True, fastmath=FM, nogil=True)
+def rhs_sweep(Sinv, Ch, off, dy, r, f0, f1, rh, g):  # pragma: no cover
+    """The right-hand side's recursion along the sweep of :func:`factor_sweep` (frames ``f0`` to ``f1``, excluded):
+    ``rh_f = r_f - N_fp S_p^-1 rh_p`` (p the frame before f); ``g -= Ch_f^T S_f^-1 rh_f`` for its frames."""
+    w = np.empty(r.shape[1])
+    step = 1 if f1 > f0 else -1
+    for f in range(f0, f1, step):
+        rh[f] = r[f]
+        if f != f0:
+            _mv(Sinv[f - step], rh[f - step], w)
+            _coupled(off, dy, f, f - step, w, rh[f])
+        _border(Sinv, Ch, f, rh[f], w, g)
+
+
+@njit(cache=True, fastmath=FM, nogil=True)
+def rhs_twist(Sinv, Ch, off, dy, r, f, rh, g):  # pragma: no cover
+    """:func:`rhs_sweep` at the twist frame ``f`` (both neighbours)."""
+    T, w = r.shape[0], np.empty(r.shape[1])
+    rh[f] = r[f]
+    for p in (f - 1, f + 1):
+        if 0 <= p < T:
+            _mv(Sinv[p], rh[p], w)
+            _coupled(off, dy, f, p, w, rh[f])
+    _border(Sinv, Ch, f, rh[f], w, g)
+
+
+@njit(cache=True, fastmath=FM, nogil=True)
+def back_sweep(Sinv, Ch, off, dy, rh, z, f0, f1, M, y):  # pragma: no cover
+    """The back substitution from the twist frame ``M`` outwards, frames ``f0`` to ``f1`` (excluded): ``y_f = S_f^-1
+    (rh_f - Ch_f z - N_fp y_p)``, p the frame before f (towards the twist, solved already; none for f = M)."""
+    m = y.shape[1]
+    u = np.empty(m)
+    step = 1 if f1 > f0 else -1
+    for f in range(f0, f1, step):
+        u[:] = rh[f]
+        for l in range(z.shape[0]):  # u -= Ch_f z
+            zl = z[l]
+            for r in range(m):
+                u[r] -= Ch[f, l, r] * zl
+        if f != M:
+            _coupled(off, dy, f, f - step, y[f - step], u)
+        _mv(Sinv[f], u, y[f])
+
+
+@njit(parallel=True, cache=True, fastmath=FM, nogil=True)
+def residual(Nf, loc, o_b, diag, off, dy, dz, y, z, r, res, cz):  # pragma: no cover
+    """The scaled system's residual ``res_f = r_f - (A_f y_f + C_f z + sum_p N_fp y_p)`` per frame and ``cz [T, nb] =
+    C_f^T y_f`` (the caller forms ``r_z - sum_f cz_f - D z``)."""
+    T, m, nb = y.shape[0], loc.shape[0], z.shape[0]
+    for f in prange(T):
+        for rr in range(m):
+            s = 0.0
+            for c in range(m):
+                s += Nf[f, loc[rr], loc[c]] / dy[f, c] * y[f, c]
+            for l in range(nb):
+                s += Nf[f, loc[rr], o_b + l] / dz[l] * z[l]
+            kk, a = rr // 3, rr % 3
+            for c in range(3):
+                s += diag[f, kk, a, c] / dy[f, 3 * kk + c] * y[f, 3 * kk + c]
+            res[f, rr] = r[f, rr] - s / dy[f, rr]
+        for p in (f - 1, f + 1):
+            if 0 <= p < T:
+                _coupled(off, dy, f, p, y[p], res[f])
+        for l in range(nb):
+            s = 0.0
+            for rr in range(m):
+                s += Nf[f, loc[rr], o_b + l] / dy[f, rr] * y[f, rr]
+            cz[f, l] = s / dz[l]

@@ -189,7 +189,8 @@ def moments(xg, sdT, order, gptr, gjptr, gj, gpptr, gpid, gpa, gpb, woff, Wf, uv
     r"""Moments ``S [B,np,60]``, ``VU [B,24,4,3nb+3]`` (V, then U), ``BB [B,nb,nb]``, ``UB [B,nb]`` (zeroed on entry).
 
     Vertices are grouped by their set of joints (``solver._groups``): the linearisation shape
-    ``xg [B, 3, n]`` (:math:`\tilde x = \bar x + \mathbf B\beta`, one GEMM for the batch, ``solver._xg``) and
+    ``xg [B, 3, n]`` (:math:`\tilde x = \bar x + \mathbf B\beta`, one GEMM for the batch, ``solver._xg``; ``[1, 3, n]``
+    when the batch shares one shape) and
     ``sdT [3, nb, n]`` in group order (``order`` maps to the input vertices), group ``g`` is
     ``gptr[g]:gptr[g+1]`` with joints ``gj[gjptr[g]:gjptr[g+1]]``, pairs ``gpid`` (local joints
     ``gpa <= gpb``) and weights ``Wf[woff[g] + a * n_g + i]``; inner loops run over a tile of a
@@ -209,6 +210,7 @@ def moments(xg, sdT, order, gptr, gjptr, gj, gpptr, gpid, gpa, gpb, woff, Wf, uv
     nA = (nb + 4) // 4 * 4  # rows of Ab ([a; b], nb + 1) padded to a multiple of 4 (zero rows)
     T_ = TILE
     for b in prange(B):
+        bx = np.int64(b) if xg.shape[0] > 1 else np.int64(0)  # one shape for the batch: xg [1, 3, n]
         x = np.empty((4, T_))
         q = np.empty((2, 3, T_))
         Rb = np.empty((9, T_))
@@ -228,7 +230,7 @@ def moments(xg, sdT, order, gptr, gjptr, gj, gpptr, gpid, gpa, gpb, woff, Wf, uv
                 m = min(T_, g0 + ng - t0)
                 for a in range(3):
                     for i in range(m):
-                        x[a, i] = xg[b, a, t0 + i]
+                        x[a, i] = xg[bx, a, t0 + i]
                 _tile_rows(order, w, uv, K, b, t0, m, x, q, Rb)
                 for a in range(k):
                     wo = woff[g] + a * ng + (t0 - g0)
@@ -413,7 +415,8 @@ def refine(xg, sdbg, order, gptr, gjptr, gj, woff, Wf, uv, w, K, R, Rx, Rs, t, D
     rotations :math:`\tilde R` (:math:`\tilde R_{b,i}`).
 
     Same vertex layout as :func:`moments` (joint-set groups, SIMD over a tile's vertices; ``xg [B, 3, n]`` the
-    linearisation shape, ``sdbg [B, 3, n]`` :math:`\mathbf B_i\,\delta\beta`, both in group order). ``D [B, 3, n]``
+    linearisation shape, ``sdbg [B, 3, n]`` :math:`\mathbf B_i\,\delta\beta`, both in group order; either ``[1, 3, n]``
+    when the batch shares it). ``D [B, 3, n]``
     (group order too; rows 0-1 the shift :math:`D_i`, row 2 the current depth :math:`Z_i`), or ``[B, 0, 0]`` for
     none: the reprojection objective (:mod:`pliks_ref.reprojection`), whose refinement is a chord step on the pixel
     error, with :math:`X_i(x) Z_i / e_3^\top X_i(x) + D_i` in place of :math:`X_i(x)`.
@@ -421,6 +424,8 @@ def refine(xg, sdbg, order, gptr, gjptr, gj, woff, Wf, uv, w, K, R, Rx, Rs, t, D
     B, G = uv.shape[0], gptr.shape[0] - 1
     T_ = TILE
     for b in prange(B):
+        bx = np.int64(b) if xg.shape[0] > 1 else np.int64(0)  # [1, 3, n]: shared by the batch
+        bs = np.int64(b) if sdbg.shape[0] > 1 else np.int64(0)
         x = np.empty((4, T_))
         sdb = np.empty((3, T_))
         q = np.empty((2, 3, T_))
@@ -434,8 +439,8 @@ def refine(xg, sdbg, order, gptr, gjptr, gj, woff, Wf, uv, w, K, R, Rx, Rs, t, D
                 m = min(T_, g0 + ng - t0)
                 for a in range(3):
                     for i in range(m):
-                        x[a, i] = xg[b, a, t0 + i]
-                        sdb[a, i] = sdbg[b, a, t0 + i]
+                        x[a, i] = xg[bx, a, t0 + i]
+                        sdb[a, i] = sdbg[bs, a, t0 + i]
                 _tile_rows(order, w, uv, K, b, t0, m, x, q, Rb)
                 for a in range(3):
                     for i in range(m):

@@ -105,7 +105,7 @@ def _use_fused_solve(options: SolveOptions, *tensors) -> bool:
     return implicit.FUSED_GRAD and options.objective == "algebraic" and _fused_available(*tensors)
 
 
-def _xg(plan, beta, template: bool = True):
+def _xg(plan, beta, template: bool = True, shared: bool = False):
     r"""Shapes :math:`\bar x + \mathbf B \beta` (``template=False``: :math:`\mathbf B \beta`), kernels' group order.
 
     One GEMM for the whole batch instead of 3 nb multiply-adds per vertex inside the kernels (one
@@ -115,9 +115,12 @@ def _xg(plan, beta, template: bool = True):
         plan: the model plan (its ``groups`` give the group order).
         beta: ``[B, nb]`` shape coefficients.
         template: add the template :math:`\bar x`.
+        shared: for the ``moments`` and ``refine`` kernels, which take one shape for the whole batch: when every
+            row of ``beta`` is the same (a sequence's shared shape, or ``betas_init`` = None), the ``[1, 3, n]``
+            of one row.
 
     Returns:
-        ``[B, 3, n]`` vertex positions (or shape offsets), coordinates first.
+        ``[B, 3, n]`` (or ``[1, 3, n]``) vertex positions (or shape offsets), coordinates first.
     """
     if plan.xg is None:  # group-order template [3 n] and shape dirs [nb, 3 n], in the plan's dtype
         tmplT, sdT = plan.groups[0], plan.groups[1]
@@ -125,6 +128,8 @@ def _xg(plan, beta, template: bool = True):
                    torch.from_numpy(np.ascontiguousarray(sdT.transpose(1, 0, 2)).reshape(sdT.shape[1], -1)).to(
                        plan.tmpl.dtype))
     t0, sdg = plan.xg
+    if shared and beta.shape[0] > 1 and (beta.stride(0) == 0 or bool((beta == beta[:1]).all())):
+        beta = beta[:1]
     B, n = beta.shape[0], t0.shape[0] // 3
     out = torch.addmm(t0, beta, sdg) if template else beta @ sdg  # [B, 3 n]
     return out.view(B, 3, n)  # [B, 3 n] -> [B, 3, n]
@@ -142,7 +147,7 @@ def _moments(plan, uv, K, R, beta, w, fused: bool, xg=None, D=None):
         out = S, VU, BB, ub = z(B, len(plan.pj), 60), z(B, J, 4, 3 * nb + 3), z(B, nb, nb), z(B, nb)
         w_ = torch.zeros(B, 0, dtype=uv.dtype) if w is None else w  # [B, 0]: all ones
         gr = plan.groups
-        xg = _xg(plan, beta) if xg is None else xg
+        xg = _xg(plan, beta, shared=True) if xg is None else xg
         D_ = torch.zeros(B, 0, 0, dtype=uv.dtype) if D is None else D  # [B, 3, n] group order; [B, 0, 0]: none
         gr = gr if D is None else gr[:2] + (_ident(n),) + gr[3:]  # with D, uv and w in group order too
         _kernels().moments(_np(xg), *gr[1:], _np(uv), _np(w_), _np(K), _np(R), _np(D_), *(o.numpy() for o in out))
@@ -172,9 +177,9 @@ def _refine_moments(plan, uv, K, R, beta, w, x_sol, fused: bool, *, xg=None, D=N
         w_ = torch.zeros(B, 0, dtype=uv.dtype) if w is None else w  # [B, 0]: all ones
         gr = plan.groups
         D_ = torch.zeros(B, 0, 0, dtype=uv.dtype) if D is None else D  # [B, 3, n] group order; [B, 0, 0]: none
-        xg = _xg(plan, beta) if xg is None else xg
+        xg = _xg(plan, beta, shared=True) if xg is None else xg
         order = gr[2] if D is None else _ident(n)  # with D, uv and w in group order too (see _moments)
-        _kernels().refine(_np(xg), _np(_xg(plan, dbeta, template=False)), order, gr[3], gr[4], gr[5], gr[10], gr[11],
+        _kernels().refine(_np(xg), _np(_xg(plan, dbeta, template=False, shared=True)), order, gr[3], gr[4], gr[5], gr[10], gr[11],
                           _np(uv), _np(w_), _np(K), _np(R), _np(Rx), _np(Rs), _np(t), _np(D_), U.numpy(), Y.numpy())
         return U, Y.view(B, 3 * n) @ plan.xg[1].T  # [B, 3, n] -> [B, 3 n]; u_beta [B, nb] = sum_i B_i^T y_i
     bc = max(1, VB_BUDGET // max(n, 1))
@@ -285,7 +290,7 @@ def image_residual(model, uv, K, R_world, x, betas=None, w=None, vertex_ids=None
                                      linear_model=linear_model, fused=fused)
     fz = fz and not (torch.is_grad_enabled() and x.requires_grad)
     with one_torch_thread(fz):
-        U, ub = _refine_moments(plan, uv, K, R, betas, w, x.to(uv.dtype), fz, xg=_xg(plan, betas) if fz else None)
+        U, ub = _refine_moments(plan, uv, K, R, betas, w, x.to(uv.dtype), fz)
         return _rhs_public(_tmaps(R), U, ub)
 
 

@@ -13,7 +13,7 @@ from dataclasses import fields
 
 import torch
 
-__all__ = ["cut", "cat", "split_workers", "solve_split"]
+__all__ = ["cut", "cat", "pool", "split_workers", "solve_split"]
 
 
 def cut(a, sl: slice):
@@ -43,8 +43,17 @@ def cat(parts: list):
 
 
 
-_POOL: list = []  # [ThreadPoolExecutor, pid] of solve_split, created on first use
+_POOL: list = []  # [ThreadPoolExecutor, pid], created on first use
 _POOL_LOCK = threading.Lock()
+
+
+def pool(workers: int) -> ThreadPoolExecutor:
+    """The fused path's thread pool, with at least ``workers`` threads (a new one after a fork: the parent's threads
+    do not exist in the child)."""
+    with _POOL_LOCK:
+        if not _POOL or _POOL[1] != os.getpid() or _POOL[0]._max_workers < workers:
+            _POOL[:] = [ThreadPoolExecutor(workers, thread_name_prefix="pliks-split"), os.getpid()]
+        return _POOL[0]
 
 
 def split_workers() -> int:
@@ -76,12 +85,9 @@ def solve_split(loop, model, inputs: dict, rest: dict):
     """
     B = inputs["uv"].shape[0]
     W = split_workers()
-    with _POOL_LOCK:  # (a new pool after a fork: the parent's threads do not exist in the child)
-        if not _POOL or _POOL[1] != os.getpid() or _POOL[0]._max_workers < W:
-            _POOL[:] = [ThreadPoolExecutor(W, thread_name_prefix="pliks-split"), os.getpid()]
-    opts = rest["options"]
+    ex, opts = pool(W), rest["options"]
     bounds = [B * i // W for i in range(W + 1)]
-    futs = [_POOL[0].submit(_solve_part, loop, model, {k: cut(v, slice(s0, s1)) for k, v in inputs.items()},
+    futs = [ex.submit(_solve_part, loop, model, {k: cut(v, slice(s0, s1)) for k, v in inputs.items()},
                             dict(rest, options=opts.rows(slice(s0, s1))))
             for s0, s1 in zip(bounds[:-1], bounds[1:])]
     parts, failed = [], False
