@@ -48,7 +48,7 @@ def _pivot(Nf, loc, o_b, diag, off, dy, dz, f, p1, p2, Sinv, Ch, Dh, X, S):  # p
     """Eliminate frame ``f`` after its neighbours ``p1``, ``p2`` (-1: none): ``Sinv[f]``, ``Ch[f]``, ``Dh -= ...``.
     Returns False (and leaves them) when the pivot block is not positive definite."""
     m, nb, k = loc.shape[0], Ch.shape[1], loc.shape[0] // 3
-    Li, iy = np.empty((m, m)), np.empty(m)
+    Li, iy, G = np.empty((m, m)), np.empty(m), np.empty((k, 3, 3))
     for r in range(m):
         iy[r] = 1.0 / dy[f, r]
     for r in range(m):
@@ -65,16 +65,20 @@ def _pivot(Nf, loc, o_b, diag, off, dy, dz, f, p1, p2, Sinv, Ch, Dh, X, S):  # p
         if p < 0:
             continue
         P = Sinv[p]
-        for kk in range(k):  # X = N_fp S_p^-1
+        for kk in range(k):  # G: the scaled 3 x 3 blocks of N_fp
             for a in range(3):
-                g0, g1, g2 = _cpl(off, dy, f, p, kk, a, 0), _cpl(off, dy, f, p, kk, a, 1), _cpl(off, dy, f, p, kk, a, 2)
+                for c in range(3):
+                    G[kk, a, c] = _cpl(off, dy, f, p, kk, a, c)
+        for kk in range(k):  # X = N_fp S_p^-1 (row operations)
+            for a in range(3):
+                g0, g1, g2 = G[kk, a, 0], G[kk, a, 1], G[kk, a, 2]
                 for c in range(m):
                     X[3 * kk + a, c] = g0 * P[3 * kk, c] + g1 * P[3 * kk + 1, c] + g2 * P[3 * kk + 2, c]
-        for ll in range(k):  # S -= X N_pf (N_pf = N_fp^T)
-            for d in range(3):
-                g0, g1, g2 = _cpl(off, dy, f, p, ll, d, 0), _cpl(off, dy, f, p, ll, d, 1), _cpl(off, dy, f, p, ll, d, 2)
-                for r in range(m):
-                    S[r, 3 * ll + d] -= X[r, 3 * ll] * g0 + X[r, 3 * ll + 1] * g1 + X[r, 3 * ll + 2] * g2
+        for r in range(m):  # S -= X N_pf (N_pf = N_fp^T), row by row
+            for ll in range(k):
+                x0, x1, x2 = X[r, 3 * ll], X[r, 3 * ll + 1], X[r, 3 * ll + 2]
+                for d in range(3):
+                    S[r, 3 * ll + d] -= x0 * G[ll, d, 0] + x1 * G[ll, d, 1] + x2 * G[ll, d, 2]
         for l in range(nb):  # Ch_f -= X Ch_p (transposed: dot products of contiguous rows)
             for r in range(m):
                 sv = 0.0
