@@ -56,8 +56,8 @@ substitution :math:`y_f = S_f^{-1}(\hat r_f - \hat C_f\,\delta\beta - B_{f+1}^\t
 refinement follows: one step with the assembled N, then one with the image rows' residual formed per vertex
 from the linear model (as the single-view solver; the assembled N's residual loses digits on nearly minimal
 frames, and the solution's derivatives with them). When nothing needs a gradient, that residual, the chain and the
-posing run in numba (:func:`pliks_ref.fast.image_residual`, :mod:`pliks_ref.fast.chain`,
-:func:`pliks_ref.fast.pose_report`; T = 1,000 frames in ~3 s on 2 cores); with gradients, in torch. Cost
+posing run in numba (:func:`pliks_ref.fast.image_residual`, :func:`pliks_ref.fast.chain_frames`,
+:func:`pliks_ref.fast.pose_report`; T = 1,000 frames in ~1.3 s on 2 cores); with gradients, in torch. Cost
 :math:`O(T\,(144^3 + 144^2 n_\beta))`, memory :math:`O(T\,144^2)`: linear in T; the dense
 :math:`(144T + n_\beta)^2` matrix is never formed. :func:`solve_naive` builds the dense stacked system (small T).
 
