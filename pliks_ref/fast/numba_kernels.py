@@ -38,9 +38,17 @@ def _tcompact(R, b, Tk, Tv):  # pragma: no cover
 
 
 @njit(inline="always")
-def _tile_rows(order, w, uv, K, b, t0, m, x, q, Rb):  # pragma: no cover
-    """Per tile (shared by ``moments`` and ``refine``): ``x[3] = 1``, the weighted DLT rows
-    ``q[r] = w_i (K_r - u_ir e_3)`` of the tile's vertices, and ``Rb`` zeroed for the blended rotations."""
+def _load3(src, b, t0, m, dst):  # pragma: no cover
+    """``dst[a, i] = src[b, a, t0 + i]`` for ``a < 3``, ``i < m``: a tile of a ``[B, 3, n]`` group-order array."""
+    for a in range(3):
+        for i in range(m):
+            dst[a, i] = src[b, a, t0 + i]
+
+
+@njit(inline="always")
+def _tile_rows(order, w, uv, K, b, t0, m, x, q):  # pragma: no cover
+    """Per tile (shared by ``moments`` and ``refine``): ``x[3] = 1`` and the weighted DLT rows
+    ``q[r] = w_i (K_r - u_ir e_3)`` of the tile's vertices."""
     for i in range(m):
         x[3, i] = 1.0
         vi = order[t0 + i]
@@ -49,9 +57,82 @@ def _tile_rows(order, w, uv, K, b, t0, m, x, q, Rb):  # pragma: no cover
             q[r, 0, i] = K[b, r, 0] * wi
             q[r, 1, i] = K[b, r, 1] * wi
             q[r, 2, i] = (K[b, r, 2] - uv[b, vi, r]) * wi
+
+
+@njit(inline="always")
+def _blend(R, b, Wf, woff_g, ng, t0g, gj, j0, k, m, Rb):  # pragma: no cover
+    """``Rb [9, m] = sum_j W_ij R_j`` over the tile's vertices (the group's k joints; ``t0g``: the tile's offset in
+    its group)."""
     for e in range(9):
         for i in range(m):
             Rb[e, i] = 0.0
+    for a in range(k):
+        wo = woff_g + a * ng + t0g
+        j = gj[j0 + a]
+        for e in range(9):
+            rje = R[b, j, e // 3, e % 3]
+            for i in range(m):
+                Rb[e, i] += Wf[wo + i] * rje
+
+
+@njit(inline="always")
+def _model_verts(Rx, Rs, t, b, Wf, woff_g, ng, t0g, gj, j0, k, m, x, sdb, X):  # pragma: no cover
+    r"""The refinement's model vertices ``X [3, m]`` :math:`= \sum_j W_{ij} (R^x_j \tilde x_i + R^s_j \mathbf B_i
+    \delta\beta + t_j)` of the tile (``x``: :math:`\tilde x`, ``sdb``: :math:`\mathbf B_i \delta\beta`)."""
+    for c in range(3):
+        for i in range(m):
+            X[c, i] = 0.0
+    for a in range(k):
+        wo = woff_g + a * ng + t0g
+        j = gj[j0 + a]
+        for c in range(3):
+            r0, r1, r2 = Rx[b, j, c, 0], Rx[b, j, c, 1], Rx[b, j, c, 2]
+            s0, s1, s2, tc = Rs[b, j, c, 0], Rs[b, j, c, 1], Rs[b, j, c, 2], t[b, j, c]
+            for i in range(m):
+                X[c, i] += Wf[wo + i] * (r0 * x[0, i] + r1 * x[1, i] + r2 * x[2, i]
+                                         + s0 * sdb[0, i] + s1 * sdb[1, i] + s2 * sdb[2, i] + tc)
+
+
+@njit(inline="always")
+def _refine_out(Y, b, t0, Rb, QX, x, Wf, woff_g, ng, t0g, gj, j0, k, m, Ub):  # pragma: no cover
+    r"""The refinement's outputs of a tile from :math:`Q_i X_i` (``QX [3, m]``): ``Y[b, :, t0:t0+m] = Rb^T QX`` (then
+    :math:`u_\beta = \sum_i \mathbf B_i^\top y_i`, one GEMM) and ``Ub[j] += sum_i W_ij QX h^T`` for the group's
+    joints, one 3 x 4 register block each."""
+    for d in range(3):
+        for i in range(m):
+            Y[b, d, t0 + i] = Rb[d, i] * QX[0, i] + Rb[3 + d, i] * QX[1, i] + Rb[6 + d, i] * QX[2, i]
+    for a in range(k):
+        wo = woff_g + a * ng + t0g
+        j = gj[j0 + a]
+        s00 = s01 = s02 = s03 = s10 = s11 = s12 = s13 = s20 = s21 = s22 = s23 = 0.0
+        for i in range(m):
+            ww = Wf[wo + i]
+            h0, h1, h2 = x[0, i], x[1, i], x[2, i]
+            c0, c1, c2 = ww * QX[0, i], ww * QX[1, i], ww * QX[2, i]
+            s00 += c0 * h0
+            s01 += c0 * h1
+            s02 += c0 * h2
+            s03 += c0
+            s10 += c1 * h0
+            s11 += c1 * h1
+            s12 += c1 * h2
+            s13 += c1
+            s20 += c2 * h0
+            s21 += c2 * h1
+            s22 += c2 * h2
+            s23 += c2
+        Ub[j, 0, 0] += s00
+        Ub[j, 0, 1] += s01
+        Ub[j, 0, 2] += s02
+        Ub[j, 0, 3] += s03
+        Ub[j, 1, 0] += s10
+        Ub[j, 1, 1] += s11
+        Ub[j, 1, 2] += s12
+        Ub[j, 1, 3] += s13
+        Ub[j, 2, 0] += s20
+        Ub[j, 2, 1] += s21
+        Ub[j, 2, 2] += s22
+        Ub[j, 2, 3] += s23
 
 
 @njit(inline="always")
@@ -228,17 +309,9 @@ def moments(xg, sdT, order, gptr, gjptr, gj, gpptr, gpid, gpa, gpb, woff, Wf, uv
             g0, ng, j0, k = gptr[g], gptr[g + 1] - gptr[g], gjptr[g], gjptr[g + 1] - gjptr[g]
             for t0 in range(g0, g0 + ng, T_):
                 m = min(T_, g0 + ng - t0)
-                for a in range(3):
-                    for i in range(m):
-                        x[a, i] = xg[bx, a, t0 + i]
-                _tile_rows(order, w, uv, K, b, t0, m, x, q, Rb)
-                for a in range(k):
-                    wo = woff[g] + a * ng + (t0 - g0)
-                    j = gj[j0 + a]
-                    for e in range(9):
-                        rje = R[b, j, e // 3, e % 3]
-                        for i in range(m):
-                            Rb[e, i] += Wf[wo + i] * rje
+                _load3(xg, bx, t0, m, x)
+                _tile_rows(order, w, uv, K, b, t0, m, x, q)
+                _blend(R, b, Wf, woff[g], ng, t0 - g0, gj, j0, k, m, Rb)
                 for a in range(3):
                     for i in range(m):
                         c[a, i] = Rb[3 * a, i] * x[0, i] + Rb[3 * a + 1, i] * x[1, i] + Rb[3 * a + 2, i] * x[2, i]
@@ -437,27 +510,11 @@ def refine(xg, sdbg, order, gptr, gjptr, gj, woff, Wf, uv, w, K, R, Rx, Rs, t, D
             g0, ng, j0, k = gptr[g], gptr[g + 1] - gptr[g], gjptr[g], gjptr[g + 1] - gjptr[g]
             for t0 in range(g0, g0 + ng, T_):
                 m = min(T_, g0 + ng - t0)
-                for a in range(3):
-                    for i in range(m):
-                        x[a, i] = xg[bx, a, t0 + i]
-                        sdb[a, i] = sdbg[bs, a, t0 + i]
-                _tile_rows(order, w, uv, K, b, t0, m, x, q, Rb)
-                for a in range(3):
-                    for i in range(m):
-                        X[a, i] = 0.0
-                for a in range(k):  # X = sum_j W_ij (Rx_j x + Rs_j B dbeta + t_j); Rb = sum_j W_ij R_j for y
-                    wo = woff[g] + a * ng + (t0 - g0)
-                    j = gj[j0 + a]
-                    for e in range(9):
-                        rje = R[b, j, e // 3, e % 3]
-                        for i in range(m):
-                            Rb[e, i] += Wf[wo + i] * rje
-                    for c in range(3):
-                        r0, r1, r2 = Rx[b, j, c, 0], Rx[b, j, c, 1], Rx[b, j, c, 2]
-                        s0, s1, s2, tc = Rs[b, j, c, 0], Rs[b, j, c, 1], Rs[b, j, c, 2], t[b, j, c]
-                        for i in range(m):
-                            X[c, i] += Wf[wo + i] * (r0 * x[0, i] + r1 * x[1, i] + r2 * x[2, i]
-                                                     + s0 * sdb[0, i] + s1 * sdb[1, i] + s2 * sdb[2, i] + tc)
+                _load3(xg, bx, t0, m, x)
+                _load3(sdbg, bs, t0, m, sdb)
+                _tile_rows(order, w, uv, K, b, t0, m, x, q)
+                _blend(R, b, Wf, woff[g], ng, t0 - g0, gj, j0, k, m, Rb)  # Rb = sum_j W_ij R_j, for y
+                _model_verts(Rx, Rs, t, b, Wf, woff[g], ng, t0 - g0, gj, j0, k, m, x, sdb, X)
                 if D.shape[1]:  # the chord step: X carried along its ray to the current depth, then shifted
                     for i in range(m):
                         sc = D[b, 2, t0 + i] / X[2, i]
@@ -470,41 +527,7 @@ def refine(xg, sdbg, order, gptr, gjptr, gj, woff, Wf, uv, w, K, R, Rx, Rs, t, D
                     QX[0, i] = q[0, 0, i] * r0 + q[1, 0, i] * r1
                     QX[1, i] = q[0, 1, i] * r0 + q[1, 1, i] * r1
                     QX[2, i] = q[0, 2, i] * r0 + q[1, 2, i] * r1
-                for d in range(3):  # y = Rb^T QX (u_beta = sum_i B_i^T y_i: one GEMM over Y afterwards)
-                    for i in range(m):
-                        Y[b, d, t0 + i] = Rb[d, i] * QX[0, i] + Rb[3 + d, i] * QX[1, i] + Rb[6 + d, i] * QX[2, i]
-                for a in range(k):  # U_j[c, f] += sum_i W_ij QX_c h_f: one 3 x 4 register block per joint
-                    wo = woff[g] + a * ng + (t0 - g0)
-                    j = gj[j0 + a]
-                    s00 = s01 = s02 = s03 = s10 = s11 = s12 = s13 = s20 = s21 = s22 = s23 = 0.0
-                    for i in range(m):
-                        ww = Wf[wo + i]
-                        h0, h1, h2 = x[0, i], x[1, i], x[2, i]
-                        c0, c1, c2 = ww * QX[0, i], ww * QX[1, i], ww * QX[2, i]
-                        s00 += c0 * h0
-                        s01 += c0 * h1
-                        s02 += c0 * h2
-                        s03 += c0
-                        s10 += c1 * h0
-                        s11 += c1 * h1
-                        s12 += c1 * h2
-                        s13 += c1
-                        s20 += c2 * h0
-                        s21 += c2 * h1
-                        s22 += c2 * h2
-                        s23 += c2
-                    Ub[j, 0, 0] += s00
-                    Ub[j, 0, 1] += s01
-                    Ub[j, 0, 2] += s02
-                    Ub[j, 0, 3] += s03
-                    Ub[j, 1, 0] += s10
-                    Ub[j, 1, 1] += s11
-                    Ub[j, 1, 2] += s12
-                    Ub[j, 1, 3] += s13
-                    Ub[j, 2, 0] += s20
-                    Ub[j, 2, 1] += s21
-                    Ub[j, 2, 2] += s22
-                    Ub[j, 2, 3] += s23
+                _refine_out(Y, b, t0, Rb, QX, x, Wf, woff[g], ng, t0 - g0, gj, j0, k, m, Ub)
         for j in range(24):
             for c in range(3):
                 for f in range(4):

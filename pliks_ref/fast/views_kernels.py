@@ -18,7 +18,7 @@ cost is then one single-view solve plus the pass over the views, instead of C si
 import numpy as np
 from numba import njit, prange
 
-from .numba_kernels import _gram_upper, _outer_4x3  # the register-blocked products, shared
+from .numba_kernels import _blend, _gram_upper, _load3, _model_verts, _outer_4x3, _refine_out  # shared
 
 FM = {"contract", "reassoc"}  # as numba_kernels: FMA contraction and reassociation, no nnan/ninf
 TILE = 128  # vertices per tile (SIMD lanes), as numba_kernels
@@ -83,21 +83,6 @@ def view_rows(order, uv, w, K, Rc, tc, L, bo):  # pragma: no cover
             bo[b, 0, p], bo[b, 1, p], bo[b, 2, p] = b0, b1, b2
 
 
-@njit(inline="always")
-def _blend(R, b, Wf, woff_g, ng, t0g, gj, j0, k, m, Rb):  # pragma: no cover
-    """``Rb [9, m] = sum_j W_ij R_j`` over the tile's vertices (the group's k joints)."""
-    for e in range(9):
-        for i in range(m):
-            Rb[e, i] = 0.0
-    for a in range(k):
-        wo = woff_g + a * ng + t0g
-        j = gj[j0 + a]
-        for e in range(9):
-            rje = R[b, j, e // 3, e % 3]
-            for i in range(m):
-                Rb[e, i] += Wf[wo + i] * rje
-
-
 @njit(parallel=True, cache=True, fastmath=FM, nogil=True)
 def moments_rows(xg, sdT, gptr, gjptr, gj, gpptr, gpid, gpa, gpb, woff, Wf, L, bo, R, S, VU, BB, UB):  # pragma: no cover
     r"""The moments of :mod:`.numba_kernels`' ``moments`` (same outputs, zeroed on entry) for the rows ``L`` and
@@ -130,9 +115,7 @@ def moments_rows(xg, sdT, gptr, gjptr, gj, gpptr, gpid, gpa, gpb, woff, Wf, L, b
             g0, ng, j0, k = gptr[g], gptr[g + 1] - gptr[g], gjptr[g], gjptr[g + 1] - gjptr[g]
             for t0 in range(g0, g0 + ng, T_):
                 m = min(T_, g0 + ng - t0)
-                for a in range(3):
-                    for i in range(m):
-                        x[a, i] = xg[b, a, t0 + i]
+                _load3(xg, b, t0, m, x)
                 for i in range(m):
                     x[3, i] = 1.0
                 for r in range(3):
@@ -234,64 +217,21 @@ def refine_rows(xg, sdbg, gptr, gjptr, gj, woff, Wf, L, bo, R, Rx, Rs, t, U, Y):
             g0, ng, j0, k = gptr[g], gptr[g + 1] - gptr[g], gjptr[g], gjptr[g + 1] - gjptr[g]
             for t0 in range(g0, g0 + ng, T_):
                 m = min(T_, g0 + ng - t0)
+                _load3(xg, b, t0, m, x)
+                _load3(sdbg, b, t0, m, sdb)
+                _blend(R, b, Wf, woff[g], ng, t0 - g0, gj, j0, k, m, Rb)
+                _model_verts(Rx, Rs, t, b, Wf, woff[g], ng, t0 - g0, gj, j0, k, m, x, sdb, X)
                 for a in range(3):
                     for i in range(m):
-                        x[a, i] = xg[b, a, t0 + i]
-                        sdb[a, i] = sdbg[b, a, t0 + i]
-                        X[a, i] = 0.0
                         QX[a, i] = 0.0
-                _blend(R, b, Wf, woff[g], ng, t0 - g0, gj, j0, k, m, Rb)
-                for a in range(k):  # X = sum_j W_ij (Rx_j x + Rs_j B dbeta + t_j)
-                    wo = woff[g] + a * ng + (t0 - g0)
-                    j = gj[j0 + a]
-                    for cc in range(3):
-                        r0, r1, r2 = Rx[b, j, cc, 0], Rx[b, j, cc, 1], Rx[b, j, cc, 2]
-                        s0, s1, s2, tc = Rs[b, j, cc, 0], Rs[b, j, cc, 1], Rs[b, j, cc, 2], t[b, j, cc]
-                        for i in range(m):
-                            X[cc, i] += Wf[wo + i] * (r0 * x[0, i] + r1 * x[1, i] + r2 * x[2, i]
-                                                      + s0 * sdb[0, i] + s1 * sdb[1, i] + s2 * sdb[2, i] + tc)
-                for r in range(3):
+                for r in range(3):  # QX = sum_k l_k (l_k^T X + beta_k)
                     for i in range(m):
                         l0, l1, l2 = L[b, r, 0, t0 + i], L[b, r, 1, t0 + i], L[b, r, 2, t0 + i]
                         rho = l0 * X[0, i] + l1 * X[1, i] + l2 * X[2, i] + bo[b, r, t0 + i]
                         QX[0, i] += l0 * rho
                         QX[1, i] += l1 * rho
                         QX[2, i] += l2 * rho
-                for d in range(3):  # y = Rb^T QX (u_beta: one GEMM over Y afterwards)
-                    for i in range(m):
-                        Y[b, d, t0 + i] = Rb[d, i] * QX[0, i] + Rb[3 + d, i] * QX[1, i] + Rb[6 + d, i] * QX[2, i]
-                for a in range(k):  # U_j[c, f] += sum_i W_ij QX_c h_f
-                    wo = woff[g] + a * ng + (t0 - g0)
-                    j = gj[j0 + a]
-                    s00 = s01 = s02 = s03 = s10 = s11 = s12 = s13 = s20 = s21 = s22 = s23 = 0.0
-                    for i in range(m):
-                        ww = Wf[wo + i]
-                        h0, h1, h2 = x[0, i], x[1, i], x[2, i]
-                        c0, c1, c2 = ww * QX[0, i], ww * QX[1, i], ww * QX[2, i]
-                        s00 += c0 * h0
-                        s01 += c0 * h1
-                        s02 += c0 * h2
-                        s03 += c0
-                        s10 += c1 * h0
-                        s11 += c1 * h1
-                        s12 += c1 * h2
-                        s13 += c1
-                        s20 += c2 * h0
-                        s21 += c2 * h1
-                        s22 += c2 * h2
-                        s23 += c2
-                    Ub[j, 0, 0] += s00
-                    Ub[j, 0, 1] += s01
-                    Ub[j, 0, 2] += s02
-                    Ub[j, 0, 3] += s03
-                    Ub[j, 1, 0] += s10
-                    Ub[j, 1, 1] += s11
-                    Ub[j, 1, 2] += s12
-                    Ub[j, 1, 3] += s13
-                    Ub[j, 2, 0] += s20
-                    Ub[j, 2, 1] += s21
-                    Ub[j, 2, 2] += s22
-                    Ub[j, 2, 3] += s23
+                _refine_out(Y, b, t0, Rb, QX, x, Wf, woff[g], ng, t0 - g0, gj, j0, k, m, Ub)
         for j in range(24):
             for cc in range(3):
                 for f in range(4):
