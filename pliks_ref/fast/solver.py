@@ -472,8 +472,11 @@ def _solve_loop(model, uv, K, R, w, beta0, *, vertex_ids, options: SolveOptions,
     betas, residuals = beta0, []
     n = uv.shape[1]
     Xv = gn = None  # the current vertices; the first pass's Gauss-Newton inputs
-    xg = _xg(plan, beta0) if fz else None  # the first pass's shaped vertices (it linearises at betas_init)
-    if needs_start(o):  # the first pass's current model: R_init, betas_init, a rigid translation
+    start = needs_start(o)
+    # the first pass's shaped vertices (it linearises at betas_init); one row for the batch when betas_init is (and
+    # the algebraic rows' kernels are the only readers: the start and the reprojection rows pose every body's own)
+    xg = _xg(plan, beta0, shared=not start and o.objective == "algebraic") if fz else None
+    if start:  # the first pass's current model: R_init, betas_init, a rigid translation
         gn = start_rows(model, plan, R, beta0, vertex_ids, uv, K, w, fz, xg=xg,
                         skin_groups=o.linear_model == "blended")
         if o.objective == "algebraic":  # only its mean depth (the regularisers' image units)
