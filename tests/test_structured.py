@@ -346,3 +346,22 @@ def test_rank_cause_detects_a_rigid_shape_space():
     msg = rank_cause(m2, w, [0])
     assert msg is not None and msg.startswith("the shape space holds a rigid motion")
     assert rank_cause(m2, w, [0], w_beta=1.0) is None  # a shape prior removes it
+
+
+def test_fused_relative_pose_equals_torch():
+    """The fused relative rotations and axis-angle vectors (``fast.posing.relative_pose``) are ``world_to_relative``
+    and ``matrix_to_axis_angle``'s, near the identity and near pi as well (every pivot of Shepperd's method)."""
+    if not HAS_NUMBA:
+        pytest.skip("numba not installed")
+    from pliks_ref.are import world_to_relative
+    from pliks_ref.fast.posing import relative_pose
+    from pliks_ref.rotations import axis_angle_to_matrix, matrix_to_axis_angle
+    g = torch.Generator().manual_seed(5)
+    model = BodyModel.load(dtype=f64)
+    aa = torch.randn(6, 24, 3, generator=g, dtype=f64)
+    aa = aa / aa.norm(dim=-1, keepdim=True) * torch.tensor([1e-9, 1e-5, 0.3, 2.0, math.pi - 1e-6, math.pi])[:, None, None]
+    R = axis_angle_to_matrix(aa)
+    R_rel, pose = relative_pose(model, R)
+    ref = world_to_relative(R, model.parents)
+    assert (R_rel - ref).abs().max() < 1e-15
+    torch.testing.assert_close(pose, matrix_to_axis_angle(ref), rtol=0, atol=1e-12)

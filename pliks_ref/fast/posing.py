@@ -89,6 +89,17 @@ def pose_report(model, R_world, betas, t0, vertex_ids, uv, w, K, *, out=None):
     return verts, joints, transl, rms, zmin
 
 
+def relative_pose(model, R_world):
+    """``(R_rel [B, 24, 3, 3], pose [B, 24, 3])``: :func:`pliks_ref.are.world_to_relative` and
+    :func:`pliks_ref.rotations.matrix_to_axis_angle` of ``R_world [B, 24, 3, 3]`` in one numba pass (no autograd;
+    the kernel: :func:`pliks_ref.fast.skin_kernels.relative_pose`)."""
+    from .skin_kernels import relative_pose as kernel
+
+    R_rel, pose = torch.empty_like(R_world), torch.empty(R_world.shape[:-1], dtype=R_world.dtype)
+    kernel(_np(R_world), np.asarray(model.parents, dtype=np.int64), R_rel.numpy(), pose.numpy())
+    return R_rel, pose
+
+
 def pose_fused(model, R_world, betas, t0):
     """:func:`pose_report`'s posing alone: ``(verts [B, N, 3], joints [B, 24, 3], transl [B, 3])`` (no autograd)."""
     B, dt = R_world.shape[0], R_world.dtype

@@ -55,7 +55,7 @@ from . import split as _split
 from . import implicit, warmup
 from .implicit import detached, implicit_step
 from .plan import _ident, _np, _plan
-from .posing import _pose, pose_report
+from .posing import _pose, pose_report, relative_pose
 from .reproj import add_joint_rows, chord_points, gauss_newton_inputs, joint_chord_residual, rotate, start_rows
 from .torch_moments import _linear_verts, _moments_torch, _rhs_moments_torch, _vertex_terms
 
@@ -512,8 +512,9 @@ def _solve_loop(model, uv, K, R, w, beta0, *, vertex_ids, options: SolveOptions,
                                     f"{bad}: uv, K and R_init are inconsistent (check K's pixel frame and R_init's "
                                     f"convention)")
         residuals.append(rms)
-    R_rel = world_to_relative(R, model.parents)  # [B, 24, 3, 3]
+    # the relative rotations' axis-angle vectors (fused: in one numba pass)
+    pose = relative_pose(model, R)[1] if fz else matrix_to_axis_angle(world_to_relative(R, model.parents))
     cast = lambda x: x.to(out_dtype)  # noqa: E731
-    return PliksResult(pose=cast(matrix_to_axis_angle(R_rel)), R_world=cast(R), betas=cast(betas),
+    return PliksResult(pose=cast(pose), R_world=cast(R), betas=cast(betas),
                        transl=cast(transl), verts=cast(verts), joints=cast(joints), t=cast(t),
                        residuals=cast(torch.stack(residuals, dim=-1)))

@@ -33,10 +33,10 @@ def _dispatchers() -> list:
     return [numba_kernels.moments, numba_kernels.refine, numba_kernels.assemble, numba_kernels.pose_residual,
             cholesky.chol_solve, cholesky.chol_resolve, gn_kernels.start_rows, gn_kernels.gn_rows,
             gn_kernels.joint_blocks, gn_kernels.add_blocks, gn_kernels.joint_chord, gn_kernels.rotate,
-            gn_kernels.chord_limit, skin_kernels.skin, skin_kernels.skin_grad, views_kernels.view_rows,
-            views_kernels.moments_rows, views_kernels.refine_rows, views_kernels.views_residual,
-            chain_kernels.factor_sweep, chain_kernels.factor_twist, chain_kernels.rhs_sweep, chain_kernels.rhs_twist,
-            chain_kernels.back_sweep, chain_kernels.residual]
+            gn_kernels.chord_limit, skin_kernels.skin, skin_kernels.skin_grad, skin_kernels.relative_pose,
+            views_kernels.view_rows, views_kernels.moments_rows, views_kernels.refine_rows,
+            views_kernels.views_residual, chain_kernels.factor_sweep, chain_kernels.factor_twist,
+            chain_kernels.rhs_sweep, chain_kernels.rhs_twist, chain_kernels.back_sweep, chain_kernels.residual]
 
 
 def cache_is_warm() -> bool:
