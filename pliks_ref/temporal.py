@@ -386,7 +386,7 @@ def _dense_system(model, uv, K, R, b_lin, w, *, vertex_ids, options: TemporalOpt
 
 def _naive_step(model, uv, K, R, b_lin, w, *, vertex_ids, options: TemporalOptions, e=None):
     """One pass of :func:`solve_naive`: the dense stacked system and :func:`pliks_ref.pliks.solve_least_squares`."""
-    T, nb = uv.shape[0], model.num_betas
+    T = uv.shape[0]
     A, b = _dense_system(model, uv, K, R, b_lin, w, vertex_ids=vertex_ids, options=options, e=e)
     x = pliks.solve_least_squares(A[None], b[None], options.method)[0]  # [144 T + nb]
     y = x[:NL * T].reshape(T, NL)  # [T, 144]

@@ -82,7 +82,7 @@ def _figure(model, batch, out, size, path: Path) -> Path:
         axes[0, i].imshow(img)
         uv = (out["net"]["uvd"][i, :, :2].numpy() + 1) * size / 2
         axes[0, i].scatter(uv[:, 0], uv[:, 1], s=1.5, c=out["net"]["w"][i].numpy(), cmap="viridis", vmin=0, vmax=1)
-        axes[0, i].set_title(f"input + predicted uv\n(colour = w)", fontsize=8)
+        axes[0, i].set_title("input + predicted uv\n(colour = w)", fontsize=8)
         v = out["pliks"].verts[i].double().numpy()
         col = np.tile([0.55, 0.75, 1.0], (v.shape[0], 1))
         over, mask, _ = render_mesh(v, faces, batch["K"][i].double().numpy(), (size, size), col, background=img,

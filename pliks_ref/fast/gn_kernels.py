@@ -10,7 +10,7 @@ Compiled on first use, cached like :mod:`pliks_ref.fast.numba_kernels`.
 import numpy as np
 from numba import njit, prange
 
-from .numba_kernels import skin_transforms
+from .skin_kernels import skin_transforms
 
 
 @njit(cache=True, nogil=True)
@@ -94,7 +94,7 @@ def gn_rows(X, off, uv, K, Kinv, w, order, uvh, wg, D, zref, zmin):  # pragma: n
 def start_rows(Jt, Jsd, parents, Rw, beta, xg, order, gptr, gjptr, gj, woff, Wf, uv, K, Kinv, w, uvh, wg, D, zref,
                zmin):  # pragma: no cover
     r"""The first pass's Gauss-Newton inputs in one pass per body: the used vertices posed at ``Rw [B, 24, 3, 3]``,
-    ``beta [B, nb]`` and a zero root translation (:func:`pliks_ref.fast.numba_kernels.skin_transforms`), their rigid
+    ``beta [B, nb]`` and a zero root translation (:func:`pliks_ref.fast.skin_kernels.skin_transforms`), their rigid
     translation to ``uv`` (:func:`_rigid_t`), then :func:`gn_rows` (same outputs) at the translated vertices.
 
     ``xg [B, 3, n]``: the shaped rest vertices in the kernels' group order, whose joint-set groups ``gptr, gjptr, gj,
@@ -260,7 +260,7 @@ def joint_chord(Rx, jt, jB, beta, t, par, sw, cols, A, r):  # pragma: no cover
     (:func:`pliks_ref.reprojection.chord_joint_gaps`): ``Rx [B, 24, 3, 3]`` the exact rotations, the rest joints at
     ``beta [B, nb]`` (the linearisation shape plus the step's), ``t [B, 24, 3]`` the step's translations, ``A`` and
     ``cols`` the weighted blocks (:func:`joint_blocks`)."""
-    B, nb, k = beta.shape[0], beta.shape[1], A.shape[3]
+    B, k = beta.shape[0], A.shape[3]
     for bb in prange(B):
         jc, e = np.empty(3), np.empty(3)  # per thread
         for g in range(23):

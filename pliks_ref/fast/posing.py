@@ -73,7 +73,7 @@ def pose_report(model, R_world, betas, t0, vertex_ids, uv, w, K, *, out=None):
     Returns:
         ``(verts [B, N, 3], joints [B, 24, 3], transl [B, 3], rms [B], zmin [B])``.
     """
-    from . import numba_kernels
+    from . import skin_kernels
 
     B, dt = R_world.shape[0], R_world.dtype
     plan = _plan(model, None, "blended", dt, weights="full")
@@ -83,9 +83,9 @@ def pose_report(model, R_world, betas, t0, vertex_ids, uv, w, K, *, out=None):
     ids = np.arange(model.num_verts) if vertex_ids is None else vertex_ids.cpu().numpy().astype(np.int64)
     n3 = plan.tmpl.numel()
     torch.addmm(plan.tmpl.view(n3), betas, plan.sd.view(n3, -1).T, out=verts.view(B, n3))  # [B, 3N]: x + B beta
-    numba_kernels.pose_residual(*plan.rest_joints, plan.vptr, plan.vj, plan.vw, _np(R_world),
-                             _np(betas), _np(t0), ids, _np(uv), _np(w) if w is not None else np.zeros((B, 0)), _np(K),
-                             verts.numpy(), joints.numpy(), transl.numpy(), rms.numpy(), zmin.numpy())
+    skin_kernels.pose_residual(*plan.rest_joints, plan.vptr, plan.vj, plan.vw, _np(R_world),
+                               _np(betas), _np(t0), ids, _np(uv), _np(w) if w is not None else np.zeros((B, 0)), _np(K),
+                               verts.numpy(), joints.numpy(), transl.numpy(), rms.numpy(), zmin.numpy())
     return verts, joints, transl, rms, zmin
 
 

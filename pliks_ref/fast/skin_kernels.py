@@ -1,4 +1,6 @@
-r"""Numba kernels of linear blend skinning and its gradient (CPU; :class:`pliks_ref.fast.posing.Skin`).
+r"""Numba kernels of linear blend skinning and its gradient (CPU; :class:`pliks_ref.fast.posing.Skin`), and of posing
+a solution: the skinning transforms, the posed mesh with the fit's report, the relative pose
+(:mod:`pliks_ref.fast.posing`).
 
 .. math::
     v'_i = \sum_j W_{ij}\, T_j \begin{bmatrix} v_i \\ 1 \end{bmatrix}, \qquad
@@ -92,3 +94,72 @@ def relative_pose(R, parents, Rrel, pose):  # pragma: no cover
                 n = np.sqrt(n2)
                 f = 2.0 * np.arctan2(n, w) / n
             pose[b, k, 0], pose[b, k, 1], pose[b, k, 2] = f * v0, f * v1, f * v2
+
+
+@njit(cache=True, nogil=True)
+def skin_transforms(Jt, Jsd, parents, Rw, beta, t0, jr, joints, transl, Tt):  # pragma: no cover
+    r"""One body's skinning transforms ``[Rw_k, Tt_k]`` (``Tt [24, 3]``), posed joints ``joints [24, 3]``, ``transl
+    [3]`` and rest joints ``jr [24, 3]`` from its ``Rw [24, 3, 3]``, ``beta [nb]``, ``t0 [3]``.
+
+    ``jr = Jt + Jsd beta`` (the regressor applied to template and shape dirs), ``transl = t_0 - (j_0 - Rw_0 j_0)``,
+    the chain ``g_k = g_p + Rw_p (j_k - j_p)``, ``Tt_k = g_k - Rw_k j_k`` (:func:`pliks_ref.lbs.rigid_transforms` of
+    world rotations; shared by the posing kernels).
+    """
+    nb, nj = beta.shape[0], Jt.shape[0]
+    for k in range(nj):
+        for a in range(3):
+            s = Jt[k, a]
+            for l in range(nb):
+                s += Jsd[k, a, l] * beta[l]
+            jr[k, a] = s
+    for a in range(3):
+        transl[a] = t0[a] - jr[0, a] + Rw[0, a, 0] * jr[0, 0] + Rw[0, a, 1] * jr[0, 1] + Rw[0, a, 2] * jr[0, 2]
+        joints[0, a] = jr[0, a] + transl[a]
+    for k in range(1, nj):
+        p = parents[k]
+        for a in range(3):
+            joints[k, a] = joints[p, a] + Rw[p, a, 0] * (jr[k, 0] - jr[p, 0]) \
+                + Rw[p, a, 1] * (jr[k, 1] - jr[p, 1]) + Rw[p, a, 2] * (jr[k, 2] - jr[p, 2])
+    for k in range(nj):
+        for a in range(3):
+            Tt[k, a] = joints[k, a] - (Rw[k, a, 0] * jr[k, 0] + Rw[k, a, 1] * jr[k, 1] + Rw[k, a, 2] * jr[k, 2])
+
+
+@njit(parallel=True, cache=True, nogil=True)
+def pose_residual(Jt, Jsd, parents, vptr, vj, vw, Rw, beta, t0, ids, uv, w, K, verts, joints, transl,
+                  res, zmin):  # pragma: no cover
+    r"""Pose the full mesh from world rotations and report the fit (``solver._pose`` + the residual of ``solve``).
+
+    ``verts [B, N, 3]`` holds the shaped rest vertices :math:`\bar x + \mathbf B\beta` on entry (one GEMM,
+    ``posing.pose_report``) and the posed ones on exit, skinned with the transforms of :func:`skin_transforms`
+    (root translation ``t0 [B, 3]``); then for the used vertices ``ids`` (``uv [B,n,2]``, ``w [B,n]`` or ``[B,0]``):
+    the w-weighted RMS pixel error ``res [B]`` and the least depth ``zmin [B]`` (0 and inf for no ``ids``).
+    """
+    B, N, nj = beta.shape[0], verts.shape[1], Jt.shape[0]
+    for b in prange(B):
+        jr, Tt = np.empty((nj, 3)), np.empty((nj, 3))  # per thread
+        skin_transforms(Jt, Jsd, parents, Rw[b], beta[b], t0[b], jr, joints[b], transl[b], Tt)
+        for i in range(N):
+            v0, v1, v2 = verts[b, i, 0], verts[b, i, 1], verts[b, i, 2]
+            o0 = o1 = o2 = 0.0
+            for e in range(vptr[i], vptr[i + 1]):
+                j, ww = vj[e], vw[e]
+                o0 += ww * (Rw[b, j, 0, 0] * v0 + Rw[b, j, 0, 1] * v1 + Rw[b, j, 0, 2] * v2 + Tt[j, 0])
+                o1 += ww * (Rw[b, j, 1, 0] * v0 + Rw[b, j, 1, 1] * v1 + Rw[b, j, 1, 2] * v2 + Tt[j, 1])
+                o2 += ww * (Rw[b, j, 2, 0] * v0 + Rw[b, j, 2, 1] * v1 + Rw[b, j, 2, 2] * v2 + Tt[j, 2])
+            verts[b, i, 0], verts[b, i, 1], verts[b, i, 2] = o0, o1, o2
+        if ids.shape[0] == 0:  # posing only (posing.pose_fused)
+            res[b], zmin[b] = 0.0, np.inf
+            continue
+        se, sw, zm = 0.0, 0.0, np.inf
+        for k in range(ids.shape[0]):
+            X0, X1, X2 = verts[b, ids[k], 0], verts[b, ids[k], 1], verts[b, ids[k], 2]
+            zm = min(zm, X2)
+            z = max(abs(X2), 1e-12)
+            du = (K[b, 0, 0] * X0 + K[b, 0, 1] * X1 + K[b, 0, 2] * X2) / z - uv[b, k, 0]
+            dv = (K[b, 1, 0] * X0 + K[b, 1, 1] * X1 + K[b, 1, 2] * X2) / z - uv[b, k, 1]
+            wk = w[b, k] if w.shape[1] else 1.0
+            se += wk * (du * du + dv * dv)
+            sw += wk
+        res[b] = np.sqrt(max(se / sw, 1e-300))
+        zmin[b] = zm
