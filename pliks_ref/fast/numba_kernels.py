@@ -3,7 +3,7 @@ r"""Fused numba kernels of :mod:`pliks_ref.fast` (CPU, float64, no autograd; imp
 The same sums as the pure-torch code (``torch_moments._moments_torch``, ``solver._refine_moments``, ``solver._assemble``),
 in loops: ``prange`` over the batch, per body one pass over the vertices with the moments accumulated in place (no
 per-vertex tensors in memory). The parts that are plain GEMMs over the batch stay outside, in torch/MKL: the shaped
-vertices :math:`\bar x + \mathbf B\beta` (``solver._xg``) and the refinement's
+vertices :math:`\bar x + \mathbf B\beta` (``plan._xg``) and the refinement's
 :math:`u_\beta = \sum_i \mathbf B_i^\top y_i`. The posing and the fit's report: :mod:`.skin_kernels`.
 Compiled on first use (~20 s) and cached next to this file (numba ``cache=True``: later
 processes load it in well under a second).
@@ -198,6 +198,34 @@ def _outer_4x3(Vj, L4, gq, m3, m):  # pragma: no cover
         Vj[3, kk + 2] += s32
 
 
+@njit(inline="always")
+def _rhs_rows(Tk, Tv, U, UB, b, rhs):  # pragma: no cover
+    """Body ``b``'s ``rhs [P]`` (public order ``[omega, dbeta, t]``) of ``U [B, 24, 3, 4]`` and ``UB [B, nb]``:
+    :math:`-T_j U_j` per joint (the maps' sparsity, :func:`_tcompact`) and :math:`-u_\beta`."""
+    nb = UB.shape[1]
+    o_t = 72 + nb
+    for j in range(24):
+        for x in range(3):
+            s = 0.0
+            for n in range(6):
+                k = Tk[j, x, n]
+                s += Tv[j, x, n] * U[b, j, k // 4, k % 4]
+            rhs[b, 3 * j + x] = -s
+            rhs[b, o_t + 3 * j + x] = -U[b, j, x, 3]
+    for m in range(nb):
+        rhs[b, 72 + m] = -UB[b, m]
+
+
+@njit(parallel=True, cache=True, nogil=True)
+def rhs_public(R, U, UB, rhs):  # pragma: no cover
+    """``rhs [B, P]`` of ``U [B, 24, 3, 4]`` and ``UB [B, nb]`` at the rotations ``R [B, 24, 3, 3]``
+    (``solver._rhs_public`` of ``solver._tmaps``; the refinement's residual)."""
+    for b in prange(R.shape[0]):
+        Tk, Tv = np.empty((24, 3, 6), dtype=np.int64), np.empty((24, 3, 6))
+        _tcompact(R, b, Tk, Tv)
+        _rhs_rows(Tk, Tv, U, UB, b, rhs)
+
+
 @njit(parallel=True, cache=True, nogil=True)
 def assemble(S, V, BB, U, UB, R, pj, pl, u3, u4, N, rhs):  # pragma: no cover
     """``N [B,P,P]``, ``rhs [B,P]`` (public order ``[omega, dbeta, t]``) from the moments (``solver._assemble``).
@@ -237,15 +265,11 @@ def assemble(S, V, BB, U, UB, R, pj, pl, u3, u4, N, rhs):  # pragma: no cover
                     cidx = 3 * l + y if y < 3 else o_t + 3 * l + y - 3
                     N[b, r, cidx] = s
                     N[b, cidx, r] = s
+        _rhs_rows(Tk, Tv, U, UB, b, rhs)
         for j in range(24):
             for x in range(6):
                 r = 3 * j + x if x < 3 else o_t + 3 * j + x - 3
                 if x < 3:
-                    s = 0.0
-                    for n in range(6):
-                        k = Tk[j, x, n]
-                        s += Tv[j, x, n] * U[b, j, k // 4, k % 4]
-                    rhs[b, r] = -s
                     for m in range(nb):
                         s = 0.0
                         for n in range(6):
@@ -254,11 +278,9 @@ def assemble(S, V, BB, U, UB, R, pj, pl, u3, u4, N, rhs):  # pragma: no cover
                         N[b, r, 72 + m] = s
                         N[b, 72 + m, r] = s
                 else:
-                    rhs[b, r] = -U[b, j, x - 3, 3]
                     for m in range(nb):
                         N[b, r, 72 + m] = N[b, 72 + m, r] = V[b, j, x - 3, 3, m]
         for m in range(nb):
-            rhs[b, 72 + m] = -UB[b, m]
             for m2 in range(nb):
                 N[b, 72 + m, 72 + m2] = BB[b, m, m2]
 
@@ -269,7 +291,7 @@ def moments(xg, sdT, order, gptr, gjptr, gj, gpptr, gpid, gpa, gpb, woff, Wf, uv
     r"""Moments ``S [B,np,60]``, ``VU [B,24,4,3nb+3]`` (V, then U), ``BB [B,nb,nb]``, ``UB [B,nb]`` (zeroed on entry).
 
     Vertices are grouped by their set of joints (``solver._groups``): the linearisation shape
-    ``xg [B, 3, n]`` (:math:`\tilde x = \bar x + \mathbf B\beta`, one GEMM for the batch, ``solver._xg``; ``[1, 3, n]``
+    ``xg [B, 3, n]`` (:math:`\tilde x = \bar x + \mathbf B\beta`, one GEMM for the batch, ``plan._xg``; ``[1, 3, n]``
     when the batch shares one shape) and
     ``sdT [3, nb, n]`` in group order (``order`` maps to the input vertices), group ``g`` is
     ``gptr[g]:gptr[g+1]`` with joints ``gj[gjptr[g]:gjptr[g+1]]``, pairs ``gpid`` (local joints

@@ -122,3 +122,33 @@ def _plan(model, vertex_ids, linear_model: str, dtype, weights: str = "model") -
                      np.asarray(model.parents, dtype=np.int64)))
     cache[key] = plan
     return plan
+
+
+def _xg(plan, beta, template: bool = True, shared: bool = False):
+    r"""Shapes :math:`\bar x + \mathbf B \beta` (``template=False``: :math:`\mathbf B \beta`), kernels' group order.
+
+    One GEMM for the whole batch instead of 3 nb multiply-adds per vertex inside the kernels (one
+    torch thread, as all the glue: MKL's single-thread GEMM measured 3.5x faster than a 2-thread numba loop).
+
+    Args:
+        plan: the model plan (its ``groups`` give the group order).
+        beta: ``[B, nb]`` shape coefficients.
+        template: add the template :math:`\bar x`.
+        shared: for the ``moments`` and ``refine`` kernels, which take one shape for the whole batch: when every
+            row of ``beta`` is the same (a sequence's shared shape, or ``betas_init`` = None), the ``[1, 3, n]``
+            of one row.
+
+    Returns:
+        ``[B, 3, n]`` (or ``[1, 3, n]``) vertex positions (or shape offsets), coordinates first.
+    """
+    if plan.xg is None:  # group-order template [3 n] and shape dirs [nb, 3 n], in the plan's dtype
+        tmplT, sdT = plan.groups[0], plan.groups[1]
+        plan.xg = (torch.from_numpy(tmplT.reshape(-1)).to(plan.tmpl.dtype),
+                   torch.from_numpy(np.ascontiguousarray(sdT.transpose(1, 0, 2)).reshape(sdT.shape[1], -1)).to(
+                       plan.tmpl.dtype))
+    t0, sdg = plan.xg
+    if shared and beta.shape[0] > 1 and (beta.stride(0) == 0 or bool((beta == beta[:1]).all())):
+        beta = beta[:1]
+    B, n = beta.shape[0], t0.shape[0] // 3
+    out = torch.addmm(t0, beta, sdg) if template else beta @ sdg  # [B, 3 n]
+    return out.view(B, 3, n)  # [B, 3 n] -> [B, 3, n]

@@ -33,7 +33,7 @@ def start_rows(model, plan, R: torch.Tensor, beta: torch.Tensor, vertex_ids, uv:
 
     Fused (outputs in group order, as :func:`gauss_newton_inputs`'s) with ``skin_groups`` (``plan``, the used vertices',
     has the skinning weights: ``linear_model="blended"``): one numba kernel (``gn_kernels.start_rows``) on the shaped
-    rest vertices ``xg`` (``solver._xg(plan, beta)``). Else posed (``posing.pose_report`` fused, ``posing._pose``
+    rest vertices ``xg`` (``plan._xg(plan, beta)``). Else posed (``posing.pose_report`` fused, ``posing._pose``
     not), then :func:`~pliks_ref.reprojection.rigid_solve` and :func:`gauss_newton_inputs`. Same numbers up to
     rounding.
     """

@@ -54,7 +54,7 @@ from ..system import (J, PliksResult, SolveOptions, blocks_residual, cast_inputs
 from . import split as _split
 from . import implicit, warmup
 from .implicit import detached, implicit_step
-from .plan import _ident, _np, _plan
+from .plan import _ident, _np, _plan, _xg
 from .posing import _pose, pose_report, relative_pose
 from .reproj import add_joint_rows, chord_points, gauss_newton_inputs, joint_chord_residual, rotate, start_rows
 from .torch_moments import _linear_verts, _moments_torch, _rhs_moments_torch, _vertex_terms
@@ -103,36 +103,6 @@ def _use_fused_solve(options: SolveOptions, *tensors) -> bool:
     """With gradients on, whether the algebraic rows' pass solves in numba and refines in torch
     (:mod:`pliks_ref.fast.implicit`; ``PLIKS_FUSED_GRAD=0`` or ``implicit.FUSED_GRAD = False`` turns it off)."""
     return implicit.FUSED_GRAD and options.objective == "algebraic" and _fused_available(*tensors)
-
-
-def _xg(plan, beta, template: bool = True, shared: bool = False):
-    r"""Shapes :math:`\bar x + \mathbf B \beta` (``template=False``: :math:`\mathbf B \beta`), kernels' group order.
-
-    One GEMM for the whole batch instead of 3 nb multiply-adds per vertex inside the kernels (one
-    torch thread, as all the glue: MKL's single-thread GEMM measured 3.5x faster than a 2-thread numba loop).
-
-    Args:
-        plan: the model plan (its ``groups`` give the group order).
-        beta: ``[B, nb]`` shape coefficients.
-        template: add the template :math:`\bar x`.
-        shared: for the ``moments`` and ``refine`` kernels, which take one shape for the whole batch: when every
-            row of ``beta`` is the same (a sequence's shared shape, or ``betas_init`` = None), the ``[1, 3, n]``
-            of one row.
-
-    Returns:
-        ``[B, 3, n]`` (or ``[1, 3, n]``) vertex positions (or shape offsets), coordinates first.
-    """
-    if plan.xg is None:  # group-order template [3 n] and shape dirs [nb, 3 n], in the plan's dtype
-        tmplT, sdT = plan.groups[0], plan.groups[1]
-        plan.xg = (torch.from_numpy(tmplT.reshape(-1)).to(plan.tmpl.dtype),
-                   torch.from_numpy(np.ascontiguousarray(sdT.transpose(1, 0, 2)).reshape(sdT.shape[1], -1)).to(
-                       plan.tmpl.dtype))
-    t0, sdg = plan.xg
-    if shared and beta.shape[0] > 1 and (beta.stride(0) == 0 or bool((beta == beta[:1]).all())):
-        beta = beta[:1]
-    B, n = beta.shape[0], t0.shape[0] // 3
-    out = torch.addmm(t0, beta, sdg) if template else beta @ sdg  # [B, 3 n]
-    return out.view(B, 3, n)  # [B, 3 n] -> [B, 3, n]
 
 
 def _moments(plan, uv, K, R, beta, w, fused: bool, xg=None, D=None):
@@ -213,6 +183,15 @@ def _rhs_public(T, U, ub):
     return torch.cat([r[..., :3].reshape(B, 3 * J), -ub, r[..., 3:].reshape(B, 3 * J)], 1)
 
 
+def _rhs(R, U, ub, fused: bool):
+    """:func:`_rhs_public` at the rotations ``R``: the numba kernel (``fused``, nothing needs a gradient) or torch."""
+    if not fused:
+        return _rhs_public(_tmaps(R), U, ub)
+    rhs = torch.empty(U.shape[0], 6 * J + ub.shape[1], dtype=U.dtype)
+    _kernels().rhs_public(_np(R), _np(U), _np(ub), rhs.numpy())
+    return rhs
+
+
 _IDX144 = (_I3[:, None, :, None] * 10 + _I4[None, :, None, :]).flatten()  # (c, e, c', e') -> unique index
 
 
@@ -291,7 +270,7 @@ def image_residual(model, uv, K, R_world, x, betas=None, w=None, vertex_ids=None
     fz = fz and not (torch.is_grad_enabled() and x.requires_grad)
     with one_torch_thread(fz):
         U, ub = _refine_moments(plan, uv, K, R, betas, w, x.to(uv.dtype), fz)
-        return _rhs_public(_tmaps(R), U, ub)
+        return _rhs(R, U, ub, fz)
 
 
 def _prepare(model, uv, K, R_world, betas, w, *, vertex_ids, linear_model: str, fused):
@@ -392,7 +371,7 @@ def _solve_ne(model, plan, uv, K, R, betas, w, *, options: SolveOptions, fz: boo
     x, L, d = _factor_solve(N, rhs, fz)
     Rx = None if D is None else rotate(R, unpack(x, betas.shape[-1])[0], fz)  # the chord step's rotations
     U, ub = _refine_moments(plan, uv, K, R, betas, w, x, fz, xg=xg, D=D, Rx=Rx)  # A^T (b - A x), image rows
-    r = _rhs_public(_tmaps(R), U, ub)
+    r = _rhs(R, U, ub, fz)
     if D is None:
         return _refine_solve(x, L, d, r, fz, Ar, br)
     if isinstance(Ar, tuple):  # the chord step's joint rows: their gaps at the exact rotations

@@ -43,7 +43,7 @@ from .plan import _np, _plan
 from .posing import _pose, pose_fused
 from .reproj import rotate
 from .split import cut as _cut
-from .solver import (_assemble, _factor_solve, _moments, _refine_moments, _refine_solve, _rhs_public, _tmaps,
+from .solver import (_assemble, _factor_solve, _moments, _refine_moments, _refine_solve, _rhs, _rhs_public, _tmaps,
                      use_fused, _xg, SPLIT_MIN, VB_BUDGET)
 
 __all__ = ["views_normal_equations", "solve_views_structured", "rotate_unknowns", "VIEWS_CHUNK"]
@@ -200,7 +200,7 @@ def _rows_residual(plan, rows, R, betas, x, xg):
     gr = plan.groups
     refine_rows(_np(xg), _np(_xg(plan, dbeta, template=False)), gr[3], gr[4], gr[5], gr[10], gr[11], L.numpy(),
                 bo.numpy(), _np(R), _np(R + skew(omega) @ R), _np(R), _np(t), U.numpy(), Y.numpy())
-    return _rhs_public(_tmaps(R), U, Y.view(B, 3 * n) @ plan.xg[1].T)
+    return _rhs(R, U, Y.view(B, 3 * n) @ plan.xg[1].T, True)
 
 
 def _rows_pass(model, plan, rows, R, betas, *, options: MultiviewOptions) -> torch.Tensor:

@@ -30,8 +30,9 @@ _STATE: dict = {}  # "state": None | "compiling" | "ready"; "proc": the child
 def _dispatchers() -> list:
     from . import chain_kernels, cholesky, gn_kernels, numba_kernels, skin_kernels, views_kernels
 
-    return [numba_kernels.moments, numba_kernels.refine, numba_kernels.assemble, skin_kernels.pose_residual,
-            cholesky.chol_solve, cholesky.chol_resolve, gn_kernels.start_rows, gn_kernels.gn_rows,
+    return [numba_kernels.moments, numba_kernels.refine, numba_kernels.assemble, numba_kernels.rhs_public,
+            skin_kernels.pose_residual, cholesky.chol_solve, cholesky.chol_resolve, gn_kernels.start_rows,
+            gn_kernels.gn_rows,
             gn_kernels.joint_blocks, gn_kernels.add_blocks, gn_kernels.joint_chord, gn_kernels.rotate,
             gn_kernels.chord_limit, skin_kernels.skin, skin_kernels.skin_grad, skin_kernels.relative_pose,
             views_kernels.view_rows, views_kernels.moments_rows, views_kernels.refine_rows,
