@@ -9,6 +9,8 @@ space that holds rigid motions) and put the answer in the message.
 """
 from __future__ import annotations
 
+import math
+
 import torch
 
 from .camera import check_intrinsics
@@ -56,6 +58,10 @@ def check_rotations(name: str, R: torch.Tensor, item: str = "joint",
 
 def check_weight(name: str, weight, B: int) -> None:
     """Raise unless a regulariser weight is a finite float >= 0 or a ``[B]`` tensor of them."""
+    if isinstance(weight, (int, float)) and not isinstance(weight, bool):  # the common case, without torch ops
+        if not math.isfinite(weight) or weight < 0:
+            raise ValueError(f"{name} must be a finite float >= 0 or a [B={B}] tensor of them, got {weight!r}")
+        return
     t = torch.as_tensor(weight)
     if t.dim() > 1 or (t.dim() == 1 and t.shape[0] != B) or not torch.isfinite(t).all() or (t < 0).any():
         raise ValueError(f"{name} must be a finite float >= 0 or a [B={B}] tensor of them, got {weight!r}")

@@ -108,7 +108,8 @@ def test_gradcheck_with_joint_rows(toy):
 
 def test_bad_weight_is_named(toy):
     s = scene(toy, 2)
-    with pytest.raises(ValueError, match=r"w_joint must be a finite float >= 0"):
-        solve(toy, s["uv"], s["K"], s["R"], w_joint=-1.0)
+    for bad in (-1.0, float("nan"), float("inf")):
+        with pytest.raises(ValueError, match=r"w_joint must be a finite float >= 0"):
+            solve(toy, s["uv"], s["K"], s["R"], w_joint=bad)
     with pytest.raises(ValueError, match=r"w_joint must be a finite float >= 0 or a \[B=2\] tensor"):
         solve(toy, s["uv"], s["K"], s["R"], w_joint=torch.ones(3, dtype=torch.float64))
