@@ -80,7 +80,7 @@ from .are import world_to_relative
 from .camera import check_intrinsics
 from .checks import (RankDeficientError, check_confidences, check_objective, check_pass_options, check_rotations,
                      check_tensor, check_vertex_ids, check_weight, rank_cause)
-from .fast import chain_frames, image_residual, normal_equations, pose_report, use_fused
+from .fast import chain_frames, image_residual, normal_equations, pose_report, relative_pose, use_fused
 from .lbs import blend_shapes, rigid_transforms, vertices_to_joints
 from .rotations import axis_angle_to_matrix, matrix_to_axis_angle, skew
 from .system import (J, PliksResult, TemporalOptions, make_options, model_arrays, model_transl, positive,
@@ -435,9 +435,10 @@ def _run(model, uv, K, R_init, w, betas_init, *, vertex_ids, options: TemporalOp
         if use_fused(R, beta, t, uv_, K_, w_):  # posing and report in one numba pass
             verts, joints, transl, rms, zmin = pose_report(model, R, beta.expand(T, nb), t[:, 0], vertex_ids, uv_,
                                                            w_, K_)
-            R_rel = world_to_relative(R, model.parents)
+            pose = relative_pose(model, R)[1]
         else:
             verts, joints, transl, R_rel = _pose(model, R, beta, t[:, 0], dt)
+            pose = matrix_to_axis_angle(R_rel)
             z = verts[:, idx, 2]
             uv_hat = (K_[:, None, :2] @ verts[:, idx, :, None])[..., 0] / z.abs().clamp_min(1e-12)[..., None]
             err2 = ((uv_hat - uv_) ** 2).sum(-1)  # [T, n]
@@ -450,7 +451,7 @@ def _run(model, uv, K, R_init, w, betas_init, *, vertex_ids, options: TemporalOp
                              f"R_init are inconsistent")
         residuals.append(rms)
     cast = lambda x: x.to(out_dtype)  # noqa: E731
-    return TemporalResult(pose=cast(matrix_to_axis_angle(R_rel)), R_world=cast(R), betas=cast(beta.expand(T, nb)),
+    return TemporalResult(pose=cast(pose), R_world=cast(R), betas=cast(beta.expand(T, nb)),
                           transl=cast(transl), verts=cast(verts), joints=cast(joints), t=cast(t),
                           residuals=cast(torch.stack(residuals, -1)), beta=cast(beta))
 

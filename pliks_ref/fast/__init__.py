@@ -27,10 +27,10 @@ Shared with the dense solver, and imported from there only: :mod:`pliks_ref.syst
 options :class:`~pliks_ref.system.SolveOptions`, the regulariser rows) and :mod:`pliks_ref.checks`.
 """
 from .chain import chain_frames
-from .posing import pose_report
+from .posing import pose_report, relative_pose
 from .solver import image_residual, normal_equations, solve_normal_equations, solve_structured, use_fused
 from .views import rotate_unknowns, solve_views_structured, views_normal_equations
 
 __all__ = ["solve_structured", "normal_equations", "solve_normal_equations", "image_residual",
            "solve_views_structured", "views_normal_equations", "rotate_unknowns", "chain_frames", "pose_report",
-           "use_fused"]
+           "relative_pose", "use_fused"]
