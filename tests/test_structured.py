@@ -132,7 +132,8 @@ def test_fused_and_torch_moments_agree(toy):
         assert _rel(a, b) < 1e-13
     one = betas[:1].expand(3, -1)  # a shared shape: the kernels read one [1, 3, n] row for the whole batch
     assert st._xg(plan, one, shared=True).shape[0] == 1 and st._xg(plan, betas, shared=True).shape[0] == 3
-    for a, b in zip(st._moments(plan, uv, s.K_crop, R, one, w, True), st._moments(plan, uv, s.K_crop, R, one, w, False)):
+    for a, b in zip(st._moments(plan, uv, s.K_crop, R, one, w, True),
+                    st._moments(plan, uv, s.K_crop, R, one, w, False)):
         assert _rel(a, b) < 1e-13
     for a, b in zip(st._refine_moments(plan, uv, s.K_crop, R, one, w, x, True),
                     st._refine_moments(plan, uv, s.K_crop, R, one, w, x, False)):

@@ -1,7 +1,7 @@
 r"""Fused numba kernels of :mod:`pliks_ref.fast` (CPU, float64, no autograd; imported only if numba is installed).
 
-The same sums as the pure-torch code (``torch_moments._moments_torch``, ``solver._refine_moments``, ``solver._assemble``),
-in loops: ``prange`` over the batch, per body one pass over the vertices with the moments accumulated in place (no
+The same sums as the pure-torch code (``torch_moments._moments_torch``, ``solver._refine_moments``,
+``solver._assemble``), in loops: ``prange`` over the batch, per body one pass over the vertices with the moments accumulated in place (no
 per-vertex tensors in memory). The parts that are plain GEMMs over the batch stay outside, in torch/MKL: the shaped
 vertices :math:`\bar x + \mathbf B\beta` (``plan._xg``) and the refinement's
 :math:`u_\beta = \sum_i \mathbf B_i^\top y_i`. The posing and the fit's report: :mod:`.skin_kernels`.
