@@ -47,7 +47,7 @@ def chain_frames(Nf: torch.Tensor, loc: torch.Tensor, diag: torch.Tensor, off: t
     Raises:
         RankDeficientError: a zero diagonal (naming the frames) or a singular shape Schur complement.
     """
-    from .chain_kernels import back_sweep, factor_sweep, factor_twist, residual, rhs_sweep, rhs_twist
+    from .chain_kernels import back_sweep, factor_sweep, residual, rhs_sweep
 
     T, m, nb = Nf.shape[0], loc.shape[0], D.shape[0]
     o_b = 3 * J  # the shape's first column
@@ -60,9 +60,9 @@ def chain_frames(Nf: torch.Tensor, loc: torch.Tensor, diag: torch.Tensor, off: t
     Dh, bad = np.zeros((3, nb, nb)), np.zeros(T, dtype=np.int64)
     M = T // 2
     args = (Nn, ln, o_b, dn, on, dyn, dzn)
-    _both(factor_sweep, args + (0, M, Sinv, Ch, Dh[0], bad), args + (T - 1, M, Sinv, Ch, Dh[1], bad))
-    if not bad.any():
-        factor_twist(*args, M, Sinv, Ch, Dh[2], bad)
+    _both(factor_sweep, args + (0, M, False, Sinv, Ch, Dh[0], bad), args + (T - 1, M, False, Sinv, Ch, Dh[1], bad))
+    if not bad.any():  # the twist frame
+        factor_sweep(*args, M, M + 1, True, Sinv, Ch, Dh[2], bad)
     if bad.any():
         return None
     LD, info = torch.linalg.cholesky_ex(Ds + torch.from_numpy(Dh.sum(0)))
@@ -71,8 +71,9 @@ def chain_frames(Nf: torch.Tensor, loc: torch.Tensor, diag: torch.Tensor, off: t
 
     def apply(r: np.ndarray, rz: torch.Tensor):
         rh, g = np.empty((T, m)), np.zeros((3, nb))
-        _both(rhs_sweep, (Sinv, Ch, on, dyn, r, 0, M, rh, g[0]), (Sinv, Ch, on, dyn, r, T - 1, M, rh, g[1]))
-        rhs_twist(Sinv, Ch, on, dyn, r, M, rh, g[2])
+        c = (Sinv, Ch, on, dyn, r)
+        _both(rhs_sweep, c + (0, M, False, rh, g[0]), c + (T - 1, M, False, rh, g[1]))
+        rhs_sweep(*c, M, M + 1, True, rh, g[2])  # the twist frame
         z = torch.cholesky_solve((rz + torch.from_numpy(g.sum(0)))[:, None], LD)[:, 0]
         zn, y = z.numpy(), np.empty((T, m))
         back_sweep(Sinv, Ch, on, dyn, rh, zn, M, M + 1, M, y)  # the twist frame

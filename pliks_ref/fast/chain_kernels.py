@@ -43,7 +43,7 @@ def _border(Sinv, Ch, f, v, w, g):  # pragma: no cover
     _mv(Ch[f], w, g, -1.0)
 
 
-@njit(cache=True, fastmath=FM, nogil=True)
+@njit(inline="always")
 def _pivot(Nf, loc, o_b, diag, off, dy, dz, f, p1, p2, Sinv, Ch, Dh, X, S):  # pragma: no cover
     """Eliminate frame ``f`` after its neighbours ``p1``, ``p2`` (-1: none): ``Sinv[f]``, ``Ch[f]``, ``Dh -= ...``.
     Returns False (and leaves them) when the pivot block is not positive definite."""
@@ -101,27 +101,18 @@ def _pivot(Nf, loc, o_b, diag, off, dy, dz, f, p1, p2, Sinv, Ch, Dh, X, S):  # p
 
 
 @njit(cache=True, fastmath=FM, nogil=True)
-def factor_sweep(Nf, loc, o_b, diag, off, dy, dz, f0, f1, Sinv, Ch, Dh, bad):  # pragma: no cover
-    """Eliminate frames ``f0, f0 +- 1, ...`` up to ``f1`` (excluded), each after the one before; ``bad[f] = 1`` at a
-    pivot block that is not positive definite (the sweep stops there). ``f0 == f1``: nothing."""
-    m = loc.shape[0]
+def factor_sweep(Nf, loc, o_b, diag, off, dy, dz, f0, f1, twist, Sinv, Ch, Dh, bad):  # pragma: no cover
+    """Eliminate frames ``f0, f0 +- 1, ...`` up to ``f1`` (excluded), each after the one before, or (``twist``) the
+    twist frame ``f0`` alone after both its neighbours (each eliminated by its sweep); ``bad[f] = 1`` at a pivot block
+    that is not positive definite (the sweep stops there). ``f0 == f1``: nothing."""
+    m, T = loc.shape[0], Nf.shape[0]
     X, S = np.empty((m, m)), np.empty((m, m))
     step = 1 if f1 > f0 else -1
-    prev = -1
     for f in range(f0, f1, step):
-        if not _pivot(Nf, loc, o_b, diag, off, dy, dz, f, prev, -1, Sinv, Ch, Dh, X, S):
+        p1, p2 = (f - 1, f + 1 if f + 1 < T else -1) if twist else (f - step if f != f0 else -1, -1)
+        if not _pivot(Nf, loc, o_b, diag, off, dy, dz, f, p1, p2, Sinv, Ch, Dh, X, S):
             bad[f] = 1
             return
-        prev = f
-
-
-@njit(cache=True, fastmath=FM, nogil=True)
-def factor_twist(Nf, loc, o_b, diag, off, dy, dz, f, Sinv, Ch, Dh, bad):  # pragma: no cover
-    """The twist frame ``f``: eliminated after both neighbours (each already eliminated by its sweep)."""
-    m, T = loc.shape[0], Nf.shape[0]
-    if not _pivot(Nf, loc, o_b, diag, off, dy, dz, f, f - 1, f + 1 if f + 1 < T else -1, Sinv, Ch, Dh,
-                  np.empty((m, m)), np.empty((m, m))):
-        bad[f] = 1
 
 
 @njit(inline="always")
@@ -134,29 +125,19 @@ def _coupled(off, dy, f, p, v, out):  # pragma: no cover
 
 
 @njit(cache=True, fastmath=FM, nogil=True)
-def rhs_sweep(Sinv, Ch, off, dy, r, f0, f1, rh, g):  # pragma: no cover
-    """The right-hand side's recursion along the sweep of :func:`factor_sweep` (frames ``f0`` to ``f1``, excluded):
-    ``rh_f = r_f - N_fp S_p^-1 rh_p`` (p the frame before f); ``g -= Ch_f^T S_f^-1 rh_f`` for its frames."""
-    w = np.empty(r.shape[1])
+def rhs_sweep(Sinv, Ch, off, dy, r, f0, f1, twist, rh, g):  # pragma: no cover
+    """The right-hand side's recursion along the sweep of :func:`factor_sweep` (frames ``f0`` to ``f1``, excluded, or
+    the twist frame ``f0``): ``rh_f = r_f - sum_p N_fp S_p^-1 rh_p`` (p the frames eliminated before f);
+    ``g -= Ch_f^T S_f^-1 rh_f`` for its frames."""
+    T, w = r.shape[0], np.empty(r.shape[1])
     step = 1 if f1 > f0 else -1
     for f in range(f0, f1, step):
         rh[f] = r[f]
-        if f != f0:
-            _mv(Sinv[f - step], rh[f - step], w)
-            _coupled(off, dy, f, f - step, w, rh[f])
+        for p in ((f - 1, f + 1) if twist else (f - step, -1)):
+            if 0 <= p < T and (twist or f != f0):
+                _mv(Sinv[p], rh[p], w)
+                _coupled(off, dy, f, p, w, rh[f])
         _border(Sinv, Ch, f, rh[f], w, g)
-
-
-@njit(cache=True, fastmath=FM, nogil=True)
-def rhs_twist(Sinv, Ch, off, dy, r, f, rh, g):  # pragma: no cover
-    """:func:`rhs_sweep` at the twist frame ``f`` (both neighbours)."""
-    T, w = r.shape[0], np.empty(r.shape[1])
-    rh[f] = r[f]
-    for p in (f - 1, f + 1):
-        if 0 <= p < T:
-            _mv(Sinv[p], rh[p], w)
-            _coupled(off, dy, f, p, w, rh[f])
-    _border(Sinv, Ch, f, rh[f], w, g)
 
 
 @njit(cache=True, fastmath=FM, nogil=True)

@@ -36,8 +36,8 @@ def _dispatchers() -> list:
             gn_kernels.joint_blocks, gn_kernels.add_blocks, gn_kernels.joint_chord, gn_kernels.rotate,
             gn_kernels.chord_limit, skin_kernels.skin, skin_kernels.skin_grad, skin_kernels.relative_pose,
             views_kernels.view_rows, views_kernels.moments_rows, views_kernels.refine_rows,
-            views_kernels.views_residual, chain_kernels.factor_sweep, chain_kernels.factor_twist,
-            chain_kernels.rhs_sweep, chain_kernels.rhs_twist, chain_kernels.back_sweep, chain_kernels.residual]
+            views_kernels.views_residual, chain_kernels.factor_sweep, chain_kernels.rhs_sweep,
+            chain_kernels.back_sweep, chain_kernels.residual]
 
 
 def cache_is_warm() -> bool:
