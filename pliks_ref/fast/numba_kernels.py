@@ -231,10 +231,12 @@ def assemble(S, V, BB, U, UB, R, pj, pl, u3, u4, N, rhs):  # pragma: no cover
     """``N [B,P,P]``, ``rhs [B,P]`` (public order ``[omega, dbeta, t]``) from the moments (``solver._assemble``).
 
     ``T_j S_jl T_l^T`` per joint pair with the maps' sparsity (:func:`_tcompact`: 6 nonzeros per omega row, one per
-    t row), a quarter of the dense products' multiply-adds."""
+    t row), a quarter of the dense products' multiply-adds. ``N`` is written whole (the blocks of joints that share no
+    vertex zeroed here, on the body's thread, not by a single-threaded fill beforehand)."""
     B, nb, npair = BB.shape[0], BB.shape[1], pj.shape[0]
     o_t = 72 + nb
     for b in prange(B):
+        N[b] = 0.0
         Tk, Tv = np.empty((24, 3, 6), dtype=np.int64), np.empty((24, 3, 6))
         _tcompact(R, b, Tk, Tv)
         Sf = np.empty((12, 12))

@@ -201,7 +201,7 @@ def _assemble(plan, moments, R, fused: bool):
     S, V, BB, U, ub = moments
     B, nb = BB.shape[:2]
     if fused:
-        N, rhs = torch.zeros(B, 6 * J + nb, 6 * J + nb, dtype=BB.dtype), torch.empty(B, 6 * J + nb, dtype=BB.dtype)
+        N, rhs = torch.empty(B, 6 * J + nb, 6 * J + nb, dtype=BB.dtype), torch.empty(B, 6 * J + nb, dtype=BB.dtype)
         _kernels().assemble(S.numpy(), V.numpy(), BB.numpy(), U.numpy(), ub.numpy(), _np(R), plan.pj.numpy(),
                             plan.pl.numpy(), _I3.numpy(), _I4.numpy(), N.numpy(), rhs.numpy())
         return N, rhs
