@@ -296,7 +296,7 @@ def _fast_step(model, uv, K, R, b_lin, w, *, vertex_ids, options: TemporalOption
         img = img if ate is None else img + ate
     img[:, :3 * J] = img[:, :3 * J] - o.w_pose * y[:, :3 * J]  # the pose rows sqrt(w_pose) omega = 0
     sy = smoothness_matvec(diag, off, y)  # the smoothness rows' N y
-    dy, dz = solve(img[:, loc] + rs - sy, img[:, bsl].sum(0) + w_beta * (bprior - b_lin - z))
+    dy, dz = solve(img[:, loc] + rs - sy, img[:, bsl].sum(0) + w_beta * (bprior - b_lin - z), refine=False)
     y, z = y + dy, z + dz
     return y[:, :3 * J].reshape(T, J, 3), z, y[:, 3 * J:].reshape(T, J, 3)
 

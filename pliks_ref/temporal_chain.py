@@ -132,7 +132,8 @@ def check_finite(y: torch.Tensor, z: torch.Tensor):
 
 
 def chain_factor(A, Bb, C, D):
-    """Jacobi-scale and factor :func:`chain_solve`'s matrix; returns ``solve(r, rz) -> (y, z)`` (one refinement step).
+    """Jacobi-scale and factor :func:`chain_solve`'s matrix; returns ``solve(r, rz, refine=True) -> (y, z)`` (one step
+    of iterative refinement with the assembled matrix, unless ``refine`` is False).
 
     Raises ``RankDeficientError`` (cause None: the caller diagnoses) for a zero diagonal or a failed pivot. The same
     solve in numba, without the dense blocks: :func:`pliks_ref.fast.chain.chain_frames`.
@@ -150,8 +151,10 @@ def chain_factor(A, Bb, C, D):
     if factors[4]:
         raise schur_error()
 
-    def solve(r, rz):
+    def solve(r, rz, refine: bool = True):
         y, z = _chain_apply(factors, Bs, r / dy, rz / dz)
+        if not refine:  # (a correction step: its own rounding is second order)
+            return check_finite(y / dy, z / dz)
         ry, rzz = chain_matvec(As, Bs, Cs, Ds, y, z)
         y2, z2 = _chain_apply(factors, Bs, r / dy - ry, rz / dz - rzz)
         return check_finite((y + y2) / dy, (z + z2) / dz)

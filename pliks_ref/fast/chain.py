@@ -35,8 +35,9 @@ def _both(f, a: tuple, b: tuple) -> None:
 
 
 def chain_frames(Nf: torch.Tensor, loc: torch.Tensor, diag: torch.Tensor, off: torch.Tensor, D: torch.Tensor):
-    r"""Factor the temporal chain's matrix; returns ``solve(r [T, m], rz [nb]) -> (y [T, m], z [nb])``, or None when a
-    frame's pivot block is not positive definite (the torch twin then names the frames).
+    r"""Factor the temporal chain's matrix; returns ``solve(r [T, m], rz [nb], refine=True) -> (y [T, m], z [nb])`` (as
+    :func:`pliks_ref.temporal_chain.chain_factor`'s), or None when a frame's pivot block is not positive definite
+    (the torch twin then names the frames).
 
     Args:
         Nf: ``[T, P, P]`` the frames' normal matrices (public order ``[omega, dbeta, t]``).
@@ -80,9 +81,11 @@ def chain_frames(Nf: torch.Tensor, loc: torch.Tensor, diag: torch.Tensor, off: t
         _both(back_sweep, (Sinv, Ch, on, dyn, rh, zn, M - 1, -1, M, y), (Sinv, Ch, on, dyn, rh, zn, M + 1, T, M, y))
         return y, z
 
-    def solve(r: torch.Tensor, rz: torch.Tensor):
+    def solve(r: torch.Tensor, rz: torch.Tensor, refine: bool = True):
         rs, rzs = np_(r / dy), rz / dz
         y, z = apply(rs, rzs)
+        if not refine:  # (a correction step: its own rounding is second order)
+            return check_finite(torch.from_numpy(y) / dy, z / dz)
         res, cz = np.empty((T, m)), np.empty((T, nb))
         residual(*args, y, z.numpy(), rs, res, cz)
         y2, z2 = apply(res, rzs - torch.from_numpy(cz.sum(0)) - Ds @ z)
