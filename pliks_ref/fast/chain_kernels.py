@@ -10,8 +10,10 @@ Frame ``f``'s scaled blocks are read straight from the frames' normal matrices `
     S_f = A_f - \textstyle\sum_p N_{fp} S_p^{-1} N_{pf},\quad \hat C_f = C_f - \sum_p N_{fp} S_p^{-1} \hat C_p,\quad
     \hat D \mathrel{-}= \hat C_f^\top S_f^{-1} \hat C_f
 
-(:math:`N_{fp}` block diagonal in 3 x 3 blocks; :math:`S_f^{-1}` from LAPACK's Cholesky and the factor's triangular
-inverse). The right-hand side and the back substitution run the same sweeps.
+(:math:`N_{fp}` block diagonal in 3 x 3 blocks; :math:`S_f^{-1}` from the blocked Cholesky factor and its inverse,
+:func:`pliks_ref.fast.cholesky.factor_blocked` and :func:`~pliks_ref.fast.cholesky.inverse_from_factor`: no BLAS
+call, whose threads would fight the two sweeps'). The right-hand side and the back substitution run the same
+sweeps.
 """
 import numpy as np
 from numba import njit, prange
@@ -44,11 +46,11 @@ def _border(Sinv, Ch, f, v, w, g):  # pragma: no cover
 
 
 @njit(inline="always")
-def _pivot(Nf, loc, o_b, diag, off, dy, dz, f, p1, p2, Sinv, Ch, Dh, X, S):  # pragma: no cover
+def _pivot(Nf, loc, o_b, diag, off, dy, dz, f, p1, p2, Sinv, Ch, Dh, X, S, Li, iy, G):  # pragma: no cover
     """Eliminate frame ``f`` after its neighbours ``p1``, ``p2`` (-1: none): ``Sinv[f]``, ``Ch[f]``, ``Dh -= ...``.
-    Returns False (and leaves them) when the pivot block is not positive definite."""
+    Returns False (and leaves them) when the pivot block is not positive definite. ``X``, ``S``, ``Li [m, m]``,
+    ``iy [m]``, ``G [m/3, 3, 3]``: the sweep's scratch."""
     m, nb, k = loc.shape[0], Ch.shape[1], loc.shape[0] // 3
-    Li, iy, G = np.empty((m, m)), np.empty(m), np.empty((k, 3, 3))
     for r in range(m):
         iy[r] = 1.0 / dy[f, r]
     for r in range(m):
@@ -106,11 +108,12 @@ def factor_sweep(Nf, loc, o_b, diag, off, dy, dz, f0, f1, twist, Sinv, Ch, Dh, b
     twist frame ``f0`` alone after both its neighbours (each eliminated by its sweep); ``bad[f] = 1`` at a pivot block
     that is not positive definite (the sweep stops there). ``f0 == f1``: nothing."""
     m, T = loc.shape[0], Nf.shape[0]
-    X, S = np.empty((m, m)), np.empty((m, m))
+    X, S, Li = np.empty((m, m)), np.empty((m, m)), np.empty((m, m))
+    iy, G = np.empty(m), np.empty((m // 3, 3, 3))
     step = 1 if f1 > f0 else -1
     for f in range(f0, f1, step):
         p1, p2 = (f - 1, f + 1 if f + 1 < T else -1) if twist else (f - step if f != f0 else -1, -1)
-        if not _pivot(Nf, loc, o_b, diag, off, dy, dz, f, p1, p2, Sinv, Ch, Dh, X, S):
+        if not _pivot(Nf, loc, o_b, diag, off, dy, dz, f, p1, p2, Sinv, Ch, Dh, X, S, Li, iy, G):
             bad[f] = 1
             return
 
