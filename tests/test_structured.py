@@ -146,6 +146,9 @@ def test_fused_and_torch_moments_agree(toy):
             - uv).square().sum(-1)
     torch.testing.assert_close(rms, ((w * err2).sum(-1) / w.sum(-1)).sqrt(), rtol=1e-12, atol=0)
     torch.testing.assert_close(zmin, X[..., 2].amin(-1), rtol=0, atol=0)
+    for shared in (one, one.contiguous()):  # one rest mesh for the batch (a stride-0 or an equal-rows shape)
+        verts1 = st.pose_report(toy, R, shared, s.t_joint[:, 0], ids, uv, w, s.K_crop)[0]
+        assert _rel(verts1, st._pose(toy, R, shared, s.t_joint[:, 0], f64)[0]) < 1e-13
 
 
 @pytest.mark.parametrize("fused", FUSED)

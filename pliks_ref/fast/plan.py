@@ -20,6 +20,18 @@ def _np(t):
     return t.detach().contiguous().numpy()
 
 
+def buffer(*shape: int, dtype: torch.dtype, zero: bool = False) -> torch.Tensor:
+    """A CPU tensor of ``shape`` in numpy-allocated memory, uninitialised (``zero``: zeros), for the fused path's
+    large outputs and scratch (the frames' normal matrices, the meshes, the moments).
+
+    numpy asks the kernel for transparent huge pages on large allocations (``madvise``), so a fresh buffer's first
+    write costs a fraction of a 4 KB page fault per page: measured for 165 MB on the 2-core benchmark machine, a
+    fill of a fresh ``torch.empty`` 55-80 ms, of a fresh numpy buffer 15-20 ms (a refill 8-10 ms).
+    """
+    npd = torch.empty(0, dtype=dtype).numpy().dtype
+    return torch.from_numpy(np.zeros(shape, dtype=npd) if zero else np.empty(shape, dtype=npd))
+
+
 _PLANS: "weakref.WeakKeyDictionary" = weakref.WeakKeyDictionary()
 
 

@@ -11,7 +11,7 @@ import torch
 from ..are import world_to_relative
 from ..lbs import blend_shapes, rigid_transforms, vertices_to_joints
 from ..system import J, model_transl, root_rest_joint
-from .plan import _np, _plan
+from .plan import _np, _plan, buffer
 from .torch_moments import _spmm
 
 
@@ -77,15 +77,19 @@ def pose_report(model, R_world, betas, t0, vertex_ids, uv, w, K, *, out=None):
 
     B, dt = R_world.shape[0], R_world.dtype
     plan = _plan(model, None, "blended", dt, weights="full")
-    verts = torch.empty(B, model.num_verts, 3, dtype=dt) if out is None else out
+    verts = buffer(B, model.num_verts, 3, dtype=dt) if out is None else out
     joints = torch.empty(B, J, 3, dtype=dt)
     transl, rms, zmin = torch.empty(B, 3, dtype=dt), torch.empty(B, dtype=dt), torch.empty(B, dtype=dt)
     ids = np.arange(model.num_verts) if vertex_ids is None else vertex_ids.cpu().numpy().astype(np.int64)
     n3 = plan.tmpl.numel()
-    torch.addmm(plan.tmpl.view(n3), betas, plan.sd.view(n3, -1).T, out=verts.view(B, n3))  # [B, 3N]: x + B beta
+    if B > 1 and (betas.stride(0) == 0 or bool((betas == betas[:1]).all())):  # one shape: its rest mesh once
+        rest = torch.addmm(plan.tmpl.view(n3), betas[:1], plan.sd.view(n3, -1).T).view(1, -1, 3)
+    else:  # [B, 3N]: x + B beta, posed in place
+        rest = verts
+        torch.addmm(plan.tmpl.view(n3), betas, plan.sd.view(n3, -1).T, out=verts.view(B, n3))
     skin_kernels.pose_residual(*plan.rest_joints, plan.vptr, plan.vj, plan.vw, _np(R_world),
                                _np(betas), _np(t0), ids, _np(uv), _np(w) if w is not None else np.zeros((B, 0)), _np(K),
-                               verts.numpy(), joints.numpy(), transl.numpy(), rms.numpy(), zmin.numpy())
+                               rest.numpy(), verts.numpy(), joints.numpy(), transl.numpy(), rms.numpy(), zmin.numpy())
     return verts, joints, transl, rms, zmin
 
 

@@ -126,21 +126,22 @@ def skin_transforms(Jt, Jsd, parents, Rw, beta, t0, jr, joints, transl, Tt):  # 
 
 
 @njit(parallel=True, cache=True, nogil=True)
-def pose_residual(Jt, Jsd, parents, vptr, vj, vw, Rw, beta, t0, ids, uv, w, K, verts, joints, transl,
+def pose_residual(Jt, Jsd, parents, vptr, vj, vw, Rw, beta, t0, ids, uv, w, K, rest, verts, joints, transl,
                   res, zmin):  # pragma: no cover
     r"""Pose the full mesh from world rotations and report the fit (``solver._pose`` + the residual of ``solve``).
 
-    ``verts [B, N, 3]`` holds the shaped rest vertices :math:`\bar x + \mathbf B\beta` on entry (one GEMM,
-    ``posing.pose_report``) and the posed ones on exit, skinned with the transforms of :func:`skin_transforms`
-    (root translation ``t0 [B, 3]``); then for the used vertices ``ids`` (``uv [B,n,2]``, ``w [B,n]`` or ``[B,0]``):
+    ``rest [B, N, 3]`` (or ``[1, N, 3]``, one shape for the batch) holds the shaped rest vertices :math:`\bar x +
+    \mathbf B\beta` (one GEMM, ``posing.pose_report``; it may be ``verts`` itself), ``verts [B, N, 3]`` the posed
+    ones on exit, skinned with the transforms of :func:`skin_transforms` (root translation ``t0 [B, 3]``); then for the used vertices ``ids`` (``uv [B,n,2]``, ``w [B,n]`` or ``[B,0]``):
     the w-weighted RMS pixel error ``res [B]`` and the least depth ``zmin [B]`` (0 and inf for no ``ids``).
     """
     B, N, nj = beta.shape[0], verts.shape[1], Jt.shape[0]
     for b in prange(B):
         jr, Tt = np.empty((nj, 3)), np.empty((nj, 3))  # per thread
         skin_transforms(Jt, Jsd, parents, Rw[b], beta[b], t0[b], jr, joints[b], transl[b], Tt)
+        br = np.int64(b) if rest.shape[0] > 1 else np.int64(0)  # [1, N, 3]: one rest mesh for the batch
         for i in range(N):
-            v0, v1, v2 = verts[b, i, 0], verts[b, i, 1], verts[b, i, 2]
+            v0, v1, v2 = rest[br, i, 0], rest[br, i, 1], rest[br, i, 2]
             o0 = o1 = o2 = 0.0
             for e in range(vptr[i], vptr[i + 1]):
                 j, ww = vj[e], vw[e]

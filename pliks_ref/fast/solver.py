@@ -54,7 +54,7 @@ from ..system import (J, PliksResult, SolveOptions, blocks_residual, cast_inputs
 from . import split as _split
 from . import implicit, warmup
 from .implicit import detached, implicit_step
-from .plan import _ident, _np, _plan, _xg
+from .plan import _ident, _np, _plan, _xg, buffer
 from .posing import _pose, pose_report, relative_pose
 from .reproj import add_joint_rows, chord_points, gauss_newton_inputs, joint_chord_residual, rotate, start_rows
 from .torch_moments import _linear_verts, _moments_torch, _rhs_moments_torch, _vertex_terms
@@ -113,7 +113,7 @@ def _moments(plan, uv, K, R, beta, w, fused: bool, xg=None, D=None):
     B, n = uv.shape[:2]
     nb = plan.sd.shape[-1]
     if fused:
-        z = lambda *s: torch.zeros(*s, dtype=uv.dtype)  # noqa: E731
+        z = lambda *s: buffer(*s, dtype=uv.dtype, zero=True)  # noqa: E731
         out = S, VU, BB, ub = z(B, len(plan.pj), 60), z(B, J, 4, 3 * nb + 3), z(B, nb, nb), z(B, nb)
         w_ = torch.zeros(B, 0, dtype=uv.dtype) if w is None else w  # [B, 0]: all ones
         gr = plan.groups
@@ -121,8 +121,8 @@ def _moments(plan, uv, K, R, beta, w, fused: bool, xg=None, D=None):
         D_ = torch.zeros(B, 0, 0, dtype=uv.dtype) if D is None else D  # [B, 3, n] group order; [B, 0, 0]: none
         gr = gr if D is None else gr[:2] + (_ident(n),) + gr[3:]  # with D, uv and w in group order too
         _kernels().moments(_np(xg), *gr[1:], _np(uv), _np(w_), _np(K), _np(R), _np(D_), *(o.numpy() for o in out))
-        V = VU[..., :3 * nb].reshape(B, J, 4, 3, nb).transpose(2, 3).contiguous()  # [B, 24, 3, 4, nb]
-        U = VU[..., 3 * nb:].transpose(2, 3).contiguous()  # [B, 24, 3, 4]
+        V = buffer(B, J, 3, 4, nb, dtype=uv.dtype).copy_(VU[..., :3 * nb].reshape(B, J, 4, 3, nb).transpose(2, 3))
+        U = buffer(B, J, 3, 4, dtype=uv.dtype).copy_(VU[..., 3 * nb:].transpose(2, 3))  # V [B, 24, 3, 4, nb]
         return S, V, BB, U, ub
     bc = max(1, VB_BUDGET // max(n, 1))
     parts = [_moments_torch(plan, uv[s:s + bc], K[s:s + bc], R[s:s + bc], beta[s:s + bc],
@@ -143,16 +143,16 @@ def _refine_moments(plan, uv, K, R, beta, w, x_sol, fused: bool, *, xg=None, D=N
     else:  # the chord step: the exact rotations on both (``Rx``, from the caller)
         Rs = Rx
     if fused:
-        U, Y = torch.zeros(B, J, 3, 4, dtype=uv.dtype), torch.empty(B, 3, n, dtype=uv.dtype)
+        U, ub = torch.zeros(B, J, 3, 4, dtype=uv.dtype), torch.empty(B, nb, dtype=uv.dtype)
         w_ = torch.zeros(B, 0, dtype=uv.dtype) if w is None else w  # [B, 0]: all ones
         gr = plan.groups
         D_ = torch.zeros(B, 0, 0, dtype=uv.dtype) if D is None else D  # [B, 3, n] group order; [B, 0, 0]: none
         xg = _xg(plan, beta, shared=True) if xg is None else xg
         order = gr[2] if D is None else _ident(n)  # with D, uv and w in group order too (see _moments)
         sdb = _xg(plan, dbeta, template=False, shared=True)  # B_i dbeta
-        _kernels().refine(_np(xg), _np(sdb), order, gr[3], gr[4], gr[5], gr[10], gr[11], _np(uv), _np(w_), _np(K),
-                          _np(R), _np(Rx), _np(Rs), _np(t), _np(D_), U.numpy(), Y.numpy())
-        return U, Y.view(B, 3 * n) @ plan.xg[1].T  # [B, 3, n] -> [B, 3 n]; u_beta [B, nb] = sum_i B_i^T y_i
+        _kernels().refine(_np(xg), _np(sdb), gr[1], order, gr[3], gr[4], gr[5], gr[10], gr[11], _np(uv), _np(w_),
+                          _np(K), _np(R), _np(Rx), _np(Rs), _np(t), _np(D_), U.numpy(), ub.numpy())
+        return U, ub  # u_beta [B, nb] = sum_i B_i^T y_i
     bc = max(1, VB_BUDGET // max(n, 1))
     parts = []
     for s in range(0, B, bc):
@@ -201,7 +201,7 @@ def _assemble(plan, moments, R, fused: bool):
     S, V, BB, U, ub = moments
     B, nb = BB.shape[:2]
     if fused:
-        N, rhs = torch.empty(B, 6 * J + nb, 6 * J + nb, dtype=BB.dtype), torch.empty(B, 6 * J + nb, dtype=BB.dtype)
+        N, rhs = buffer(B, 6 * J + nb, 6 * J + nb, dtype=BB.dtype), torch.empty(B, 6 * J + nb, dtype=BB.dtype)
         _kernels().assemble(S.numpy(), V.numpy(), BB.numpy(), U.numpy(), ub.numpy(), _np(R), plan.pj.numpy(),
                             plan.pl.numpy(), _I3.numpy(), _I4.numpy(), N.numpy(), rhs.numpy())
         return N, rhs
@@ -415,7 +415,7 @@ def solve_structured(model, uv, K, R_init, w=None, betas_init=None, *, vertex_id
     fz = use_fused(uv, K, R_init, w, betas_init, *o.tensors())
     chunk = FUSED_CHUNK if fz else BATCH_CHUNK
     if fz and verts_out is None and o.solve_dtype == uv.dtype:
-        verts_out = torch.empty(B, model.num_verts, 3, dtype=uv.dtype)  # written in place by every chunk and part
+        verts_out = buffer(B, model.num_verts, 3, dtype=uv.dtype)  # written in place by every chunk and part
     if B > chunk:
         parts = []
         for s in range(0, B, chunk):
