@@ -162,5 +162,6 @@ def _xg(plan, beta, template: bool = True, shared: bool = False):
     if shared and beta.shape[0] > 1 and (beta.stride(0) == 0 or bool((beta == beta[:1]).all())):
         beta = beta[:1]
     B, n = beta.shape[0], t0.shape[0] // 3
-    out = torch.addmm(t0, beta, sdg) if template else beta @ sdg  # [B, 3 n]
+    out = buffer(B, 3 * n, dtype=sdg.dtype)  # [B, 3 n]
+    torch.addmm(t0, beta, sdg, out=out) if template else torch.mm(beta, sdg, out=out)
     return out.view(B, 3, n)  # [B, 3 n] -> [B, 3, n]

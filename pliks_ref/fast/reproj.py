@@ -16,7 +16,7 @@ import torch
 
 from ..reprojection import chord_joint_gaps, chord_rotations, gauss_newton_rows, rigid_moments, rigid_solve
 from ..system import blocks_residual, joint_normal, unpack
-from .plan import _np
+from .plan import _np, buffer
 
 __all__ = ["start_rows", "gauss_newton_inputs", "rotate", "chord_points", "add_joint_rows", "joint_chord_residual"]
 
@@ -50,8 +50,8 @@ def start_rows(model, plan, R: torch.Tensor, beta: torch.Tensor, vertex_ids, uv:
     from .plan import _plan
 
     full, gr = _plan(model, None, "blended", R.dtype, weights="full"), plan.groups
-    uvh, wg = torch.empty(B, n, 2, dtype=R.dtype), torch.empty(B, n, dtype=R.dtype)
-    D, zref, zmin = torch.empty(B, 3, n, dtype=R.dtype), torch.empty(B, dtype=R.dtype), torch.empty(B, dtype=R.dtype)
+    uvh, wg = buffer(B, n, 2, dtype=R.dtype), buffer(B, n, dtype=R.dtype)
+    D, zref, zmin = buffer(B, 3, n, dtype=R.dtype), torch.empty(B, dtype=R.dtype), torch.empty(B, dtype=R.dtype)
     gn_kernels.start_rows(*full.rest_joints, _np(R), _np(beta), _np(xg), gr[2], gr[3], gr[4], gr[5], gr[10], gr[11],
                           _np(uv), _np(K), _np(torch.linalg.inv(K[:, :2, :2])), _np(_w(w, B, R.dtype)), uvh.numpy(),
                           wg.numpy(), D.numpy(), zref.numpy(), zmin.numpy())
@@ -74,8 +74,8 @@ def gauss_newton_inputs(X: torch.Tensor, uv: torch.Tensor, K: torch.Tensor, w: t
     from . import gn_kernels
 
     B, n = X.shape[:2]
-    uvh, wg = torch.empty(B, n, 2, dtype=X.dtype), torch.empty(B, n, dtype=X.dtype)
-    D, zref, zmin = torch.empty(B, 3, n, dtype=X.dtype), torch.empty(B, dtype=X.dtype), torch.empty(B, dtype=X.dtype)
+    uvh, wg = buffer(B, n, 2, dtype=X.dtype), buffer(B, n, dtype=X.dtype)
+    D, zref, zmin = buffer(B, 3, n, dtype=X.dtype), torch.empty(B, dtype=X.dtype), torch.empty(B, dtype=X.dtype)
     off = torch.zeros(B, 3, dtype=X.dtype) if offset is None else offset
     gn_kernels.gn_rows(_np(X), _np(off), _np(uv), _np(K), _np(torch.linalg.inv(K[:, :2, :2])), _np(_w(w, B, X.dtype)),
                        order, uvh.numpy(), wg.numpy(), D.numpy(), zref.numpy(), zmin.numpy())

@@ -42,7 +42,6 @@ from __future__ import annotations
 import os
 from dataclasses import replace
 
-import numpy as np
 import torch
 
 from ..are import world_to_relative
@@ -319,7 +318,7 @@ def _factor_solve(N: torch.Tensor, rhs: torch.Tensor, fz: bool):
     if fz:
         kn = _kernels()
         B, P = rhs.shape
-        L, d = torch.empty(B, kn.padded(P), kn.padded(P), dtype=N.dtype), torch.empty(B, P, dtype=N.dtype)
+        L, d = buffer(B, kn.padded(P), kn.padded(P), dtype=N.dtype), torch.empty(B, P, dtype=N.dtype)
         x, info = torch.empty(B, P, dtype=N.dtype), torch.empty(B, dtype=torch.int64)
         kn.chol_solve(_np(N), _np(rhs), L.numpy(), d.numpy(), x.numpy(), info.numpy())
     else:

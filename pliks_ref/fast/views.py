@@ -39,7 +39,7 @@ from ..rotations import axis_angle_to_matrix, matrix_to_axis_angle, skew
 from ..system import (J, MultiviewOptions, PliksResult, model_arrays, num_unknowns, one_torch_thread,
                       regulariser_rows, unpack)
 from . import split as _split
-from .plan import _np, _plan
+from .plan import _np, _plan, buffer
 from .posing import _pose, pose_fused
 from .reproj import rotate
 from .split import cut as _cut
@@ -165,7 +165,7 @@ def _view_rows(plan, uv, K, R_cam, t_cam, w):
     from .views_kernels import view_rows
 
     B, C, n = uv.shape[:3]
-    L, bo = torch.empty(B, 3, 3, n, dtype=uv.dtype), torch.empty(B, 3, n, dtype=uv.dtype)
+    L, bo = buffer(B, 3, 3, n, dtype=uv.dtype), buffer(B, 3, n, dtype=uv.dtype)
     w_ = torch.zeros(B, C, 0, dtype=uv.dtype) if w is None else w  # [B, C, 0]: all ones
     view_rows(plan.groups[2], _np(uv), _np(w_), _np(K), _np(R_cam), _np(t_cam), L.numpy(), bo.numpy())
     return L, bo
@@ -178,7 +178,7 @@ def _rows_system(plan, rows, R, betas):
 
     L, bo = rows
     B, nb, dt = L.shape[0], plan.sd.shape[-1], L.dtype
-    z = lambda *sh: torch.zeros(*sh, dtype=dt)  # noqa: E731
+    z = lambda *sh: buffer(*sh, dtype=dt, zero=True)  # noqa: E731
     S, VU, BB, ub = out = z(B, len(plan.pj), 60), z(B, J, 4, 3 * nb + 3), z(B, nb, nb), z(B, nb)
     gr, xg = plan.groups, _xg(plan, betas)
     moments_rows(_np(xg), gr[1], *gr[3:], L.numpy(), bo.numpy(), _np(R), *(o.numpy() for o in out))
