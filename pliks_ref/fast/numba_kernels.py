@@ -93,18 +93,13 @@ def _model_verts(Rx, Rs, t, b, Wf, woff_g, ng, t0g, gj, j0, k, m, x, sdb, X):  #
 
 
 @njit(inline="always")
-def _refine_out(sdT, t0, Rb, QX, x, Wf, woff_g, ng, t0g, gj, j0, k, m, y, ub, Ub):  # pragma: no cover
-    r"""The refinement's outputs of a tile from :math:`Q_i X_i` (``QX [3, m]``): with :math:`y_i = \tilde R_{b,i}^\top
-    Q_i X_i` (``y [3, m]``, scratch), ``ub [nb] +=`` :math:`\sum_i \mathbf B_i^\top y_i` (``sdT [3, nb, n]``, group
-    order) and ``Ub[j] += sum_i W_ij QX h^T`` for the group's joints, one 3 x 4 register block each."""
+def _refine_out(Y, b, t0, Rb, QX, x, Wf, woff_g, ng, t0g, gj, j0, k, m, Ub):  # pragma: no cover
+    r"""The refinement's outputs of a tile from :math:`Q_i X_i` (``QX [3, m]``): ``Y[b, :, t0:t0+m] = Rb^T QX`` (then
+    :math:`u_\beta = \sum_i \mathbf B_i^\top y_i`, one GEMM) and ``Ub[j] += sum_i W_ij QX h^T`` for the group's
+    joints, one 3 x 4 register block each."""
     for d in range(3):
         for i in range(m):
-            y[d, i] = Rb[d, i] * QX[0, i] + Rb[3 + d, i] * QX[1, i] + Rb[6 + d, i] * QX[2, i]
-    for l in range(sdT.shape[1]):
-        s = 0.0
-        for i in range(m):
-            s += sdT[0, l, t0 + i] * y[0, i] + sdT[1, l, t0 + i] * y[1, i] + sdT[2, l, t0 + i] * y[2, i]
-        ub[l] += s
+            Y[b, d, t0 + i] = Rb[d, i] * QX[0, i] + Rb[3 + d, i] * QX[1, i] + Rb[6 + d, i] * QX[2, i]
     for a in range(k):
         wo = woff_g + a * ng + t0g
         j = gj[j0 + a]
@@ -438,9 +433,9 @@ def moments(xg, sdT, order, gptr, gjptr, gj, gpptr, gpid, gpa, gpb, woff, Wf, uv
 
 
 @njit(parallel=True, cache=True, fastmath=FM, nogil=True)
-def refine(xg, sdbg, sdT, order, gptr, gjptr, gj, woff, Wf, uv, w, K, R, Rx, Rs, t, D, U, UB):  # pragma: no cover
-    r"""``U [B,24,3,4]`` and ``UB [B, nb]`` (:math:`u_\beta = \sum_i \mathbf B_i^\top y_i`, :math:`y_i = \tilde
-    R_{b,i}^\top Q_i X_i`; ``sdT`` as in :func:`moments`) of the model vertices
+def refine(xg, sdbg, order, gptr, gjptr, gj, woff, Wf, uv, w, K, R, Rx, Rs, t, D, U, Y):  # pragma: no cover
+    r"""``U [B,24,3,4]`` and ``Y [B,3,n]`` (:math:`y_i = \tilde R_{b,i}^\top Q_i X_i` in group order; ``u_beta =
+    sum_i B_i^T y_i`` is then one GEMM, ``solver._refine_moments``) of the model vertices
     :math:`X_i = \sum_j W_{ij} (R^x_j \tilde x_i + R^s_j \mathbf B_i \delta\beta + t_j)`: the refinement residual.
     ``Rx``, ``Rs [B, 24, 3, 3]``: :math:`(I + [\omega_j]_\times) \tilde R_j` and :math:`\tilde R_j` for the linear
     model of Eq. 6, both :math:`e^{[\omega_j]_\times} \tilde R_j` for the chord step; ``R``: the linearisation
@@ -464,8 +459,6 @@ def refine(xg, sdbg, sdT, order, gptr, gjptr, gj, woff, Wf, uv, w, K, R, Rx, Rs,
         Rb = np.empty((9, T_))
         X = np.empty((3, T_))
         QX = np.empty((3, T_))
-        y = np.empty((3, T_))
-        ub = np.zeros(sdT.shape[1])
         Ub = np.zeros((24, 3, 4))
         for g in range(G):
             g0, ng, j0, k = gptr[g], gptr[g + 1] - gptr[g], gjptr[g], gjptr[g + 1] - gjptr[g]
@@ -488,9 +481,7 @@ def refine(xg, sdbg, sdT, order, gptr, gjptr, gj, woff, Wf, uv, w, K, R, Rx, Rs,
                     QX[0, i] = q[0, 0, i] * r0 + q[1, 0, i] * r1
                     QX[1, i] = q[0, 1, i] * r0 + q[1, 1, i] * r1
                     QX[2, i] = q[0, 2, i] * r0 + q[1, 2, i] * r1
-                _refine_out(sdT, t0, Rb, QX, x, Wf, woff[g], ng, t0 - g0, gj, j0, k, m, y, ub, Ub)
-        for l in range(ub.shape[0]):
-            UB[b, l] = ub[l]
+                _refine_out(Y, b, t0, Rb, QX, x, Wf, woff[g], ng, t0 - g0, gj, j0, k, m, Ub)
         for j in range(24):
             for c in range(3):
                 for f in range(4):

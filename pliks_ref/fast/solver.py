@@ -142,16 +142,16 @@ def _refine_moments(plan, uv, K, R, beta, w, x_sol, fused: bool, *, xg=None, D=N
     else:  # the chord step: the exact rotations on both (``Rx``, from the caller)
         Rs = Rx
     if fused:
-        U, ub = torch.zeros(B, J, 3, 4, dtype=uv.dtype), torch.empty(B, nb, dtype=uv.dtype)
+        U, Y = torch.zeros(B, J, 3, 4, dtype=uv.dtype), buffer(B, 3, n, dtype=uv.dtype)
         w_ = torch.zeros(B, 0, dtype=uv.dtype) if w is None else w  # [B, 0]: all ones
         gr = plan.groups
         D_ = torch.zeros(B, 0, 0, dtype=uv.dtype) if D is None else D  # [B, 3, n] group order; [B, 0, 0]: none
         xg = _xg(plan, beta, shared=True) if xg is None else xg
         order = gr[2] if D is None else _ident(n)  # with D, uv and w in group order too (see _moments)
         sdb = _xg(plan, dbeta, template=False, shared=True)  # B_i dbeta
-        _kernels().refine(_np(xg), _np(sdb), gr[1], order, gr[3], gr[4], gr[5], gr[10], gr[11], _np(uv), _np(w_),
-                          _np(K), _np(R), _np(Rx), _np(Rs), _np(t), _np(D_), U.numpy(), ub.numpy())
-        return U, ub  # u_beta [B, nb] = sum_i B_i^T y_i
+        _kernels().refine(_np(xg), _np(sdb), order, gr[3], gr[4], gr[5], gr[10], gr[11], _np(uv), _np(w_), _np(K),
+                          _np(R), _np(Rx), _np(Rs), _np(t), _np(D_), U.numpy(), Y.numpy())
+        return U, Y.view(B, 3 * n) @ plan.xg[1].T  # [B, 3, n] -> [B, 3 n]; u_beta [B, nb] = sum_i B_i^T y_i
     bc = max(1, VB_BUDGET // max(n, 1))
     parts = []
     for s in range(0, B, bc):

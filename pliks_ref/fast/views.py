@@ -194,13 +194,13 @@ def _rows_residual(plan, rows, R, betas, x, xg):
     from .views_kernels import refine_rows
 
     L, bo = rows
-    B, nb = L.shape[0], plan.sd.shape[-1]
+    B, n, nb = L.shape[0], L.shape[-1], plan.sd.shape[-1]
     omega, dbeta, t = unpack(x, nb)
-    U, ub = torch.zeros(B, J, 3, 4, dtype=L.dtype), torch.empty(B, nb, dtype=L.dtype)
+    U, Y = torch.zeros(B, J, 3, 4, dtype=L.dtype), buffer(B, 3, n, dtype=L.dtype)
     gr = plan.groups
-    refine_rows(_np(xg), _np(_xg(plan, dbeta, template=False)), gr[1], gr[3], gr[4], gr[5], gr[10], gr[11], L.numpy(),
-                bo.numpy(), _np(R), _np(R + skew(omega) @ R), _np(R), _np(t), U.numpy(), ub.numpy())
-    return _rhs(R, U, ub, True)
+    refine_rows(_np(xg), _np(_xg(plan, dbeta, template=False)), gr[3], gr[4], gr[5], gr[10], gr[11], L.numpy(),
+                bo.numpy(), _np(R), _np(R + skew(omega) @ R), _np(R), _np(t), U.numpy(), Y.numpy())
+    return _rhs(R, U, Y.view(B, 3 * n) @ plan.xg[1].T, True)
 
 
 def _rows_pass(model, plan, rows, R, betas, *, options: MultiviewOptions) -> torch.Tensor:

@@ -200,8 +200,8 @@ def moments_rows(xg, sdT, gptr, gjptr, gj, gpptr, gpid, gpa, gpb, woff, Wf, L, b
 
 
 @njit(parallel=True, cache=True, fastmath=FM, nogil=True)
-def refine_rows(xg, sdbg, sdT, gptr, gjptr, gj, woff, Wf, L, bo, R, Rx, Rs, t, U, UB):  # pragma: no cover
-    r"""``U [B, 24, 3, 4]`` and ``UB [B, nb]`` of :mod:`.numba_kernels`' ``refine`` (the refinement residual) for the
+def refine_rows(xg, sdbg, gptr, gjptr, gj, woff, Wf, L, bo, R, Rx, Rs, t, U, Y):  # pragma: no cover
+    r"""``U [B, 24, 3, 4]`` and ``Y [B, 3, n]`` of :mod:`.numba_kernels`' ``refine`` (the refinement residual) for the
     rows of :func:`view_rows`: :math:`Q_i X_i + l_i = \sum_k \ell_k (\ell_k^\top X_i + \beta_k)` in place of a
     camera's :math:`Q_i X_i`; the model vertices :math:`X_i(x)` as there (group order throughout)."""
     B, G = L.shape[0], gptr.shape[0] - 1
@@ -212,8 +212,6 @@ def refine_rows(xg, sdbg, sdT, gptr, gjptr, gj, woff, Wf, L, bo, R, Rx, Rs, t, U
         Rb = np.empty((9, T_))
         X = np.empty((3, T_))
         QX = np.empty((3, T_))
-        y = np.empty((3, T_))
-        ub = np.zeros(sdT.shape[1])
         Ub = np.zeros((24, 3, 4))
         for g in range(G):
             g0, ng, j0, k = gptr[g], gptr[g + 1] - gptr[g], gjptr[g], gjptr[g + 1] - gjptr[g]
@@ -233,9 +231,7 @@ def refine_rows(xg, sdbg, sdT, gptr, gjptr, gj, woff, Wf, L, bo, R, Rx, Rs, t, U
                         QX[0, i] += l0 * rho
                         QX[1, i] += l1 * rho
                         QX[2, i] += l2 * rho
-                _refine_out(sdT, t0, Rb, QX, x, Wf, woff[g], ng, t0 - g0, gj, j0, k, m, y, ub, Ub)
-        for l in range(ub.shape[0]):
-            UB[b, l] = ub[l]
+                _refine_out(Y, b, t0, Rb, QX, x, Wf, woff[g], ng, t0 - g0, gj, j0, k, m, Ub)
         for j in range(24):
             for cc in range(3):
                 for f in range(4):
