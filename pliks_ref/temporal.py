@@ -52,12 +52,13 @@ the border as extra columns:
     \hat C_{f-1},\qquad \hat D = D - \textstyle\sum_f \hat C_f^\top S_f^{-1}\hat C_f
 
 (the same recursions on the right-hand side), :math:`\delta\beta = \hat D^{-1}\hat r_\beta`, then back
-substitution :math:`y_f = S_f^{-1}(\hat r_f - \hat C_f\,\delta\beta - B_{f+1}^\top y_{f+1})`. Iterative
-refinement follows: one step with the assembled N, then one with the image rows' residual formed per vertex
-from the linear model (as the single-view solver; the assembled N's residual loses digits on nearly minimal
-frames, and the solution's derivatives with them). When nothing needs a gradient, that residual, the chain and the
-posing run in numba (:func:`pliks_ref.fast.image_residual`, :func:`pliks_ref.fast.chain_frames`,
-:func:`pliks_ref.fast.pose_report`; T = 1,000 frames in ~1.3 s on 2 cores); with gradients, in torch. Cost
+substitution :math:`y_f = S_f^{-1}(\hat r_f - \hat C_f\,\delta\beta - B_{f+1}^\top y_{f+1})`. One step of
+iterative refinement follows, with the image rows' residual formed per vertex from the linear model (as the
+single-view solver; the assembled N's residual loses digits on nearly minimal frames, and the solution's derivatives
+with them; a first step with the assembled N moved the result by ~1e-16 relative, so it is not taken). When nothing
+needs a gradient, that residual, the chain and the posing run in numba (:func:`pliks_ref.fast.image_residual`,
+:func:`pliks_ref.fast.chain_frames`, :func:`pliks_ref.fast.pose_report`; T = 1,000 frames in 1.0-1.3 s on 2 cores);
+with gradients, in torch. Cost
 :math:`O(T\,(144^3 + 144^2 n_\beta))`, memory :math:`O(T\,144^2)`: linear in T; the dense
 :math:`(144T + n_\beta)^2` matrix is never formed. :func:`solve_naive` builds the dense stacked system (small T).
 
@@ -284,8 +285,8 @@ def _fast_step(model, uv, K, R, b_lin, w, *, vertex_ids, options: TemporalOption
         A = torch.cat([torch.cat([Nf[:, om, om], Nf[:, om, tt]], 2), torch.cat([Nf[:, tt, om], Nf[:, tt, tt]], 2)], 1)
         # A [T, 144, 144]: the (omega, t) rows and columns (slices: index_select on dim 2 was 10x slower)
         solve = chain_factor(A + _blockdiag(diag), off, Nf[:, loc, bsl], D)  # border C [T, 144, nb]
-    y, z = solve(rf[:, loc] + rs, rz)
-    # one more refinement step with the image rows' residual formed per vertex (the assembled N's cancels digits)
+    y, z = solve(rf[:, loc] + rs, rz, refine=False)  # refined below, not with the assembled N (~1e-16 rel.)
+    # the refinement step: the image rows' residual formed per vertex (the assembled N's cancels digits)
     x = torch.cat([y[:, :3 * J], z.expand(T, nb), y[:, 3 * J:]], 1)  # [T, P] per frame, public order
     if _needs_grad(uv, K, R, b_lin, w, x):  # autograd through the residual (differentiable weights, inputs)
         img = _image_residual(model, uv, K, R, b_lin.expand(T, nb), w, x, vertex_ids=vertex_ids,

@@ -117,7 +117,7 @@ def test_split_cat_joins_consecutive_views_without_a_copy():
     assert torch.equal(other, buf) and other.data_ptr() != buf.data_ptr()
 
 
-def test_fused_and_torch_moments_agree(toy):
+def test_fused_and_torch_moments_agree(toy, monkeypatch):
     if not HAS_NUMBA:
         pytest.skip("numba not installed")
     ids = torch.arange(3, toy.num_verts, 3)
@@ -137,6 +137,10 @@ def test_fused_and_torch_moments_agree(toy):
         assert _rel(a, b) < 1e-13
     for a, b in zip(st._refine_moments(plan, uv, s.K_crop, R, one, w, x, True),
                     st._refine_moments(plan, uv, s.K_crop, R, one, w, x, False)):
+        assert _rel(a, b) < 1e-13
+    monkeypatch.setattr(st, "Y_REUSED", 0)  # u_beta summed in the kernel (a long sequence's batch), no Y
+    for a, b in zip(st._refine_moments(plan, uv, s.K_crop, R, betas, w, x, True),
+                    st._refine_moments(plan, uv, s.K_crop, R, betas, w, x, False)):
         assert _rel(a, b) < 1e-13
     verts, joints, transl, rms, zmin = st.pose_report(toy, R, betas, s.t_joint[:, 0], ids, uv, w, s.K_crop)
     for a, b in zip((verts, joints, transl), st._pose(toy, R, betas, s.t_joint[:, 0], f64)):

@@ -95,11 +95,30 @@ def _model_verts(Rx, Rs, t, b, Wf, woff_g, ng, t0g, gj, j0, k, m, x, sdb, X):  #
 @njit(inline="always")
 def _refine_out(Y, b, t0, Rb, QX, x, Wf, woff_g, ng, t0g, gj, j0, k, m, Ub):  # pragma: no cover
     r"""The refinement's outputs of a tile from :math:`Q_i X_i` (``QX [3, m]``): ``Y[b, :, t0:t0+m] = Rb^T QX`` (then
-    :math:`u_\beta = \sum_i \mathbf B_i^\top y_i`, one GEMM) and ``Ub[j] += sum_i W_ij QX h^T`` for the group's
-    joints, one 3 x 4 register block each."""
+    :math:`u_\beta = \sum_i \mathbf B_i^\top y_i`, one GEMM) and the ``Ub`` blocks (:func:`_refine_u`)."""
     for d in range(3):
         for i in range(m):
             Y[b, d, t0 + i] = Rb[d, i] * QX[0, i] + Rb[3 + d, i] * QX[1, i] + Rb[6 + d, i] * QX[2, i]
+    _refine_u(QX, x, Wf, woff_g, ng, t0g, gj, j0, k, m, Ub)
+
+
+@njit(inline="always")
+def _refine_ub(sdT, t0, Rb, QX, m, y, ub):  # pragma: no cover
+    r"""``ub [nb] +=`` :math:`\sum_i \mathbf B_i^\top y_i` over a tile, :math:`y_i = \tilde R_{b,i}^\top Q_i X_i`
+    (``y [3, m]`` scratch; ``sdT [3, nb, n]`` group order): :func:`_refine_out`'s ``Y`` and GEMM, summed in place."""
+    for d in range(3):
+        for i in range(m):
+            y[d, i] = Rb[d, i] * QX[0, i] + Rb[3 + d, i] * QX[1, i] + Rb[6 + d, i] * QX[2, i]
+    for l in range(sdT.shape[1]):
+        s = 0.0
+        for i in range(m):
+            s += sdT[0, l, t0 + i] * y[0, i] + sdT[1, l, t0 + i] * y[1, i] + sdT[2, l, t0 + i] * y[2, i]
+        ub[l] += s
+
+
+@njit(inline="always")
+def _refine_u(QX, x, Wf, woff_g, ng, t0g, gj, j0, k, m, Ub):  # pragma: no cover
+    """``Ub[j] += sum_i W_ij QX h^T`` for the tile's group joints, one 3 x 4 register block each."""
     for a in range(k):
         wo = woff_g + a * ng + t0g
         j = gj[j0 + a]
@@ -433,9 +452,11 @@ def moments(xg, sdT, order, gptr, gjptr, gj, gpptr, gpid, gpa, gpb, woff, Wf, uv
 
 
 @njit(parallel=True, cache=True, fastmath=FM, nogil=True)
-def refine(xg, sdbg, order, gptr, gjptr, gj, woff, Wf, uv, w, K, R, Rx, Rs, t, D, U, Y):  # pragma: no cover
+def refine(xg, sdbg, order, gptr, gjptr, gj, woff, Wf, uv, w, K, R, Rx, Rs, t, D, U, Y, sdT, UB):  # pragma: no cover
     r"""``U [B,24,3,4]`` and ``Y [B,3,n]`` (:math:`y_i = \tilde R_{b,i}^\top Q_i X_i` in group order; ``u_beta =
-    sum_i B_i^T y_i`` is then one GEMM, ``solver._refine_moments``) of the model vertices
+    sum_i B_i^T y_i`` is then one GEMM, ``solver._refine_moments``), or, for ``Y [B, 0, 0]``, ``UB [B, nb]`` =
+    :math:`u_\beta` summed in place (``sdT`` as in :func:`moments`; for batches whose ``Y`` would not stay in memory
+    that is reused) of the model vertices
     :math:`X_i = \sum_j W_{ij} (R^x_j \tilde x_i + R^s_j \mathbf B_i \delta\beta + t_j)`: the refinement residual.
     ``Rx``, ``Rs [B, 24, 3, 3]``: :math:`(I + [\omega_j]_\times) \tilde R_j` and :math:`\tilde R_j` for the linear
     model of Eq. 6, both :math:`e^{[\omega_j]_\times} \tilde R_j` for the chord step; ``R``: the linearisation
@@ -459,6 +480,8 @@ def refine(xg, sdbg, order, gptr, gjptr, gj, woff, Wf, uv, w, K, R, Rx, Rs, t, D
         Rb = np.empty((9, T_))
         X = np.empty((3, T_))
         QX = np.empty((3, T_))
+        y = np.empty((3, T_))
+        ub = np.zeros(UB.shape[1])
         Ub = np.zeros((24, 3, 4))
         for g in range(G):
             g0, ng, j0, k = gptr[g], gptr[g + 1] - gptr[g], gjptr[g], gjptr[g + 1] - gjptr[g]
@@ -481,7 +504,13 @@ def refine(xg, sdbg, order, gptr, gjptr, gj, woff, Wf, uv, w, K, R, Rx, Rs, t, D
                     QX[0, i] = q[0, 0, i] * r0 + q[1, 0, i] * r1
                     QX[1, i] = q[0, 1, i] * r0 + q[1, 1, i] * r1
                     QX[2, i] = q[0, 2, i] * r0 + q[1, 2, i] * r1
-                _refine_out(Y, b, t0, Rb, QX, x, Wf, woff[g], ng, t0 - g0, gj, j0, k, m, Ub)
+                if Y.shape[1]:
+                    _refine_out(Y, b, t0, Rb, QX, x, Wf, woff[g], ng, t0 - g0, gj, j0, k, m, Ub)
+                else:
+                    _refine_ub(sdT, t0, Rb, QX, m, y, ub)
+                    _refine_u(QX, x, Wf, woff[g], ng, t0 - g0, gj, j0, k, m, Ub)
+        for l in range(ub.shape[0]):
+            UB[b, l] = ub[l]
         for j in range(24):
             for c in range(3):
                 for f in range(4):

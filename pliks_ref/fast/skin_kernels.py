@@ -132,8 +132,9 @@ def pose_residual(Jt, Jsd, parents, vptr, vj, vw, Rw, beta, t0, ids, uv, w, K, r
 
     ``rest [B, N, 3]`` (or ``[1, N, 3]``, one shape for the batch) holds the shaped rest vertices :math:`\bar x +
     \mathbf B\beta` (one GEMM, ``posing.pose_report``; it may be ``verts`` itself), ``verts [B, N, 3]`` the posed
-    ones on exit, skinned with the transforms of :func:`skin_transforms` (root translation ``t0 [B, 3]``); then for the used vertices ``ids`` (``uv [B,n,2]``, ``w [B,n]`` or ``[B,0]``):
-    the w-weighted RMS pixel error ``res [B]`` and the least depth ``zmin [B]`` (0 and inf for no ``ids``).
+    ones on exit, skinned with the transforms of :func:`skin_transforms` (root translation ``t0 [B, 3]``); then for
+    the used vertices ``ids`` (``uv [B,n,2]``, ``w [B,n]`` or ``[B,0]``): the w-weighted RMS pixel error ``res [B]``
+    and the least depth ``zmin [B]`` (0 and inf for no ``ids``).
     """
     B, N, nj = beta.shape[0], verts.shape[1], Jt.shape[0]
     for b in prange(B):

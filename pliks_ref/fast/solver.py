@@ -64,6 +64,9 @@ FUSED = os.environ.get("PLIKS_FUSED", "1") != "0"  # use the numba kernels when 
 VB_BUDGET = 1 << 16  # pure-torch path: batch x vertices per chunk (~2.4 kB of temporaries each)
 BATCH_CHUNK = 256  # solve_structured: bodies per chunk (bounds N, L and the posed meshes), pure torch
 FUSED_CHUNK = 64  # the same, fused path: a chunk's per-body arrays stay in cache (batch 1024: ~15 % more fits/s)
+Y_REUSED = 32 << 20  # bytes: above this (glibc's largest reused block) the refinement kernel sums u_beta itself
+# instead of writing Y for one GEMM: T = 1,000 frames 0.95-1.17 s against 1.13-1.19 s and 150 MB less; at batch 64
+# the GEMM is faster (0.30 against 0.34-0.38 ms/fit on one thread: the kernel reads B's 1.6 MB once per body)
 SPLIT_MIN = 8  # fused path: batches of at least this many bodies are split over numba's threads (pliks_ref.fast.split)
 _I3 = torch.tensor([[0, 1, 2], [1, 3, 4], [2, 4, 5]])  # 3x3 symmetric -> 6 unique
 _I4 = torch.tensor([[0, 1, 2, 3], [1, 4, 5, 6], [2, 5, 7, 8], [3, 6, 8, 9]])  # 4x4 -> 10 unique
@@ -142,7 +145,9 @@ def _refine_moments(plan, uv, K, R, beta, w, x_sol, fused: bool, *, xg=None, D=N
     else:  # the chord step: the exact rotations on both (``Rx``, from the caller)
         Rs = Rx
     if fused:
-        U, Y = torch.zeros(B, J, 3, 4, dtype=uv.dtype), buffer(B, 3, n, dtype=uv.dtype)
+        in_place = B * 3 * n * uv.element_size() > Y_REUSED  # u_beta summed in the kernel, no Y
+        U, Y = torch.zeros(B, J, 3, 4, dtype=uv.dtype), buffer(*((B, 0, 0) if in_place else (B, 3, n)), dtype=uv.dtype)
+        ub = buffer(B, nb if in_place else 0, dtype=uv.dtype)
         w_ = torch.zeros(B, 0, dtype=uv.dtype) if w is None else w  # [B, 0]: all ones
         gr = plan.groups
         D_ = torch.zeros(B, 0, 0, dtype=uv.dtype) if D is None else D  # [B, 3, n] group order; [B, 0, 0]: none
@@ -150,8 +155,8 @@ def _refine_moments(plan, uv, K, R, beta, w, x_sol, fused: bool, *, xg=None, D=N
         order = gr[2] if D is None else _ident(n)  # with D, uv and w in group order too (see _moments)
         sdb = _xg(plan, dbeta, template=False, shared=True)  # B_i dbeta
         _kernels().refine(_np(xg), _np(sdb), order, gr[3], gr[4], gr[5], gr[10], gr[11], _np(uv), _np(w_), _np(K),
-                          _np(R), _np(Rx), _np(Rs), _np(t), _np(D_), U.numpy(), Y.numpy())
-        return U, Y.view(B, 3 * n) @ plan.xg[1].T  # [B, 3, n] -> [B, 3 n]; u_beta [B, nb] = sum_i B_i^T y_i
+                          _np(R), _np(Rx), _np(Rs), _np(t), _np(D_), U.numpy(), Y.numpy(), gr[1], ub.numpy())
+        return U, ub if in_place else Y.view(B, 3 * n) @ plan.xg[1].T  # u_beta [B, nb] = sum_i B_i^T y_i
     bc = max(1, VB_BUDGET // max(n, 1))
     parts = []
     for s in range(0, B, bc):
