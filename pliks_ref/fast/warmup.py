@@ -37,7 +37,7 @@ def _dispatchers() -> list:
             gn_kernels.chord_limit, skin_kernels.skin, skin_kernels.skin_grad, skin_kernels.relative_pose,
             views_kernels.view_rows, views_kernels.moments_rows, views_kernels.refine_rows,
             views_kernels.views_residual, chain_kernels.factor_sweep, chain_kernels.rhs_sweep,
-            chain_kernels.back_sweep, chain_kernels.residual]
+            chain_kernels.back_sweep]  # (chain_kernels.residual: only chain_frames' refine=True, which no solver uses)
 
 
 def cache_is_warm() -> bool:
