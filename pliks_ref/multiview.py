@@ -38,7 +38,7 @@ cancellation), and the few-ulp remainder :math:`(1 - \sum_j \mathcal W_{ij}) t_c
 the views they are :math:`X_i^\top Q_i X_i + 2 l_i^\top X_i` + const, which the Cholesky factor of
 :math:`Q_i = \sum g g^\top` turns into three rows with offsets. One pass of the single-view moments over those rows
 gives :math:`N` and :math:`A^\top b` directly, so C views cost about one single-view solve plus a pass over the
-views (4 views, batch 64: 543–736 fits/s against 671–1,046 for single-view ``pliks.solve`` on 2 cores,
+views (4 views, batch 64: 543–778 fits/s against 671–1,206 for single-view ``pliks.solve`` on 2 cores,
 ``benchmarks/bench_multiview.py``). The stacked :math:`A` is never built; :func:`build_system` builds it
 (:func:`pliks_ref.pliks.build_system` per view, then :math:`A'_c T_c`) for the reference :func:`solve_naive`.
 
