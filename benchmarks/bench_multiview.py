@@ -49,7 +49,7 @@ def main() -> None:
     model = BodyModel.load(dtype=torch.float64)
     print(f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores, torch {torch.__version__} "
           f"({torch.get_num_threads()} threads); N = {model.num_verts}, 1 pass, float64")
-    print(f"| batch | views | solver | fits/s | ms/fit | view-fits/s |\n|---|---|---|---|---|---|")
+    print("| batch | views | solver | fits/s | ms/fit | view-fits/s |\n|---|---|---|---|---|---|")
     for B in a.batch:
         s = make_scenes(model, B, seed=0, preset="agora")
         g = torch.Generator().manual_seed(1)

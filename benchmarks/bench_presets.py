@@ -38,7 +38,7 @@ def main() -> None:
     g = torch.Generator().manual_seed(1)
     R = random_rotations((Bmax, 24), 10 * torch.pi / 180, generator=g, dtype=torch.float64) @ s.R_world
     ref = a.presets[0]
-    print(f"| batch | passes | " + " | ".join(f"{p} fits/s" for p in a.presets)
+    print("| batch | passes | " + " | ".join(f"{p} fits/s" for p in a.presets)
           + " | " + " | ".join(f"{p} / {ref}" for p in a.presets[1:]) + " | load |")
     print("|" + "---|" * (3 + 2 * len(a.presets) - 1))
     for B in a.batches:

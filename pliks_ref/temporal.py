@@ -57,7 +57,7 @@ iterative refinement follows, with the image rows' residual formed per vertex fr
 single-view solver; the assembled N's residual loses digits on nearly minimal frames, and the solution's derivatives
 with them; a first step with the assembled N moved the result by ~1e-16 relative, so it is not taken). When nothing
 needs a gradient, that residual, the chain and the posing run in numba (:func:`pliks_ref.fast.image_residual`,
-:func:`pliks_ref.fast.chain_frames`, :func:`pliks_ref.fast.pose_report`; T = 1,000 frames in 1.0-1.3 s on 2 cores);
+:func:`pliks_ref.fast.chain_frames`, :func:`pliks_ref.fast.pose_report`; T = 1,000 frames in 0.87-1.23 s on 2 cores);
 with gradients, in torch. Cost
 :math:`O(T\,(144^3 + 144^2 n_\beta))`, memory :math:`O(T\,144^2)`: linear in T; the dense
 :math:`(144T + n_\beta)^2` matrix is never formed. :func:`solve_naive` builds the dense stacked system (small T).

@@ -139,9 +139,10 @@ def test_fused_and_torch_moments_agree(toy, monkeypatch):
                     st._refine_moments(plan, uv, s.K_crop, R, one, w, x, False)):
         assert _rel(a, b) < 1e-13
     monkeypatch.setattr(st, "Y_REUSED", 0)  # u_beta summed in the kernel (a long sequence's batch), no Y
-    for a, b in zip(st._refine_moments(plan, uv, s.K_crop, R, betas, w, x, True),
-                    st._refine_moments(plan, uv, s.K_crop, R, betas, w, x, False)):
-        assert _rel(a, b) < 1e-13
+    for bt in (betas, one):  # per-body shapes, and one shape ([1, 3, n]) for the batch
+        for a, b in zip(st._refine_moments(plan, uv, s.K_crop, R, bt, w, x, True),
+                        st._refine_moments(plan, uv, s.K_crop, R, bt, w, x, False)):
+            assert _rel(a, b) < 1e-13
     verts, joints, transl, rms, zmin = st.pose_report(toy, R, betas, s.t_joint[:, 0], ids, uv, w, s.K_crop)
     for a, b in zip((verts, joints, transl), st._pose(toy, R, betas, s.t_joint[:, 0], f64)):
         assert _rel(a, b) < 1e-13
@@ -150,9 +151,13 @@ def test_fused_and_torch_moments_agree(toy, monkeypatch):
             - uv).square().sum(-1)
     torch.testing.assert_close(rms, ((w * err2).sum(-1) / w.sum(-1)).sqrt(), rtol=1e-12, atol=0)
     torch.testing.assert_close(zmin, X[..., 2].amin(-1), rtol=0, atol=0)
+    from pliks_ref.fast import skin_kernels
+    kernel, rests = skin_kernels.pose_residual, []
+    monkeypatch.setattr(skin_kernels, "pose_residual", lambda *a: (rests.append(a[13].shape[0]), kernel(*a)))
     for shared in (one, one.contiguous()):  # one rest mesh for the batch (a stride-0 or an equal-rows shape)
         verts1 = st.pose_report(toy, R, shared, s.t_joint[:, 0], ids, uv, w, s.K_crop)[0]
         assert _rel(verts1, st._pose(toy, R, shared, s.t_joint[:, 0], f64)[0]) < 1e-13
+    assert rests == [1, 1]  # the kernel read the one [1, N, 3] rest mesh
 
 
 @pytest.mark.parametrize("fused", FUSED)
@@ -257,6 +262,13 @@ def test_split_batch_same_result_and_errors(toy, workers, monkeypatch):
             solve(toy, uv, s.K_crop, R, **kw)
 
 
+def solve(*args, **kw):
+    """The algebraic solver (``preset="dlt"``): these tests check the DLT rows of Eqs. 6-7 and their passes."""
+    if "options" not in kw:
+        kw.setdefault("preset", "dlt")
+    return _solve(*args, **kw)
+
+
 @pytest.mark.skipif(not HAS_NUMBA, reason="numba not installed")
 @pytest.mark.parametrize("P", [1, 7, 154, 165])
 def test_numba_cholesky_matches_torch(P):
@@ -269,13 +281,6 @@ def test_numba_cholesky_matches_torch(P):
     Pp = kn.padded(P)
     L, d, x, info = (torch.empty(B, Pp, Pp, dtype=f64), torch.empty(B, P, dtype=f64), torch.empty(B, P, dtype=f64),
                      torch.empty(B, dtype=torch.int64))
-
-
-def solve(*args, **kw):
-    """The algebraic solver (``preset="dlt"``): these tests check the DLT rows of Eqs. 6-7 and their passes."""
-    if "options" not in kw:
-        kw.setdefault("preset", "dlt")
-    return _solve(*args, **kw)
     N0 = N.clone()
     kn.chol_solve(N.numpy(), rhs.numpy(), L.numpy(), d.numpy(), x.numpy(), info.numpy())
     assert torch.equal(N, N0) and (info == 0).all()

@@ -78,9 +78,11 @@ def test_one_child_per_cache_and_stale_locks(monkeypatch, tmp_path):
 def test_compile_kernels_compiles_every_kernel_the_warm_check_reads():
     """``python -m pliks_ref.compile_kernels`` runs every kernel :func:`warmup.cache_is_warm` checks: otherwise a
     cache it filled never reads as warm, and every new process would start another child."""
+    if not st.FUSED:
+        pytest.skip("PLIKS_FUSED=0: no kernels")
     code = ("from pliks_ref import compile_kernels; from pliks_ref.fast import warmup; compile_kernels.main(); "
             "print([d.py_func.__name__ for d in warmup._dispatchers() if not d.signatures])")
     out = subprocess.run([sys.executable, "-c", code], env=dict(os.environ, PLIKS_COMPILE="foreground"),
                          capture_output=True, text=True, timeout=900)
     assert out.returncode == 0, out.stderr[-2000:]
-    assert out.stdout.strip().splitlines()[-1] == "[]"
+    assert out.stdout.strip() and out.stdout.strip().splitlines()[-1] == "[]", out.stdout[-2000:]

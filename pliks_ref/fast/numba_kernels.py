@@ -4,7 +4,8 @@ The same sums as the pure-torch code (``torch_moments._moments_torch``, ``solver
 ``solver._assemble``), in loops: ``prange`` over the batch, per body one pass over the vertices with the moments accumulated in place (no
 per-vertex tensors in memory). The parts that are plain GEMMs over the batch stay outside, in torch/MKL: the shaped
 vertices :math:`\bar x + \mathbf B\beta` (``plan._xg``) and the refinement's
-:math:`u_\beta = \sum_i \mathbf B_i^\top y_i`. The posing and the fit's report: :mod:`.skin_kernels`.
+:math:`u_\beta = \sum_i \mathbf B_i^\top y_i` (summed inside ``refine`` instead when its ``Y`` would exceed
+``solver.Y_REUSED``). The posing and the fit's report: :mod:`.skin_kernels`.
 Compiled on first use (~20 s) and cached next to this file (numba ``cache=True``: later
 processes load it in well under a second).
 """
@@ -109,7 +110,7 @@ def _refine_ub(sdT, t0, Rb, QX, m, y, ub):  # pragma: no cover
     for d in range(3):
         for i in range(m):
             y[d, i] = Rb[d, i] * QX[0, i] + Rb[3 + d, i] * QX[1, i] + Rb[6 + d, i] * QX[2, i]
-    for l in range(sdT.shape[1]):
+    for l in range(ub.shape[0]):  # (ub [nb]: the caller's UB [B, nb])
         s = 0.0
         for i in range(m):
             s += sdT[0, l, t0 + i] * y[0, i] + sdT[1, l, t0 + i] * y[1, i] + sdT[2, l, t0 + i] * y[2, i]
@@ -454,9 +455,9 @@ def moments(xg, sdT, order, gptr, gjptr, gj, gpptr, gpid, gpa, gpb, woff, Wf, uv
 @njit(parallel=True, cache=True, fastmath=FM, nogil=True)
 def refine(xg, sdbg, order, gptr, gjptr, gj, woff, Wf, uv, w, K, R, Rx, Rs, t, D, U, Y, sdT, UB):  # pragma: no cover
     r"""``U [B,24,3,4]`` and ``Y [B,3,n]`` (:math:`y_i = \tilde R_{b,i}^\top Q_i X_i` in group order; ``u_beta =
-    sum_i B_i^T y_i`` is then one GEMM, ``solver._refine_moments``), or, for ``Y [B, 0, 0]``, ``UB [B, nb]`` =
-    :math:`u_\beta` summed in place (``sdT`` as in :func:`moments`; for batches whose ``Y`` would not stay in memory
-    that is reused) of the model vertices
+    sum_i B_i^T y_i`` is then one GEMM, ``solver._refine_moments``; ``UB [B, 0]``), or, for ``Y [B, 0, 0]`` (when
+    ``Y`` would exceed ``solver.Y_REUSED``), ``UB [B, nb]`` = :math:`u_\beta` summed here (``sdT`` as in
+    :func:`moments`) of the model vertices
     :math:`X_i = \sum_j W_{ij} (R^x_j \tilde x_i + R^s_j \mathbf B_i \delta\beta + t_j)`: the refinement residual.
     ``Rx``, ``Rs [B, 24, 3, 3]``: :math:`(I + [\omega_j]_\times) \tilde R_j` and :math:`\tilde R_j` for the linear
     model of Eq. 6, both :math:`e^{[\omega_j]_\times} \tilde R_j` for the chord step; ``R``: the linearisation

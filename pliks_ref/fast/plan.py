@@ -28,8 +28,11 @@ def buffer(*shape: int, dtype: torch.dtype, zero: bool = False) -> torch.Tensor:
     write costs a fraction of a 4 KB page fault per page: measured for 165 MB on the 2-core benchmark machine, a
     fill of a fresh ``torch.empty`` 55-80 ms, of a fresh numpy buffer 15-20 ms (a refill 8-10 ms).
     """
-    npd = torch.empty(0, dtype=dtype).numpy().dtype
+    npd = _NP_DTYPES.get(dtype) or torch.empty(0, dtype=dtype).numpy().dtype
     return torch.from_numpy(np.zeros(shape, dtype=npd) if zero else np.empty(shape, dtype=npd))
+
+
+_NP_DTYPES = {torch.float64: np.float64, torch.float32: np.float32}
 
 
 _PLANS: "weakref.WeakKeyDictionary" = weakref.WeakKeyDictionary()
@@ -159,9 +162,13 @@ def _xg(plan, beta, template: bool = True, shared: bool = False):
                    torch.from_numpy(np.ascontiguousarray(sdT.transpose(1, 0, 2)).reshape(sdT.shape[1], -1)).to(
                        plan.tmpl.dtype))
     t0, sdg = plan.xg
+    beta = beta.detach()  # (the fused kernels' operand: no autograd)
     if shared and beta.shape[0] > 1 and (beta.stride(0) == 0 or bool((beta == beta[:1]).all())):
         beta = beta[:1]
     B, n = beta.shape[0], t0.shape[0] // 3
     out = buffer(B, 3 * n, dtype=sdg.dtype)  # [B, 3 n]
-    torch.addmm(t0, beta, sdg, out=out) if template else torch.mm(beta, sdg, out=out)
+    if template:
+        torch.addmm(t0, beta, sdg, out=out)
+    else:
+        torch.mm(beta, sdg, out=out)
     return out.view(B, 3, n)  # [B, 3 n] -> [B, 3, n]

@@ -124,7 +124,7 @@ def _moments(plan, uv, K, R, beta, w, fused: bool, xg=None, D=None):
         gr = gr if D is None else gr[:2] + (_ident(n),) + gr[3:]  # with D, uv and w in group order too
         _kernels().moments(_np(xg), *gr[1:], _np(uv), _np(w_), _np(K), _np(R), _np(D_), *(o.numpy() for o in out))
         V = buffer(B, J, 3, 4, nb, dtype=uv.dtype).copy_(VU[..., :3 * nb].reshape(B, J, 4, 3, nb).transpose(2, 3))
-        U = buffer(B, J, 3, 4, dtype=uv.dtype).copy_(VU[..., 3 * nb:].transpose(2, 3))  # V [B, 24, 3, 4, nb]
+        U = buffer(B, J, 3, 4, dtype=uv.dtype).copy_(VU[..., 3 * nb:].transpose(2, 3))  # V [B, 24, 3, 4, nb], U
         return S, V, BB, U, ub
     bc = max(1, VB_BUDGET // max(n, 1))
     parts = [_moments_torch(plan, uv[s:s + bc], K[s:s + bc], R[s:s + bc], beta[s:s + bc],
