@@ -55,11 +55,12 @@ the border as extra columns:
 substitution :math:`y_f = S_f^{-1}(\hat r_f - \hat C_f\,\delta\beta - B_{f+1}^\top y_{f+1})`. One step of
 iterative refinement follows, with the image rows' residual formed per vertex from the linear model (as the
 single-view solver; the assembled N's residual loses digits on nearly minimal frames, and the solution's derivatives
-with them; a first step with the assembled N moved the result by ~1e-16 relative, so it is not taken). When nothing
-needs a gradient, that residual, the chain and the posing run in numba (:func:`pliks_ref.fast.image_residual`,
-:func:`pliks_ref.fast.chain_frames`, :func:`pliks_ref.fast.pose_report`; T = 1,000 frames in 0.87-1.23 s on 2 cores);
-with gradients, in torch. Cost
-:math:`O(T\,(144^3 + 144^2 n_\beta))`, memory :math:`O(T\,144^2)`: linear in T; the dense
+with them). With gradients the chain's solve takes a first step with the assembled N as well: on a nearly minimal
+problem the derivatives need it (a gradcheck); without, it moved the result by ~1e-16 relative and is left out.
+When nothing needs a gradient, that residual, the chain and the posing run in numba
+(:func:`pliks_ref.fast.image_residual`, :func:`pliks_ref.fast.chain_frames`, :func:`pliks_ref.fast.pose_report`;
+T = 1,000 frames in 0.87-1.23 s on 2 cores); with gradients, in torch. Cost :math:`O(T\,(144^3 + 144^2 n_\beta))`,
+memory :math:`O(T\,144^2)`: linear in T; the dense
 :math:`(144T + n_\beta)^2` matrix is never formed. :func:`solve_naive` builds the dense stacked system (small T).
 
 **The reprojection objective** (``objective="reprojection"``): each frame's image rows are built at the current
@@ -280,12 +281,13 @@ def _fast_step(model, uv, K, R, b_lin, w, *, vertex_ids, options: TemporalOption
     rz = rf[:, bsl].sum(0) + w_beta * (bprior - b_lin)
     diag, off, rs = smoothness_blocks(R, o.lambda_pose, o.lambda_transl, o.transl_joints)
     solve = chain_frames(Nf, loc, diag, off, D) if use_fused(Nf, diag, off, D) else None  # numba, no dense blocks
+    fused = solve is not None
     if solve is None:  # the torch twin (differentiable; it also names the frames of a failed pivot)
         om, tt = slice(0, 3 * J), slice(3 * J + nb, 6 * J + nb)
         A = torch.cat([torch.cat([Nf[:, om, om], Nf[:, om, tt]], 2), torch.cat([Nf[:, tt, om], Nf[:, tt, tt]], 2)], 1)
         # A [T, 144, 144]: the (omega, t) rows and columns (slices: index_select on dim 2 was 10x slower)
         solve = chain_factor(A + _blockdiag(diag), off, Nf[:, loc, bsl], D)  # border C [T, 144, nb]
-    y, z = solve(rf[:, loc] + rs, rz, refine=False)  # refined below, not with the assembled N (~1e-16 rel.)
+    y, z = solve(rf[:, loc] + rs, rz, refine=not fused)  # with autograd: the derivatives need its own step too
     # the refinement step: the image rows' residual formed per vertex (the assembled N's cancels digits)
     x = torch.cat([y[:, :3 * J], z.expand(T, nb), y[:, 3 * J:]], 1)  # [T, P] per frame, public order
     if _needs_grad(uv, K, R, b_lin, w, x):  # autograd through the residual (differentiable weights, inputs)
