@@ -35,6 +35,12 @@ def buffer(*shape: int, dtype: torch.dtype, zero: bool = False) -> torch.Tensor:
 _NP_DTYPES = {torch.float64: np.float64, torch.float32: np.float32}
 
 
+def one_shape(beta: torch.Tensor) -> bool:
+    """Whether the ``B > 1`` rows of ``beta [B, nb]`` are all the same (a stride-0 expand, or equal rows): then the
+    kernels read one shape, or one rest mesh, for the whole batch."""
+    return beta.shape[0] > 1 and (beta.stride(0) == 0 or bool((beta == beta[:1]).all()))
+
+
 _PLANS: "weakref.WeakKeyDictionary" = weakref.WeakKeyDictionary()
 
 
@@ -163,7 +169,7 @@ def _xg(plan, beta, template: bool = True, shared: bool = False):
                        plan.tmpl.dtype))
     t0, sdg = plan.xg
     beta = beta.detach()  # (the fused kernels' operand: no autograd)
-    if shared and beta.shape[0] > 1 and (beta.stride(0) == 0 or bool((beta == beta[:1]).all())):
+    if shared and one_shape(beta):
         beta = beta[:1]
     B, n = beta.shape[0], t0.shape[0] // 3
     out = buffer(B, 3 * n, dtype=sdg.dtype)  # [B, 3 n]

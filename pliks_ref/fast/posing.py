@@ -11,7 +11,7 @@ import torch
 from ..are import world_to_relative
 from ..lbs import blend_shapes, rigid_transforms, vertices_to_joints
 from ..system import J, model_transl, root_rest_joint
-from .plan import _np, _plan, buffer
+from .plan import _np, _plan, buffer, one_shape
 from .torch_moments import _spmm
 
 
@@ -82,7 +82,7 @@ def pose_report(model, R_world, betas, t0, vertex_ids, uv, w, K, *, out=None):
     transl, rms, zmin = torch.empty(B, 3, dtype=dt), torch.empty(B, dtype=dt), torch.empty(B, dtype=dt)
     ids = np.arange(model.num_verts) if vertex_ids is None else vertex_ids.cpu().numpy().astype(np.int64)
     n3 = plan.tmpl.numel()
-    if B > 1 and (betas.stride(0) == 0 or bool((betas == betas[:1]).all())):  # one shape: its rest mesh once
+    if one_shape(betas):  # one shape: its rest mesh once
         rest = torch.addmm(plan.tmpl.view(n3), betas[:1], plan.sd.view(n3, -1).T).view(1, -1, 3)
     else:  # [B, 3N]: x + B beta, posed in place
         rest = verts
